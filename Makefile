@@ -1,0 +1,26 @@
+# The two commands of the README: `make demo` and `make test`. Both set up .venv first
+# (a no-op when nothing changed).
+VENV ?= .venv
+PY := $(VENV)/bin/python
+BAG ?= bags/throw_000
+
+.PHONY: venv demo test lint bench clean
+
+venv:
+	@tools/setup_venv.sh
+
+demo: venv
+	@$(PY) -m eva_ros.demo $(BAG)
+
+test: venv
+	@$(VENV)/bin/ruff check .
+	@$(PY) -m pytest -q test
+
+lint: venv
+	@$(VENV)/bin/ruff check .
+
+bench: venv
+	@for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+
+clean:
+	rm -rf build install log .pytest_cache

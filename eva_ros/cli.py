@@ -1,0 +1,46 @@
+"""The ``eva_ros`` command: one console script, one subcommand per tool.
+
+Each subcommand lives in its own module and is imported only when used, so that
+``eva_ros inspect`` does not pay for importing torch.
+"""
+
+import importlib
+import sys
+
+# name -> (module, one-line help); each module has main(argv) -> int
+COMMANDS = {
+    'inspect': ('eva_ros.inspect_bag', 'summarise the content of a bag (like ros2 bag info)'),
+    'simulate': ('eva_ros.sim.cli', 'write synthetic ball-throw recordings as ROS 2 bags'),
+    'render': ('eva_ros.sim.render', 'render one recording as a PNG contact sheet'),
+    'dataset': ('eva_ros.dataset', 'build the cached training tensors from bags'),
+    'train': ('eva_ros.train', 'train an EVS, RGB or fusion model'),
+    'evaluate': ('eva_ros.evaluate', 'evaluate models by distance range (the paper table)'),
+    'model-info': ('eva_ros.models.info', 'print parameters and FLOPs of the models'),
+    'export': ('eva_ros.models.export', 'export a checkpoint to ONNX'),
+    'cost': ('eva_ros.compress.cost', 'print memory, BOPs and OPs of (compressed) models'),
+}
+
+
+def _usage() -> str:
+    lines = ['usage: eva_ros COMMAND [ARGS...]', '', 'commands:']
+    lines += [f'  {name:<11} {text}' for name, (_, text) in COMMANDS.items()]
+    lines += ['', "run 'eva_ros COMMAND --help' for the options of a command"]
+    return '\n'.join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Dispatch to a subcommand; return its exit code."""
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or argv[0] in ('-h', '--help'):
+        print(_usage())
+        return 0 if argv else 2
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        print(f'eva_ros: unknown command {name!r}\n\n{_usage()}', file=sys.stderr)
+        return 2
+    module = importlib.import_module(COMMANDS[name][0])
+    return int(module.main(rest) or 0)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
