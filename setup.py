@@ -1,10 +1,21 @@
 """Install eva_ros as an ament_python package (colcon) or into a plain venv (pip)."""
 
+import os
 from glob import glob
 
 from setuptools import find_packages, setup
 
 PACKAGE = 'eva_ros'
+
+
+def tree(folder: str) -> list[tuple[str, list[str]]]:
+    """data_files entries that install ``folder`` under share/eva_ros, keeping its layout."""
+    entries = []
+    for here, _, files in os.walk(folder):
+        if files:
+            entries.append((f'share/{PACKAGE}/{here}', [os.path.join(here, f) for f in files]))
+    return entries
+
 
 setup(
     name=PACKAGE,
@@ -14,8 +25,8 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),
-        (f'share/{PACKAGE}/msg_docs', glob('msg_docs/*.md') + glob('msg_docs/*.msg')),
-        (f'share/{PACKAGE}/bags', glob('bags/**/*', recursive=True) and []),
+        (f'share/{PACKAGE}/msg_docs', sorted(glob('msg_docs/*'))),
+        *tree('bags'),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -20,8 +20,10 @@ start=$(date +%s)
 echo "setting up $venv (ROS 2 Jazzy wheels, torch CPU); this takes a few minutes the first time"
 [ -x "$venv/bin/python" ] || "$python" -m venv "$venv"
 "$venv/bin/python" -m pip install -q --disable-pip-version-check --upgrade "pip>=24"
+# (the grep drops pip's warnings about this machine's unused local index folders)
 "$venv/bin/python" -m pip install -q --disable-pip-version-check \
-  -r requirements/requirements.in -c requirements/constraints.txt
+  -r requirements/requirements.in -c requirements/constraints.txt 2>&1 \
+  | { grep -v "^WARNING: Location 'file:" || true; }
 
 if ! "$venv/bin/python" -c 'import event_camera_msgs.msg' 2>/dev/null; then
   tools/build_event_camera_msgs.sh "$venv"
