@@ -1,0 +1,534 @@
+"""Prophesee EVT 3.0: a stateful decoder and an encoder that writes what a sensor would.
+
+The format (see ``shared/reference/events.md``): 16-bit little-endian words, type in
+bits 15-12, payload in bits 11-0.
+
+======  ===========  ===============================================================
+code    word         meaning
+======  ===========  ===============================================================
+0x0     ADDR_Y       y = bits 10-0 (bit 11 system type, ignored); sets current y
+0x2     ADDR_X       one event at (bits 10-0, y, t), polarity bit 11
+0x3     VECT_BASE_X  base x = bits 10-0, vector polarity = bit 11
+0x4     VECT_12      bit i of bits 11-0 set: event at base_x + i; then base_x += 12
+0x5     VECT_8       bit i of bits 7-0 set: event at base_x + i; then base_x += 8
+0x6     TIME_LOW     bits 11-0 of the 24-bit microsecond counter
+0x8     TIME_HIGH    bits 23-12 of the 24-bit microsecond counter
+0xA     EXT_TRIGGER  edge = bit 0, channel = bits 11-8 (a trigger event, not a CD one)
+0x7 0xE 0xF          CONTINUED_4, OTHERS, CONTINUED_12: no CD event, skipped
+other                unknown (e.g. 0x9999 padding): skipped and counted
+======  ===========  ===============================================================
+
+Decoding rules kept here, all counted in :class:`Evt3Counters`:
+
+- an event needs a valid time (a TIME_HIGH *and* a TIME_LOW seen since the start or the
+  last :meth:`Evt3Decoder.reset`) and a valid address (an ADDR_Y for every event, a
+  VECT_BASE_X for vector words); events before them are dropped, never given a guess;
+- the 24-bit counter wraps every 16.777216 s: a TIME_HIGH that goes back by at least
+  half the range (2^23 us) is a wrap and adds 2^24 us; a smaller backward step is a bit
+  error (counted, the time is taken as it is);
+- events at x >= width or y >= height are dropped;
+- y, base x, polarity and time carry over from one payload to the next.
+
+Times are int64 microseconds of sensor time (no roll-over in practice). The hot loops
+are numba kernels compiled once and cached on disk (``cache=True``), so a fresh process
+pays only for loading them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numba
+import numpy as np
+
+from eva_ros.errors import DecodeError
+from eva_ros.events import EVENT_DTYPE, TRIGGER_DTYPE
+
+# Word types (bits 15-12).
+ADDR_Y = 0x0
+ADDR_X = 0x2
+VECT_BASE_X = 0x3
+VECT_12 = 0x4
+VECT_8 = 0x5
+TIME_LOW = 0x6
+CONTINUED_4 = 0x7
+TIME_HIGH = 0x8
+EXT_TRIGGER = 0xA
+OTHERS = 0xE
+CONTINUED_12 = 0xF
+
+TIME_RANGE_US = 1 << 24
+"""Period of the EVT3 time counter: 16.777216 s, in us."""
+
+_HALF_RANGE_HIGH = 1 << 11  # half the range, in TIME_HIGH units (4096 us each)
+MAX_ENCODER_STEP_US = 1 << 22
+"""The encoder never lets two TIME_HIGH words be further apart than this (4.19 s), so a
+decoder can always tell a wrap from a forward jump."""
+
+# Decoder state, one int64 array shared by the kernels (index -> meaning).
+_Y, _BASE_X, _POL, _EPOCH, _HIGH12, _LOW, _FLAGS = range(7)
+_C_NO_TIME, _C_NO_ADDR, _C_OUT_OF_RANGE, _C_UNKNOWN, _C_WRAPS, _C_BACKSTEPS = range(7, 13)
+_C_TRIG_NO_TIME, _C_OTHER = 13, 14
+_STATE_SIZE = 16
+
+_HAVE_HIGH = 1
+_HAVE_LOW = 2
+_HAVE_TIME = _HAVE_HIGH | _HAVE_LOW
+_HAVE_Y = 4
+_HAVE_BASE = 8
+
+
+@dataclasses.dataclass(frozen=True)
+class Evt3Counters:
+    """What a decoder dropped or noticed since it was made or reset (counts)."""
+
+    dropped_no_time: int = 0
+    """CD events before the first TIME_HIGH + TIME_LOW."""
+    dropped_no_address: int = 0
+    """CD events before the first ADDR_Y (or VECT_BASE_X for vector words)."""
+    dropped_out_of_range: int = 0
+    """CD events at x >= width or y >= height."""
+    unknown_words: int = 0
+    """Words of a type EVT3 does not define (e.g. 0x9999 padding), skipped."""
+    other_words: int = 0
+    """OTHERS / CONTINUED_4 / CONTINUED_12 words, skipped (they carry no CD event)."""
+    time_wraps: int = 0
+    """Wrap-arounds of the 24-bit time counter (each adds 2^24 us)."""
+    time_backsteps: int = 0
+    """TIME_HIGH words a little behind the previous one (bit errors, not wraps)."""
+    triggers_no_time: int = 0
+    """EXT_TRIGGER words before the first time words, dropped."""
+
+    @property
+    def dropped_events(self) -> int:
+        """All CD events dropped, whatever the reason."""
+        return self.dropped_no_time + self.dropped_no_address + self.dropped_out_of_range
+
+
+@numba.njit(cache=True, inline='always')
+def _popcount(mask):
+    n = 0
+    while mask:
+        mask &= mask - 1
+        n += 1
+    return n
+
+
+@numba.njit(cache=True)
+def _set_high(state, h12):
+    """Apply a TIME_HIGH payload to ``state`` (wrap detection); return the high time."""
+    if state[_FLAGS] & _HAVE_HIGH:
+        last = state[_HIGH12]
+        if h12 < last:
+            if last - h12 >= _HALF_RANGE_HIGH:
+                state[_EPOCH] += 1
+                state[_C_WRAPS] += 1
+            else:
+                state[_C_BACKSTEPS] += 1
+    state[_HIGH12] = h12
+    state[_FLAGS] |= _HAVE_HIGH
+    return (state[_EPOCH] << 24) + (h12 << 12)
+
+
+@numba.njit(cache=True, nogil=True)
+def _decode_kernel(words, state, width, height, ex, ey, ep, et, tt, tc, te):
+    """Decode ``words`` into the preallocated event and trigger columns.
+
+    Returns (number of CD events written, number of triggers written).
+    """
+    y = state[_Y]
+    base = state[_BASE_X]
+    vpol = state[_POL]
+    flags = state[_FLAGS]
+    t = (state[_EPOCH] << 24) + (state[_HIGH12] << 12) + state[_LOW]
+    n = 0
+    m = 0
+    for i in range(words.size):
+        w = np.int64(words[i])
+        typ = w >> 12
+        if typ == ADDR_Y:
+            y = w & 0x7FF
+            flags |= _HAVE_Y
+        elif typ == ADDR_X:
+            if (flags & _HAVE_TIME) != _HAVE_TIME:
+                state[_C_NO_TIME] += 1
+            elif not flags & _HAVE_Y:
+                state[_C_NO_ADDR] += 1
+            else:
+                x = w & 0x7FF
+                if x < width and y < height:
+                    ex[n] = x
+                    ey[n] = y
+                    ep[n] = (w >> 11) & 1
+                    et[n] = t
+                    n += 1
+                else:
+                    state[_C_OUT_OF_RANGE] += 1
+        elif typ == VECT_12 or typ == VECT_8:  # noqa: SIM109 (plain compares in numba)
+            if typ == VECT_12:
+                mask = w & 0xFFF
+                nbits = 12
+            else:
+                mask = w & 0xFF
+                nbits = 8
+            if (flags & _HAVE_TIME) != _HAVE_TIME:
+                state[_C_NO_TIME] += _popcount(mask)
+            elif (flags & (_HAVE_Y | _HAVE_BASE)) != (_HAVE_Y | _HAVE_BASE):
+                state[_C_NO_ADDR] += _popcount(mask)
+            elif y >= height:
+                state[_C_OUT_OF_RANGE] += _popcount(mask)
+            else:
+                for b in range(nbits):
+                    if (mask >> b) & 1:
+                        x = base + b
+                        if x < width:
+                            ex[n] = x
+                            ey[n] = y
+                            ep[n] = vpol
+                            et[n] = t
+                            n += 1
+                        else:
+                            state[_C_OUT_OF_RANGE] += 1
+            base += nbits
+        elif typ == VECT_BASE_X:
+            base = w & 0x7FF
+            vpol = (w >> 11) & 1
+            flags |= _HAVE_BASE
+        elif typ == TIME_LOW:
+            state[_LOW] = w & 0xFFF
+            flags |= _HAVE_LOW
+            state[_FLAGS] = flags
+            t = (state[_EPOCH] << 24) + (state[_HIGH12] << 12) + state[_LOW]
+        elif typ == TIME_HIGH:
+            state[_FLAGS] = flags
+            t = _set_high(state, w & 0xFFF) + state[_LOW]
+            flags = state[_FLAGS]
+        elif typ == EXT_TRIGGER:
+            if (flags & _HAVE_TIME) != _HAVE_TIME:
+                state[_C_TRIG_NO_TIME] += 1
+            else:
+                tt[m] = t
+                tc[m] = (w >> 8) & 0xF
+                te[m] = w & 1
+                m += 1
+        elif typ == OTHERS or typ == CONTINUED_4 or typ == CONTINUED_12:  # noqa: SIM109
+            state[_C_OTHER] += 1
+        else:
+            state[_C_UNKNOWN] += 1
+    state[_Y] = y
+    state[_BASE_X] = base
+    state[_POL] = vpol
+    state[_FLAGS] = flags
+    return n, m
+
+
+@numba.njit(cache=True, nogil=True)
+def _count_kernel(words):
+    """Upper bounds on the CD events and triggers ``words`` can hold."""
+    n = 0
+    m = 0
+    for i in range(words.size):
+        w = np.int64(words[i])
+        typ = w >> 12
+        if typ == ADDR_X:
+            n += 1
+        elif typ == VECT_12:
+            n += _popcount(w & 0xFFF)
+        elif typ == VECT_8:
+            n += _popcount(w & 0xFF)
+        elif typ == EXT_TRIGGER:
+            m += 1
+    return n, m
+
+
+def payload_words(payload, what: str = 'evt3 payload') -> np.ndarray:
+    """View a byte payload (bytes, bytearray, memoryview, uint8 array) as EVT3 words.
+
+    Raises:
+        DecodeError: the byte count is odd (a truncated payload), naming the count.
+    """
+    if isinstance(payload, np.ndarray) and payload.dtype == np.uint16:
+        return payload
+    view = memoryview(payload)
+    nbytes = view.nbytes
+    if nbytes % 2:
+        raise DecodeError(f'{what} has an odd byte count {nbytes}; EVT3 words are 2 bytes')
+    if nbytes == 0:
+        return np.empty(0, dtype='<u2')
+    return np.frombuffer(view.cast('B'), dtype='<u2')
+
+
+class Evt3Decoder:
+    """Stateful EVT3 decoder for one stream (one publisher's packets, in order).
+
+    Args:
+        width, height: sensor size in pixels; events outside it are dropped.
+
+    Use :meth:`decode` for each payload of the stream in order, :meth:`reset` when the
+    stream restarts (e.g. a bag loops), :meth:`resync_address` after lost packets.
+    """
+
+    def __init__(self, width: int, height: int) -> None:
+        if not (0 < width <= 2048 and 0 < height <= 2048):
+            raise DecodeError(f'evt3 sensor size {width}x{height} is out of 1..2048')
+        self.width = int(width)
+        self.height = int(height)
+        self._state = np.zeros(_STATE_SIZE, dtype=np.int64)
+
+    def reset(self) -> None:
+        """Forget all state (time, address, counters): the stream starts again."""
+        self._state[:] = 0
+
+    def resync_address(self) -> None:
+        """Forget y and base x (not time) after a lost packet: the events until the
+        next ADDR_Y / VECT_BASE_X are dropped rather than put on a stale row.
+
+        Time is kept: the next TIME_LOW is right unless the lost packet held a TIME_HIGH
+        change, in which case times are off by 4096 us until the next TIME_HIGH
+        (at most 4.096 ms later, as the sensor writes one per 4096 us step).
+        """
+        self._state[_FLAGS] &= ~(_HAVE_Y | _HAVE_BASE)
+
+    @property
+    def has_time(self) -> bool:
+        """Whether a TIME_HIGH and a TIME_LOW have been seen (events get a time)."""
+        return (int(self._state[_FLAGS]) & _HAVE_TIME) == _HAVE_TIME
+
+    @property
+    def time_us(self) -> int:
+        """The current sensor time (us), valid when :attr:`has_time`."""
+        s = self._state
+        return int((s[_EPOCH] << 24) + (s[_HIGH12] << 12) + s[_LOW])
+
+    @property
+    def counters(self) -> Evt3Counters:
+        """A snapshot of what was dropped or noticed since construction or reset."""
+        s = self._state
+        return Evt3Counters(
+            dropped_no_time=int(s[_C_NO_TIME]),
+            dropped_no_address=int(s[_C_NO_ADDR]),
+            dropped_out_of_range=int(s[_C_OUT_OF_RANGE]),
+            unknown_words=int(s[_C_UNKNOWN]),
+            other_words=int(s[_C_OTHER]),
+            time_wraps=int(s[_C_WRAPS]),
+            time_backsteps=int(s[_C_BACKSTEPS]),
+            triggers_no_time=int(s[_C_TRIG_NO_TIME]),
+        )
+
+    def decode(self, payload) -> tuple[np.ndarray, np.ndarray]:
+        """Decode one payload of the stream.
+
+        Args:
+            payload: bytes-like (bytes, bytearray, memoryview, uint8 numpy array) of
+                little-endian EVT3 words, or a uint16 word array.
+
+        Returns:
+            (events, triggers): EVENT_DTYPE array (t in us, in stream order) and
+            TRIGGER_DTYPE array.
+
+        Raises:
+            DecodeError: odd byte count (the state is left untouched).
+        """
+        words = payload_words(payload)
+        n_max, m_max = _count_kernel(words)
+        events = np.empty(n_max, dtype=EVENT_DTYPE)
+        triggers = np.empty(m_max, dtype=TRIGGER_DTYPE)
+        n, m = _decode_kernel(
+            words, self._state, self.width, self.height,
+            events['x'], events['y'], events['p'], events['t'],
+            triggers['t'], triggers['channel'], triggers['edge'],
+        )  # fmt: skip
+        return events[:n], triggers[:m]
+
+
+def decode_evt3(payload, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """Decode one self-contained EVT3 payload (a fresh decoder); see Evt3Decoder."""
+    return Evt3Decoder(width, height).decode(payload)
+
+
+# ----------------------------------------------------------------------------- encoder
+
+# Encoder state (int64 array): index -> meaning.
+_E_STARTED, _E_T, _E_Y, _E_BASE, _E_POL = range(5)
+
+
+@numba.njit(cache=True)
+def _emit_time(out, k, state, t):
+    """Write the time words needed to move the stream's time to ``t`` (us)."""
+    if state[_E_STARTED] == 0:
+        out[k] = (TIME_HIGH << 12) | ((t >> 12) & 0xFFF)
+        out[k + 1] = (TIME_LOW << 12) | (t & 0xFFF)
+        state[_E_STARTED] = 1
+        state[_E_T] = t
+        return k + 2
+    last = state[_E_T]
+    if t == last:
+        return k
+    # Long gaps get intermediate TIME_HIGH words, so that no two are more than
+    # 2^22 us apart and a decoder tells a wrap from a jump (a sensor writes one per 4096 us).
+    jumped = False
+    while t - last > MAX_ENCODER_STEP_US:
+        last += MAX_ENCODER_STEP_US
+        out[k] = (TIME_HIGH << 12) | ((last >> 12) & 0xFFF)
+        k += 1
+        jumped = True
+    if jumped or (t >> 12) != (state[_E_T] >> 12):
+        out[k] = (TIME_HIGH << 12) | ((t >> 12) & 0xFFF)
+        k += 1
+    if (t & 0xFFF) != (state[_E_T] & 0xFFF):
+        out[k] = (TIME_LOW << 12) | (t & 0xFFF)
+        k += 1
+    state[_E_T] = t
+    return k
+
+
+@numba.njit(cache=True)
+def _encode_kernel(xs, ys, ps, ts, trig_t, trig_c, trig_e, state, out):
+    """Encode events sorted by (t, y, p, x) and triggers sorted by t into ``out``.
+
+    Returns the number of words written.
+    """
+    k = 0
+    n = xs.size
+    i = 0
+    j_trig = 0
+    while i < n or j_trig < trig_t.size:
+        # Triggers go first among things at the same time.
+        if j_trig < trig_t.size and (i >= n or trig_t[j_trig] <= ts[i]):
+            k = _emit_time(out, k, state, trig_t[j_trig])
+            out[k] = (EXT_TRIGGER << 12) | ((trig_c[j_trig] & 0xF) << 8) | (trig_e[j_trig] & 1)
+            k += 1
+            j_trig += 1
+            continue
+        t = ts[i]
+        y = ys[i]
+        p = ps[i]
+        k = _emit_time(out, k, state, t)
+        if state[_E_Y] != y:
+            out[k] = (ADDR_Y << 12) | y
+            k += 1
+            state[_E_Y] = y
+        # One group: same t, y, p; x ascending.
+        g_end = i
+        while g_end < n and ts[g_end] == t and ys[g_end] == y and ps[g_end] == p:
+            g_end += 1
+        while i < g_end:
+            x = xs[i]
+            # Events within the 12 pixels from x: two or more make a vector.
+            j = i + 1
+            while j < g_end and xs[j] < x + 12 and xs[j] != xs[j - 1]:
+                j += 1
+            if j - i == 1:
+                out[k] = (ADDR_X << 12) | (p << 11) | x
+                k += 1
+                i += 1
+                continue
+            if state[_E_BASE] != x or state[_E_POL] != p:
+                out[k] = (VECT_BASE_X << 12) | (p << 11) | x
+                k += 1
+            base = x
+            # Vector words while the next event falls in the next word's reach.
+            while i < g_end and xs[i] < base + 12:
+                mask = 0
+                last_x = -1
+                while i < g_end and xs[i] < base + 12 and xs[i] != last_x:
+                    mask |= 1 << (xs[i] - base)
+                    last_x = xs[i]
+                    i += 1
+                if mask < 256:
+                    out[k] = (VECT_8 << 12) | mask
+                    base += 8
+                else:
+                    out[k] = (VECT_12 << 12) | mask
+                    base += 12
+                k += 1
+                if i < g_end and xs[i] == last_x:
+                    break  # the same pixel twice: it starts again (ADDR_X or a new base)
+            state[_E_BASE] = base
+            state[_E_POL] = p
+    return k
+
+
+class Evt3Encoder:
+    """Stateful EVT3 encoder for one stream, writing what a Prophesee sensor would.
+
+    - the first payload starts with TIME_HIGH + TIME_LOW; later, TIME_HIGH / TIME_LOW
+      only when that part of the time changes (and intermediate TIME_HIGH words in gaps
+      longer than 2^22 us, so wraps stay decodable);
+    - ADDR_Y only when y changes;
+    - rows of events (same t, y, polarity) within 12 pixels of each other become
+      VECT_BASE_X + VECT_12 / VECT_8 words (VECT_BASE_X omitted when the base already
+      matches); isolated events become ADDR_X words;
+    - trigger events become EXT_TRIGGER words at their time.
+
+    Within one microsecond a decoder returns events grouped by y, then polarity
+    (OFF first), then x ascending; the encoder sorts them so.
+    """
+
+    def __init__(self) -> None:
+        self._state = np.zeros(5, dtype=np.int64)
+        self._state[_E_Y] = -1
+        self._state[_E_BASE] = -1
+
+    def reset(self) -> None:
+        """Start a new stream: the next payload begins with TIME_HIGH + TIME_LOW."""
+        self.__init__()
+
+    def encode(self, events: np.ndarray, triggers: np.ndarray | None = None) -> bytes:
+        """Encode CD events (EVENT_DTYPE, sorted by t) and optional triggers (TRIGGER_DTYPE).
+
+        Times are us of sensor time; they must not go back from one call to the next.
+
+        Raises:
+            ValueError: events not sorted by t, a time before the stream's time or
+                negative, x or y above 2047, a trigger channel above 15.
+        """
+        events = np.asarray(events)
+        if events.dtype != EVENT_DTYPE:
+            raise ValueError(f'events must have EVENT_DTYPE, got {events.dtype}')
+        if triggers is None:
+            triggers = np.empty(0, dtype=TRIGGER_DTYPE)
+        triggers = np.asarray(triggers)
+        if triggers.dtype != TRIGGER_DTYPE:
+            raise ValueError(f'triggers must have TRIGGER_DTYPE, got {triggers.dtype}')
+        t = events['t']
+        tt = triggers['t']
+        for name, times in (('events', t), ('triggers', tt)):
+            if times.size and np.any(np.diff(times) < 0):
+                bad = int(np.argmax(np.diff(times) < 0)) + 1
+                raise ValueError(f'{name} are not sorted by t (at index {bad}, t={times[bad]})')
+        if t.size or tt.size:
+            first = min(int(t[0]) if t.size else 1 << 62, int(tt[0]) if tt.size else 1 << 62)
+            floor = int(self._state[_E_T]) if self._state[_E_STARTED] else 0
+            if first < floor:
+                raise ValueError(f'time {first} us is before the stream time {floor} us')
+        if events.size and (events['x'].max() > 2047 or events['y'].max() > 2047):
+            raise ValueError(
+                f'x or y above 2047 (max x {events["x"].max()}, max y {events["y"].max()})'
+            )
+        if triggers.size and triggers['channel'].max() > 15:
+            raise ValueError(f'trigger channel {triggers["channel"].max()} above 15')
+        order = np.lexsort((events['x'], events['p'], events['y'], t))
+        ev = events[order]
+        xs = ev['x'].astype(np.int64)
+        ys = ev['y'].astype(np.int64)
+        ps = (ev['p'] != 0).astype(np.int64)
+        ts = ev['t'].astype(np.int64)
+        span = 0
+        if ts.size or tt.size:
+            all_t = np.concatenate([ts, tt.astype(np.int64)])
+            floor = int(self._state[_E_T]) if self._state[_E_STARTED] else int(all_t.min())
+            span = (int(all_t.max()) - floor) // MAX_ENCODER_STEP_US
+        cap = 5 * xs.size + 4 * tt.size + span + 4
+        out = np.empty(cap, dtype='<u2')
+        k = _encode_kernel(
+            xs, ys, ps, ts,
+            tt.astype(np.int64), triggers['channel'].astype(np.int64),
+            triggers['edge'].astype(np.int64), self._state, out,
+        )  # fmt: skip
+        return out[:k].tobytes()
+
+
+def encode_evt3(events: np.ndarray, triggers: np.ndarray | None = None) -> bytes:
+    """Encode one self-contained EVT3 stream (a fresh encoder); see Evt3Encoder."""
+    return Evt3Encoder().encode(events, triggers)
