@@ -1,0 +1,1 @@
+"""The paper's networks, their checkpoints, ONNX export and inference backends."""
