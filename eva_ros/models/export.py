@@ -1,0 +1,159 @@
+"""ONNX export of a checkpoint, checked numerically against torch.
+
+The exported graph includes the de-normalisation: its inputs are ``events``
+(B, k, 80, 80) and/or ``rgb`` (B, 3k, 80, 80), float32 in [-1, 1]; its output
+``prediction`` (B, 3) is y, z (m, drone frame) and ttc (s). The model's config,
+normalisation and weights digest travel in the ONNX metadata (``eva_ros.*`` keys), so
+an ONNX file is checked against its checkpoint like the checkpoint itself.
+
+Command: ``eva_ros export CKPT [-o OUT.onnx]`` (default: CKPT with suffix .onnx).
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import os
+import sys
+import tempfile
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from eva_ros.errors import ConfigError, EvaError, ModelLoadError
+from eva_ros.models.checkpoint import FORMAT_VERSION, Checkpoint, Denormalised, load_checkpoint
+from eva_ros.models.config import ModelConfig, TargetNorm
+
+OUTPUT_NAME = 'prediction'
+OPSET = 17
+META_PREFIX = 'eva_ros.'
+CHECK_ATOL = 1e-4
+
+
+def export_bytes(ckpt: Checkpoint, opset: int = OPSET) -> bytes:
+    """The ONNX model (with eva_ros metadata) for ``ckpt``, as bytes."""
+    import onnx
+    import torch
+
+    cfg = ckpt.config
+    model = Denormalised(ckpt.build(), ckpt.norm).eval()
+    from eva_ros.models.nets import example_inputs
+
+    buf = io.BytesIO()
+    axes = {n: {0: 'batch'} for n in (*cfg.input_names, OUTPUT_NAME)}
+    with warnings.catch_warnings():
+        # the TorchScript exporter is deprecated but exact and needs no onnxscript
+        warnings.simplefilter('ignore')
+        torch.onnx.export(model, example_inputs(cfg), buf, input_names=list(cfg.input_names),
+                          output_names=[OUTPUT_NAME], dynamic_axes=axes, opset_version=opset,
+                          dynamo=False)
+    proto = onnx.load_from_string(buf.getvalue())
+    meta = {
+        'format_version': str(FORMAT_VERSION),
+        'config': json.dumps(cfg.to_dict(), sort_keys=True),
+        'normalisation': json.dumps(ckpt.norm.to_dict()),
+        'weights_sha256': ckpt.weights_sha256,
+        'data_manifest': ckpt.data_manifest,
+        'outputs': 'y m, z m, ttc s',
+    }
+    for key, value in meta.items():
+        entry = proto.metadata_props.add()
+        entry.key, entry.value = META_PREFIX + key, value
+    proto.producer_name = 'eva_ros'
+    proto.doc_string = f'eva_ros {cfg.name} collision predictor: y, z (m), ttc (s)'
+    return proto.SerializeToString()
+
+
+def export_onnx(ckpt: Checkpoint, path: str | os.PathLike, opset: int = OPSET) -> Path:
+    """Write ``ckpt`` as ONNX to ``path`` atomically; returns the path."""
+    data = export_bytes(ckpt, opset)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f'.{path.name}.', suffix='.tmp', dir=path.parent)
+    try:
+        with os.fdopen(fd, 'wb') as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def read_metadata(custom: dict[str, str], where: str) -> tuple[ModelConfig, TargetNorm, str]:
+    """(config, normalisation, weights digest) from an ONNX file's custom metadata.
+
+    Raises:
+        ModelLoadError: when the metadata is missing, from a newer format or invalid.
+    """
+    get = {k[len(META_PREFIX):]: v for k, v in custom.items() if k.startswith(META_PREFIX)}
+    if 'config' not in get:
+        raise ModelLoadError(f'ONNX file {where!r} has no eva_ros metadata; export it with '
+                             "'eva_ros export'")
+    version = int(get.get('format_version', '0') or 0)
+    if not 1 <= version <= FORMAT_VERSION:
+        raise ModelLoadError(f'ONNX file {where!r} has format version {version}; this eva_ros '
+                             f'reads versions 1 to {FORMAT_VERSION}')
+    try:
+        cfg = ModelConfig.from_dict(json.loads(get['config']))
+        norm = TargetNorm.from_dict(json.loads(get.get('normalisation', 'null')))
+    except (ConfigError, ValueError, TypeError) as exc:
+        raise ModelLoadError(f'ONNX file {where!r} has invalid eva_ros metadata: {exc}') from None
+    return cfg, norm, get.get('weights_sha256', '')
+
+
+def check_export(ckpt: Checkpoint, onnx_model: bytes | str | os.PathLike, batch: int = 4,
+                 seed: int = 0) -> float:
+    """Max abs difference (m or s) between ONNX Runtime and torch on random inputs.
+
+    Raises:
+        ModelLoadError: when onnxruntime is missing.
+    """
+    import torch
+
+    try:
+        import onnxruntime as ort
+    except ImportError:
+        raise ModelLoadError('checking an ONNX export needs onnxruntime '
+                             '(pip install onnxruntime)') from None
+    src = onnx_model if isinstance(onnx_model, bytes) else str(onnx_model)
+    session = ort.InferenceSession(src, providers=['CPUExecutionProvider'])
+    cfg = ckpt.config
+    rng = np.random.default_rng(seed)
+    feeds = {n: rng.uniform(-1, 1, (batch, *cfg.input_shape(n))).astype(np.float32)
+             for n in cfg.input_names}
+    got = session.run([OUTPUT_NAME], feeds)[0]
+    model = Denormalised(ckpt.build(), ckpt.norm).eval()
+    with torch.no_grad():
+        want = model(*(torch.from_numpy(feeds[n]) for n in cfg.input_names)).numpy()
+    return float(np.abs(got - want).max())
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog='eva_ros export', description=__doc__.split('\n')[0])
+    parser.add_argument('checkpoint', help='checkpoint file (.pt)')
+    parser.add_argument('-o', '--out', help='ONNX file to write (default: CHECKPOINT.onnx)')
+    parser.add_argument('--opset', type=int, default=OPSET, help='ONNX opset (default %(default)s)')
+    parser.add_argument('--no-check', action='store_true', help='skip the ONNX Runtime check')
+    args = parser.parse_args(argv)
+    try:
+        ckpt = load_checkpoint(args.checkpoint)
+        out = Path(args.out) if args.out else Path(args.checkpoint).with_suffix('.onnx')
+        export_onnx(ckpt, out, args.opset)
+        msg = f'wrote {out} ({out.stat().st_size / 1e6:.2f} MB, {ckpt.config.name})'
+        if not args.no_check:
+            diff = check_export(ckpt, out)
+            if diff >= CHECK_ATOL:
+                print(f'eva_ros export: ONNX differs from torch by {diff:.2e} (limit '
+                      f'{CHECK_ATOL:.0e})', file=sys.stderr)
+                return 1
+            msg += f'; max abs diff vs torch {diff:.1e}'
+        print(msg)
+    except EvaError as exc:
+        print(f'eva_ros export: {exc}', file=sys.stderr)
+        return 1
+    return 0
