@@ -1,0 +1,1 @@
+"""The ROS 2 nodes of eva_ros: the only modules that import rclpy."""
