@@ -40,6 +40,7 @@ import dataclasses
 
 import numba
 import numpy as np
+from numba.extending import intrinsic
 
 from eva_ros.errors import DecodeError
 from eva_ros.events import EVENT_DTYPE, TRIGGER_DTYPE
@@ -105,13 +106,15 @@ class Evt3Counters:
         return self.dropped_no_time + self.dropped_no_address + self.dropped_out_of_range
 
 
-@numba.njit(cache=True, inline='always')
-def _popcount(mask):
-    n = 0
-    while mask:
-        mask &= mask - 1
-        n += 1
-    return n
+@intrinsic
+def _popcount(typingctx, x):
+    """Number of set bits of an integer: LLVM's ctpop (one POPCNT instruction)."""
+
+    def codegen(context, builder, signature, args):
+        fn = builder.module.declare_intrinsic('llvm.ctpop', [args[0].type])
+        return builder.call(fn, args)
+
+    return x(x), codegen
 
 
 @numba.njit(cache=True)
@@ -340,10 +343,193 @@ class Evt3Decoder:
         )  # fmt: skip
         return events[:n], triggers[:m]
 
+    def bin_into(self, words, start, xlut, ylut, geom, hist, t_end, t_late, t_reset, info):
+        """Decode ``words[start:]`` straight into an ON-OFF histogram (fast path).
+
+        Args:
+            words: uint16 EVT3 words (see :func:`payload_words`).
+            start: index of the first word to decode.
+            xlut, ylut: int32 of LUT_SIZE: bin column / bin row * size per sensor x / y,
+                LUT_OUT_CROP or LUT_OUT_SENSOR (y >= height, x >= width).
+            geom: int64 (factor, x0, x_lo, x_hi): column = (x - x0) // factor, binned
+                sensor columns [x_lo, x_hi); must agree with xlut.
+            hist: flat int32 histogram, += 1 per ON and -= 1 per OFF event.
+            t_end, t_late, t_reset: sensor times (us); see the return value.
+            info: int64 of INFO_SIZE: INFO_ON / INFO_OFF events binned or cropped,
+                INFO_LATE events in [t_reset, t_late) (dropped), INFO_FIRST_T time of
+                the first timed event seen while it is < 0.
+
+        Returns:
+            (next word index, status): BIN_DONE, or BIN_PAST_END / BIN_BACKWARD when it
+            stopped before an event word at time >= t_end / < t_reset, leaving that word
+            and its time in the state for the caller (:attr:`time_us`).
+        """
+        state = self._state
+        return _bin_kernel(
+            words, start, state, xlut, ylut, geom, hist, t_end, t_late, t_reset, info
+        )
+
 
 def decode_evt3(payload, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
     """Decode one self-contained EVT3 payload (a fresh decoder); see Evt3Decoder."""
     return Evt3Decoder(width, height).decode(payload)
+
+
+# ----------------------------------------------------------------------------- binning
+# Fused decode + binning, the fast path of eva_ros.windows: words go straight into an
+# int32 ON-OFF histogram through per-axis lookup tables, without an event array.
+
+BIN_DONE = 0
+"""Binning status: all words consumed."""
+BIN_PAST_END = 1
+"""Binning status: stopped before an event at or past t_end."""
+BIN_BACKWARD = 2
+"""Binning status: stopped before an event earlier than t_reset."""
+INFO_ON, INFO_OFF, INFO_LATE, INFO_FIRST_T, INFO_OUT_OF_RANGE = range(5)
+INFO_SIZE = 8
+LUT_SIZE = 2048 + 16
+"""Lookup table length: any 11-bit x plus one vector word past it."""
+LUT_OUT_CROP = -1
+"""Lookup value: on the sensor, outside the binned region (counted, not binned)."""
+LUT_OUT_SENSOR = -2
+"""Lookup value: outside the sensor (dropped, counted as out of range)."""
+
+
+@numba.njit(cache=True, nogil=True)
+def _bin_kernel(words, start, state, xlut, ylut, geom, hist, t_end, t_late, t_reset, info):
+    """Decode EVT3 words[start:] straight into the int32 histogram ``hist`` (flat).
+
+    Same state and decoding rules as ``_decode_kernel``; each CD event adds +1 (ON) or
+    -1 (OFF) to ``hist[ylut[y] + xlut[x]]`` if inside the binned region. ``geom`` is
+    (factor, x0, x_lo, x_hi): bin column = (x - x0) // factor, and [x_lo, x_hi) the
+    sensor columns that are binned. Stops, without consuming it, at the first event
+    word whose time is >= t_end (BIN_PAST_END) or < t_reset (BIN_BACKWARD); events in
+    [t_reset, t_late) are counted late and dropped.
+
+    Returns (position of the next word to decode, status).
+    """
+    factor = geom[0]
+    x0 = geom[1]
+    x_lo = geom[2]
+    x_hi = geom[3]
+    fmask = (1 << factor) - 1
+    y = state[_Y]
+    base = state[_BASE_X]
+    vpol = state[_POL]
+    flags = state[_FLAGS]
+    t = (state[_EPOCH] << 24) + (state[_HIGH12] << 12) + state[_LOW]
+    row = ylut[y]
+    n_on = 0
+    n_off = 0
+    i = start
+    status = BIN_DONE
+    nw = words.size
+    while i < nw:
+        w = np.int64(words[i])
+        typ = w >> 12
+        if typ == VECT_12 or typ == VECT_8 or typ == ADDR_X:  # noqa: SIM109
+            if typ == VECT_12:
+                mask = w & 0xFFF
+                nbits = 12
+            elif typ == VECT_8:
+                mask = w & 0xFF
+                nbits = 8
+            else:
+                mask = 1
+                nbits = 0
+            if (flags & _HAVE_TIME) != _HAVE_TIME:
+                state[_C_NO_TIME] += _popcount(mask)
+            elif (flags & _HAVE_Y) == 0 or (nbits and (flags & _HAVE_BASE) == 0):
+                state[_C_NO_ADDR] += _popcount(mask)
+            else:
+                if info[INFO_FIRST_T] < 0:
+                    info[INFO_FIRST_T] = t
+                if t >= t_end:
+                    status = BIN_PAST_END
+                    break
+                if t < t_late:
+                    if t < t_reset:
+                        status = BIN_BACKWARD
+                        break
+                    info[INFO_LATE] += _popcount(mask)
+                elif nbits == 0:
+                    x = w & 0x7FF
+                    c = xlut[x]
+                    if row == LUT_OUT_SENSOR or c == LUT_OUT_SENSOR:
+                        state[_C_OUT_OF_RANGE] += 1
+                    else:
+                        s = 1
+                        if (w >> 11) & 1:
+                            n_on += 1
+                        else:
+                            n_off += 1
+                            s = -1
+                        if row >= 0 and c >= 0:
+                            hist[row + c] += s
+                else:
+                    s = 1 if vpol else -1
+                    if row >= 0 and base >= x_lo and base + nbits <= x_hi:
+                        # Fast path, all 12 (8) pixels binned: a popcount per bin.
+                        n = _popcount(mask)
+                        c = row + xlut[base]
+                        r = factor - (base - x0) % factor
+                        hist[c] += s * _popcount(mask & ((1 << r) - 1))
+                        mask >>= r
+                        while mask:
+                            c += 1
+                            hist[c] += s * _popcount(mask & fmask)
+                            mask >>= factor
+                    elif row == LUT_OUT_SENSOR or base >= 2048:
+                        n = 0
+                        state[_C_OUT_OF_RANGE] += _popcount(mask)
+                    else:
+                        n = 0
+                        while mask:
+                            b = _popcount((mask & -mask) - 1)  # lowest set bit
+                            mask &= mask - 1
+                            c = xlut[base + b]
+                            if c == LUT_OUT_SENSOR:
+                                state[_C_OUT_OF_RANGE] += 1
+                            else:
+                                n += 1
+                                if row >= 0 and c >= 0:
+                                    hist[row + c] += s
+                    if vpol:
+                        n_on += n
+                    else:
+                        n_off += n
+            base += nbits
+        elif typ == ADDR_Y:
+            y = w & 0x7FF
+            row = ylut[y]
+            flags |= _HAVE_Y
+        elif typ == TIME_LOW:
+            state[_LOW] = w & 0xFFF
+            flags |= _HAVE_LOW
+            t = (state[_EPOCH] << 24) + (state[_HIGH12] << 12) + state[_LOW]
+        elif typ == VECT_BASE_X:
+            base = w & 0x7FF
+            vpol = (w >> 11) & 1
+            flags |= _HAVE_BASE
+        elif typ == TIME_HIGH:
+            state[_FLAGS] = flags
+            t = _set_high(state, w & 0xFFF) + state[_LOW]
+            flags = state[_FLAGS]
+        elif typ == EXT_TRIGGER:
+            if (flags & _HAVE_TIME) != _HAVE_TIME:
+                state[_C_TRIG_NO_TIME] += 1
+        elif typ == OTHERS or typ == CONTINUED_4 or typ == CONTINUED_12:  # noqa: SIM109
+            state[_C_OTHER] += 1
+        else:
+            state[_C_UNKNOWN] += 1
+        i += 1
+    state[_Y] = y
+    state[_BASE_X] = base
+    state[_POL] = vpol
+    state[_FLAGS] = flags
+    info[INFO_ON] += n_on
+    info[INFO_OFF] += n_off
+    return i, status
 
 
 # ----------------------------------------------------------------------------- encoder
