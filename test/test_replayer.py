@@ -300,11 +300,19 @@ def test_plays_at_rate_5_and_skips_unknown_types(tmp_path, spawn, probe):
                  '--clock-hz', '100', name='replayer')
     assert node.wait(timeout=30) == 0
     got = probe.messages(EVENTS)
-    span = (got[-1][0] - got[0][0]) / 1e9
     assert len(got) > 0.95 * sum(1 for m in msgs if m[0] == EVENTS)
-    assert 0.15 < span < 0.3  # 1 s of bag at 5x: 0.2 s
+    with Bag(bag_path) as bag:
+        sent = {r.data: r.timestamp for r in bag.records([EVENTS])}
+    # the wall time of the whole play (a host stall compresses it) and the typical
+    # interval (robust to stalls): both 1/5 of the recorded ones
+    span = (got[-1][0] - got[0][0]) / (sent[got[-1][1]] - sent[got[0][1]])
+    ratio = np.median(np.diff([t for t, _ in got])) / np.median(np.diff(sorted(sent.values())))
+    print(f'rate 5: wall/bag span {span:.3f}, median interval ratio {ratio:.3f}')
+    assert 0.1 < span < 0.3 and 0.12 < ratio < 0.28
     assert "skipping /thing: message type 'eva_absent_msgs/msg/Thing' not installed" \
         in node.stderr()
     summary = node.stdout().strip().splitlines()[-1]
     assert 'on 3 topics' in summary and "skipped ['/thing']" in summary
     assert 'rate 5' in summary
+    achieved = float(summary.split('achieved ')[1].split('x')[0])
+    assert 4.0 < achieved < 5.1
