@@ -1,0 +1,157 @@
+"""The fields of the predictor's two input messages, read straight from their CDR bytes.
+
+The predictor subscribes with ``raw=True`` and reads only what it needs: the event
+payload and the image data stay zero-copy ``memoryview`` slices of the received buffer,
+and no Python message object is built per packet (1 kHz of event packets). The layout
+is plain CDR (XCDR1, as rmw_fastrtps and rosbags write it): a 4-byte encapsulation
+header (representation id 0x0000 big-endian, 0x0001 little-endian, then 2 option
+bytes), then the fields in order, each aligned to its size relative to the end of the
+header; a string is a uint32 length (including the trailing NUL) and the bytes; a
+sequence is a uint32 count and the elements.
+
+Garbage (truncated, wrong header, impossible lengths) raises
+:class:`eva_ros.errors.DecodeError` naming what is wrong; it never reads out of bounds.
+"""
+
+from __future__ import annotations
+
+import struct
+from typing import NamedTuple
+
+from eva_ros.errors import DecodeError
+
+
+class EventPacketFields(NamedTuple):
+    """``event_camera_msgs/msg/EventPacket``: stamp in ns, ``events`` a memoryview."""
+
+    stamp_ns: int
+    frame_id: str
+    height: int
+    width: int
+    seq: int
+    time_base: int
+    encoding: str
+    is_bigendian: bool
+    events: memoryview
+
+
+class ImageFields(NamedTuple):
+    """``sensor_msgs/msg/Image``: stamp in ns, ``data`` a memoryview."""
+
+    stamp_ns: int
+    frame_id: str
+    height: int
+    width: int
+    encoding: str
+    is_bigendian: bool
+    step: int
+    data: memoryview
+
+
+class _Reader:
+    __slots__ = ('buf', 'end', 'pos', 'prefix', 'what')
+
+    def __init__(self, buf, what: str):
+        self.buf = memoryview(buf).cast('B') if not isinstance(buf, memoryview) else buf
+        if self.buf.format != 'B':
+            self.buf = self.buf.cast('B')
+        self.what = what
+        self.end = len(self.buf)
+        if self.end < 4:
+            raise DecodeError(f'{what}: {self.end} bytes is too short for a CDR message')
+        rep = bytes(self.buf[0:2])
+        if rep == b'\x00\x01':
+            self.prefix = '<'
+        elif rep == b'\x00\x00':
+            self.prefix = '>'
+        else:
+            raise DecodeError(f'{what}: CDR representation {rep.hex()!r} is not plain CDR '
+                              '(0000 or 0001)')
+        self.pos = 4
+
+    def _take(self, size: int, align: int):
+        pos = self.pos
+        if align > 1:
+            pos += -(pos - 4) % align
+        if pos + size > self.end:
+            raise DecodeError(f'{self.what}: truncated ({self.end} bytes, field at {pos} needs '
+                              f'{size})')
+        self.pos = pos + size
+        return pos
+
+    def u32(self) -> int:
+        return struct.unpack_from(self.prefix + 'I', self.buf, self._take(4, 4))[0]
+
+    def i32(self) -> int:
+        return struct.unpack_from(self.prefix + 'i', self.buf, self._take(4, 4))[0]
+
+    def u64(self) -> int:
+        return struct.unpack_from(self.prefix + 'Q', self.buf, self._take(8, 8))[0]
+
+    def u8(self) -> int:
+        return self.buf[self._take(1, 1)]
+
+    def string(self, limit: int = 4096) -> str:
+        n = self.u32()
+        if n == 0:  # some writers send an empty string as length 0
+            return ''
+        if n > limit:
+            raise DecodeError(f'{self.what}: string length {n} is over {limit}')
+        pos = self._take(n, 1)
+        raw = self.buf[pos:pos + n]
+        if raw[-1] != 0:
+            raise DecodeError(f'{self.what}: string is not NUL-terminated')
+        try:
+            return bytes(raw[:-1]).decode('utf-8')
+        except UnicodeDecodeError:
+            raise DecodeError(f'{self.what}: string is not UTF-8') from None
+
+    def octets(self) -> memoryview:
+        n = self.u32()
+        pos = self._take(n, 1)
+        return self.buf[pos:pos + n]
+
+    def stamp_ns(self) -> int:
+        sec = self.i32()
+        nanosec = self.u32()
+        if nanosec >= 1_000_000_000:
+            raise DecodeError(f'{self.what}: header nanosec {nanosec} is over 1e9')
+        return sec * 1_000_000_000 + nanosec
+
+
+def read_event_packet(buf) -> EventPacketFields:
+    """The fields of a serialized EventPacket; ``events`` is a view into ``buf``.
+
+    Raises:
+        DecodeError: the bytes are not a whole EventPacket (names the problem).
+    """
+    r = _Reader(buf, 'EventPacket')
+    stamp = r.stamp_ns()
+    frame_id = r.string()
+    height = r.u32()
+    width = r.u32()
+    seq = r.u64()
+    time_base = r.u64()
+    encoding = r.string(256)
+    is_bigendian = bool(r.u8())
+    events = r.octets()
+    return EventPacketFields(stamp, frame_id, height, width, seq, time_base, encoding,
+                             is_bigendian, events)
+
+
+def read_image(buf) -> ImageFields:
+    """The fields of a serialized sensor_msgs/Image; ``data`` is a view into ``buf``.
+
+    Raises:
+        DecodeError: the bytes are not a whole Image (names the problem).
+    """
+    r = _Reader(buf, 'Image')
+    stamp = r.stamp_ns()
+    frame_id = r.string()
+    height = r.u32()
+    width = r.u32()
+    encoding = r.string(256)
+    is_bigendian = bool(r.u8())
+    step = r.u32()
+    data = r.octets()
+    return ImageFields(stamp, frame_id, height, width, encoding, is_bigendian, step, data)
