@@ -229,6 +229,38 @@ class RawWindow:
         return self.n_on + self.n_off
 
 
+@dataclasses.dataclass(frozen=True)
+class Window:
+    """A closed window, ready for the model: what the node and the dataset builder get.
+
+    Attributes:
+        index: grid index; t_start_us = index * window_us.
+        t_start_us, t_end_us: sensor time, us; the window is [t_start_us, t_end_us).
+        stamp_ns: ROS time of t_end_us (ns), through the clock offset estimate.
+        frame: float32 (k, size, size) in [-1, 1], the k = stack latest windows,
+            oldest first (this window last).
+        n_events: CD events in this window.
+        rgb: float32 (3k, size, size) in [-1, 1], the paired frames of the same k
+            windows (R, G, B per window, oldest first), or None before pairing or
+            when no frame was paired.
+        rgb_stamp_ns: stamp of this window's paired frame (ns), or None.
+    """
+
+    index: int
+    t_start_us: int
+    t_end_us: int
+    stamp_ns: int
+    frame: np.ndarray
+    n_events: int
+    rgb: np.ndarray | None = None
+    rgb_stamp_ns: int | None = None
+
+    @property
+    def duration_ns(self) -> int:
+        """Window length, ns."""
+        return (self.t_end_us - self.t_start_us) * 1000
+
+
 @dataclasses.dataclass
 class WindowStats:
     """What a WindowBuilder noticed (counts since construction)."""
