@@ -317,6 +317,10 @@ class WindowBuilder:
         self._index: int | None = None
         self.first_t_us: int | None = None
         """Sensor time (us) of the first event of the last push (None: no event)."""
+        self.restart_split = 0
+        """When reset_flag: how many windows of the last push precede the restart."""
+        self.restart_t_us = 0
+        """When reset_flag: sensor time (us) of the first event after the restart."""
 
     @property
     def open_index(self) -> int | None:
@@ -369,6 +373,8 @@ class WindowBuilder:
 
     def _restart(self, t_us: int, out: list[RawWindow]) -> None:
         self._emit(out)
+        self.restart_split = len(out)
+        self.restart_t_us = t_us
         self.stats.time_resets += 1
         self.reset_flag = True
         self._index = t_us // self.config.window_us
@@ -441,24 +447,27 @@ class WindowBuilder:
 
 
 class FrameStack:
-    """The last ``k`` scaled frames stacked as channels (oldest first), float32 (k, s, s).
+    """The last ``k`` frames of ``channels`` channels each, stacked oldest first:
+    float32 (k * channels, size, size).
 
     Until k frames have been pushed since construction or :meth:`clear` the missing
     (older) channels are zeros, as at the start of a recording.
     """
 
-    def __init__(self, k: int, size: int) -> None:
-        self._frames = np.zeros((k, size, size), dtype=np.float32)
+    def __init__(self, k: int, size: int, channels: int = 1) -> None:
+        self._c = int(channels)
+        self._frames = np.zeros((k * self._c, size, size), dtype=np.float32)
 
     def clear(self) -> None:
-        """Forget the frames (time went back: old frames are of another time)."""
+        """Forget the frames (time went back or jumped: they are not neighbours)."""
         self._frames[:] = 0
 
     def push(self, frame: np.ndarray) -> np.ndarray:
-        """Add the newest frame; return a new (k, size, size) stack."""
-        f = self._frames
-        f[:-1] = f[1:].copy()
-        f[-1] = frame
+        """Add the newest frame ((size, size) or (channels, size, size)); return a new
+        stacked array."""
+        f, c = self._frames, self._c
+        f[:-c] = f[c:].copy()
+        f[-c:] = frame.reshape(c, f.shape[1], f.shape[2])
         return f.copy()
 
 
