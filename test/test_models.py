@@ -149,3 +149,23 @@ def test_target_norm_known_values():
     np.testing.assert_allclose(norm.denormalise(np.array([0.0, 0.0, 0.0])), [0.0, 0.0, 0.5])
     fitted = TargetNorm.from_targets([[0, 0, 0], [1, 2, 4]], margin=0.0)
     assert fitted.low == (0, 0, 0) and fitted.high == (1, 2, 4)
+
+
+def test_dropout_semantics():
+    from eva_ros.models.nets import Dropout
+
+    torch.manual_seed(0)
+    drop = Dropout(0.5)
+    x = torch.ones(8, 16, 20, 20).contiguous(memory_format=torch.channels_last)
+    x.requires_grad_(True)
+    y = drop(x)
+    assert set(y.unique().tolist()) == {0.0, 2.0}  # survivors scaled by 1 / (1 - p)
+    assert (y == 0).float().mean().item() == pytest.approx(0.5, abs=0.01)
+    y.sum().backward()
+    torch.testing.assert_close(x.grad, y.detach())  # gradient flows through kept elements
+    # the mask is independent per element, also along channels in channels-last layout
+    assert not torch.equal(y[0, 0], y[0, 1])
+    drop.eval()
+    assert drop(x) is x
+    assert Dropout(0.2).train()(torch.ones(100_000)).eq(0).float().mean().item() == \
+        pytest.approx(51 / 256, abs=0.01)  # p rounded to a multiple of 1/256

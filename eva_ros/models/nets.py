@@ -25,6 +25,29 @@ from torch import nn
 from eva_ros.models.config import OUTPUTS, ModelConfig
 
 
+class Dropout(nn.Dropout):
+    """``nn.Dropout`` with a cheaper mask: one random byte per element.
+
+    Same semantics as nn.Dropout (zero each element with probability p, scale the rest
+    by 1 / (1 - p) in training, identity in eval), with p rounded to a multiple of
+    1/256 (0.5 is exact). ``bernoulli_`` took a quarter to a half of every training
+    step of these small networks on 2 Xeon cores; random int64 words read as bytes, in
+    the memory layout of the input (channels-last included), cost about 1/7 of it.
+    """
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if not self.training or self.p == 0.0:
+            return x
+        if not (x.is_contiguous() or x.is_contiguous(memory_format=torch.channels_last)):
+            x = x.contiguous()
+        threshold = min(255, round(self.p * 256))
+        n = x.numel()
+        words = torch.randint(-(2**63), 2**63 - 1, ((n + 7) // 8,), dtype=torch.int64,
+                              device=x.device)
+        u = words.view(torch.uint8)[:n].as_strided(x.shape, x.stride())
+        return x * (u >= threshold).to(x.dtype).mul_(256.0 / (256 - threshold))
+
+
 class Encoder(nn.Module):
     """One branch: image-like input (B, C, S, S) -> embedding (B, embed)."""
 
@@ -37,13 +60,13 @@ class Encoder(nn.Module):
                        nn.LeakyReLU(cfg.negative_slope)]
             if block in cfg.pool_after:
                 layers.append(nn.AvgPool2d(2))
-            layers.append(nn.Dropout(cfg.dropout))
+            layers.append(Dropout(cfg.dropout))
             c = out
         self.features = nn.Sequential(*layers)
         flat = c * cfg.feature_size() ** 2
         self.head = nn.Sequential(
             nn.Flatten(),
-            nn.Linear(flat, cfg.hidden), nn.LeakyReLU(cfg.negative_slope), nn.Dropout(cfg.dropout),
+            nn.Linear(flat, cfg.hidden), nn.LeakyReLU(cfg.negative_slope), Dropout(cfg.dropout),
             nn.Linear(cfg.hidden, cfg.embed), nn.LeakyReLU(cfg.negative_slope),
         )
 
