@@ -1,0 +1,106 @@
+"""int8 ONNX export: an integer graph, loadable by the predictor backend, close to float."""
+
+import numpy as np
+import onnx
+import pytest
+import torch
+
+from eva_ros.compress import int8
+from eva_ros.errors import ConfigError
+from eva_ros.models.backend import load_backend
+from eva_ros.models.checkpoint import load_checkpoint, save_checkpoint
+from eva_ros.models.config import ModelConfig, TargetNorm
+from eva_ros.models.export import export_bytes
+from eva_ros.models.nets import build_model
+
+SMALL = ModelConfig(channels=(8, 8, 8, 8, 8, 8), hidden=16, embed=4)
+
+
+@pytest.fixture(scope='module')
+def ckpt(tmp_path_factory):
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp('int8') / 'evs.pt'
+    save_checkpoint(path, build_model(SMALL).eval(), SMALL, TargetNorm())
+    return load_checkpoint(path)
+
+
+@pytest.fixture(scope='module')
+def frames():
+    return int8.synthetic_event_frames(16, seed=3)
+
+
+def test_synthetic_frames_look_like_event_frames(frames):
+    assert frames.shape == (16, 1, 80, 80) and frames.dtype == np.float32
+    assert frames.min() >= -1 and frames.max() <= 1
+    for f in frames:  # mostly empty, both polarities present
+        assert 0.5 < np.mean(f == 0) < 1
+        assert (f > 0).any() and (f < 0).any()
+
+
+def test_int8_graph_loads_in_backend_and_matches_float(ckpt, frames, tmp_path):
+    data = int8.quantize_int8(ckpt, frames, description='test frames')
+    model = onnx.load_from_string(data)
+    ops = {n.op_type for n in model.graph.node}
+    assert {'QuantizeLinear', 'DequantizeLinear'} <= ops
+    assert 'AveragePool' not in ops  # rewritten as depthwise convolutions
+    weights = [t for t in model.graph.initializer if t.data_type == onnx.TensorProto.INT8]
+    assert len(weights) >= 5  # convs 2..6 and the two hidden linears hold int8 weights
+    meta = {p.key: p.value for p in model.metadata_props}
+    assert 'int8 static QDQ' in meta['eva_ros.quantization']
+    assert meta['eva_ros.weights_sha256'] == ckpt.weights_sha256
+    path = int8.write_atomic(data, tmp_path / 'evs.int8.onnx')
+    with load_backend(path, 'onnxruntime') as pred:
+        assert pred.config == SMALL
+        got = pred.predict_batch(events=frames)
+    diff = int8.compare_outputs(export_bytes(ckpt), data, frames)
+    assert diff['max_yz_m'] < 0.02 and diff['max_ttc_s'] < 0.02
+    assert np.isfinite(got).all()
+
+
+def test_pools_to_depthwise_is_exact(ckpt, frames):
+    import onnxruntime as ort
+
+    plain = onnx.load_from_string(export_bytes(ckpt))
+    rewritten = int8.pools_to_depthwise(onnx.load_from_string(export_bytes(ckpt)))
+    assert sum(n.op_type == 'AveragePool' for n in plain.graph.node) == 4
+    assert not any(n.op_type == 'AveragePool' for n in rewritten.graph.node)
+    outs = [ort.InferenceSession(m.SerializeToString(), providers=['CPUExecutionProvider'])
+            .run(None, {'events': frames})[0] for m in (plain, rewritten)]
+    np.testing.assert_allclose(outs[0], outs[1], atol=1e-5)
+
+
+def test_calibration_frames_from_npy(tmp_path, frames):
+    path = tmp_path / 'frames.npy'
+    np.save(path, frames[:, 0].astype(np.float16))
+    got, what = int8.calibration_frames(path, SMALL, n=4)
+    assert got.shape == (4, 1, 80, 80) and got.dtype == np.float32
+    assert what == '4 frames of frames.npy'
+    np.save(path, frames[:, :, :40])
+    with pytest.raises(ConfigError, match=r'have shape \(16, 1, 40, 80\); expected \(N, 1, 80, '):
+        int8.calibration_frames(path, SMALL)
+    path.write_bytes(b'not numpy')
+    with pytest.raises(ConfigError, match='cannot read calibration frames'):
+        int8.calibration_frames(path, SMALL)
+
+
+def test_errors(ckpt, frames):
+    with pytest.raises(ConfigError, match="unknown int8 format 'int4'"):
+        int8.quantize_int8(ckpt, frames, fmt='int4')
+    with pytest.raises(ConfigError, match='needs at least one frame, got none'):
+        int8.quantize_int8(ckpt, frames[:0])
+
+
+def test_fusion_model_is_refused(tmp_path, frames):
+    cfg = ModelConfig(modality='fusion', channels=(4,) * 6, hidden=8, embed=4)
+    save_checkpoint(tmp_path / 'f.pt', build_model(cfg), cfg, TargetNorm())
+    with pytest.raises(ConfigError, match='int8 export is for the EVS model, got fusion-50Hz'):
+        int8.quantize_int8(load_checkpoint(tmp_path / 'f.pt'), frames)
+
+
+def test_command(ckpt, tmp_path, capsys):
+    out = tmp_path / 'x.onnx'
+    assert int8.main([ckpt.path, '-o', str(out), '--frames', '8']) == 0
+    assert out.is_file()
+    assert 'calibrated on 8 synthetic ball frames' in capsys.readouterr().out
+    assert int8.main([ckpt.path, '--frames', '0']) == 1
+    assert capsys.readouterr().err == 'eva_ros int8: --frames must be >= 1, got 0\n'
