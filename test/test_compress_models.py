@@ -6,7 +6,7 @@ from torch import nn
 
 from eva_ros.compress import quantizers as q
 from eva_ros.compress.layers import QuantConv2d, QuantLinear
-from eva_ros.compress.models import compress_model
+from eva_ros.compress.models import compress_model, initialise_quantizers
 from eva_ros.compress.spec import CompressionSpec, parse_compression
 from eva_ros.errors import ConfigError
 from eva_ros.models.config import ModelConfig
@@ -117,3 +117,15 @@ def test_builder_errors():
         compress_model(net, 'lsq+:4')
     with pytest.raises(ConfigError, match='ReLU has no Conv2d or Linear layer to compress'):
         compress_model(nn.ReLU(), 'lsq+:4')
+
+
+def test_initialise_quantizers_runs_just_enough_batches():
+    torch.manual_seed(0)
+    net = compress_model(SingleNet(SMALL), 'lsq+:4').eval()
+    batches = [(torch.rand(2, 1, 80, 80) * 2 - 1,) for _ in range(9)]
+    assert initialise_quantizers(net, batches) == 4  # activation quantizers: 4 batches
+    assert not net.training  # mode restored
+    counts = {int(m.init_count) for m in net.modules() if isinstance(m, q.LsqPlusQuantizer)}
+    assert counts == {1, 4}  # weights once, activations over 4 batches
+    assert initialise_quantizers(net, batches) == 0
+    assert initialise_quantizers(compress_model(SingleNet(SMALL), 'binary:irnet:all'), batches) == 0

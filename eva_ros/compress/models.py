@@ -108,3 +108,30 @@ def compressed_config(cfg, spec: CompressionSpec | str | None):
     text = '' if spec is None else str(spec if isinstance(spec, CompressionSpec)
                                        else CompressionSpec.parse(spec))
     return dataclasses.replace(cfg, compression=text)
+
+
+def initialise_quantizers(model: nn.Module, batches) -> int:
+    """Run ``model`` in training mode, without gradients, on ``batches`` (tuples of
+    inputs) until every LSQ+ quantizer has finished its data-driven initialisation;
+    returns the number of batches used (0 when there is nothing to initialise).
+
+    Do this before wrapping the model in DDP (whose constructor then broadcasts rank 0's
+    scales and offsets to every rank) and before copying it for SWA.
+    """
+    import torch
+
+    quants = [m for m in model.modules() if isinstance(m, q.LsqPlusQuantizer)]
+    need = max((m.init_batches - int(m.init_count) for m in quants), default=0)
+    if need <= 0:
+        return 0
+    was_training = model.training
+    model.train()
+    used = 0
+    with torch.no_grad():
+        for inputs in batches:
+            model(*inputs)
+            used += 1
+            if used >= need:
+                break
+    model.train(was_training)
+    return used
