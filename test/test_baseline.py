@@ -7,11 +7,11 @@ import pytest
 
 from eva_ros.baseline import (
     BALL_DIAMETER_M,
-    G,
     BaselineParams,
     BaselineStats,
     CameraModel,
     Detection,
+    G,
     detect,
     fit_ballistic,
     intersect,

@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 import torch
-
 from cache_helpers import make_cache
+
 from eva_ros.evaluate import Entry, describe, errors, main, markdown, table_rows
 from eva_ros.models.checkpoint import save_checkpoint
 from eva_ros.models.config import ModelConfig, TargetNorm
