@@ -1,0 +1,360 @@
+"""Write a simulated recording as a ROS 2 bag, the way the drone's drivers would record it.
+
+Topics (contract: ``msg_docs/scenario.md``):
+
+=========================  ==================================  =========================
+topic                      type                                offered QoS
+=========================  ==================================  =========================
+/event_camera/events       event_camera_msgs/msg/EventPacket   best_effort, volatile,
+                                                               keep_last 1000
+/camera/image_raw          sensor_msgs/msg/Image               best_effort, volatile,
+                                                               keep_last 5
+/camera/camera_info        sensor_msgs/msg/CameraInfo          best_effort, volatile,
+                                                               keep_last 5
+/vicon/ball, /vicon/drone  geometry_msgs/msg/PoseStamped       reliable, volatile,
+                                                               keep_last 10
+/tf_static                 tf2_msgs/msg/TFMessage              reliable, transient_local,
+                                                               keep_last 1
+/eva/scenario              std_msgs/msg/String                 reliable, transient_local,
+                                                               keep_last 1
+=========================  ==================================  =========================
+
+Event packets: one per ``packet_us`` (1 ms) of sensor time holding events, EVT 3.0
+(one stateful encoder per stream), ``seq`` from 0, ``time_base`` 0, ``frame_id``
+``event_camera``, 320 x 320; ``header.stamp`` = host time of the packet's first event
+(sensor time + clock offset + USB latency and jitter); received (bag time) when the
+packet closes plus a little transport delay. Every time stamp derives from the seed: no
+wall clock, so the same scenario gives the same bytes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+import eva_ros
+from eva_ros.bag import typestore
+from eva_ros.errors import BagError, ConfigError
+from eva_ros.sim.geometry import quaternion_from_matrix
+from eva_ros.sim.recording import Recording
+from eva_ros.sim.scenario import to_dict
+
+TOPIC_EVENTS = '/event_camera/events'
+TOPIC_IMAGE = '/camera/image_raw'
+TOPIC_CAMERA_INFO = '/camera/camera_info'
+TOPIC_BALL = '/vicon/ball'
+TOPIC_DRONE = '/vicon/drone'
+TOPIC_TF_STATIC = '/tf_static'
+TOPIC_SCENARIO = '/eva/scenario'
+
+WORLD_FRAME = 'world'
+DRONE_FRAME = 'base_link'
+STORAGES = ('mcap', 'sqlite3')
+CUSTOM_KEY = 'eva_ros.scenario'
+"""Key of the scenario JSON in the bag's metadata.yaml ``custom_data``."""
+
+
+def _qos(reliable: bool, transient: bool, depth: int):
+    from rosbags.interfaces import (
+        Qos,
+        QosDurability,
+        QosHistory,
+        QosLiveliness,
+        QosReliability,
+        QosTime,
+    )
+
+    # What rosbag2 (Jazzy) records for a default (infinite) duration.
+    infinite = QosTime(9223372036, 854775807)
+    return Qos(
+        QosHistory.KEEP_LAST,
+        depth,
+        QosReliability.RELIABLE if reliable else QosReliability.BEST_EFFORT,
+        QosDurability.TRANSIENT_LOCAL if transient else QosDurability.VOLATILE,
+        infinite,
+        infinite,
+        QosLiveliness.AUTOMATIC,
+        infinite,
+        False,
+    )
+
+
+def scenario_message(rec: Recording, extra: dict | None = None) -> str:
+    """The /eva/scenario JSON: generator, seed, all parameters and derived truth."""
+    sc = rec.scenario
+    derived = {
+        'contact': None if rec.contact is None else dataclasses.asdict(rec.contact),
+        'event_count': int(rec.events.size),
+        'frames': len(rec.frames),
+        'rgb_exposure_s': rec.frames[0].exposure if rec.frames else None,
+    }
+    doc = {
+        'generator': f'eva_ros.sim {eva_ros.__version__}',
+        'seed': sc.seed,
+        'scenario': to_dict(sc),
+        'derived': derived,
+    }
+    if extra:
+        doc.update(extra)
+    return json.dumps(doc, sort_keys=True, separators=(',', ':'))
+
+
+def _stamp(types, ns: int):
+    return types['builtin_interfaces/msg/Time'](sec=int(ns // 10**9), nanosec=int(ns % 10**9))
+
+
+def _header(types, ns: int, frame: str):
+    return types['std_msgs/msg/Header'](stamp=_stamp(types, ns), frame_id=frame)
+
+
+def event_packets(rec: Recording):
+    """(receive ns, stamp ns, seq, payload bytes) of the EventPackets, in order."""
+    from eva_ros.evt3 import Evt3Encoder
+
+    sc = rec.scenario
+    es = sc.event_sensor
+    packet_us = sc.config.packet_us
+    ev = rec.events
+    rng = np.random.default_rng(np.random.SeedSequence([sc.seed, 0xBA6]))
+    if ev.size == 0:
+        return []
+    bins = (ev['t'] - es.clock_start_us) // packet_us
+    starts = np.flatnonzero(np.concatenate([[True], bins[1:] != bins[:-1]]))
+    ends = np.append(starts[1:], ev.size)
+    latency = es.packet_latency_us + rng.exponential(es.packet_jitter_us, starts.size)
+    transport = rng.uniform(50, 300, starts.size)
+    encoder = Evt3Encoder()
+    out = []
+    for seq, (a, b) in enumerate(zip(starts, ends)):
+        first_us = int(ev['t'][a]) - es.clock_start_us
+        close_us = (int(bins[a]) + 1) * packet_us
+        stamp = sc.host_start_ns + first_us * 1000 + int(latency[seq] * 1000)
+        recv = sc.host_start_ns + close_us * 1000 + int((latency[seq] + transport[seq]) * 1000)
+        out.append((recv, stamp, seq, encoder.encode(ev[a:b])))
+    return out
+
+
+def _messages(rec: Recording):
+    """All (receive ns, topic, msg, msgtype) of the recording, unsorted."""
+    store = typestore()
+    types = store.types
+    sc = rec.scenario
+    ev_cam, rgb_cam = sc.event_camera, sc.rgb_camera
+    rng = np.random.default_rng(np.random.SeedSequence([sc.seed, 0xA11]))
+    t0_ns = sc.host_start_ns + round(sc.t_start * 1e9)
+    msgs = []
+
+    text = scenario_message(rec)
+    msgs.append((t0_ns, TOPIC_SCENARIO, types['std_msgs/msg/String'](data=text),
+                 'std_msgs/msg/String'))  # fmt: skip
+    transforms = []
+    for cam in (ev_cam, rgb_cam):
+        q = quaternion_from_matrix(cam.rotation)
+        transforms.append(
+            types['geometry_msgs/msg/TransformStamped'](
+                header=_header(types, t0_ns, DRONE_FRAME),
+                child_frame_id=cam.frame_id,
+                transform=types['geometry_msgs/msg/Transform'](
+                    translation=types['geometry_msgs/msg/Vector3'](*cam.position),
+                    rotation=types['geometry_msgs/msg/Quaternion'](*q),
+                ),
+            )
+        )
+    msgs.append((t0_ns, TOPIC_TF_STATIC, types['tf2_msgs/msg/TFMessage'](transforms=transforms),
+                 'tf2_msgs/msg/TFMessage'))  # fmt: skip
+
+    packet = types['event_camera_msgs/msg/EventPacket']
+    for recv, stamp, seq, payload in event_packets(rec):
+        msg = packet(
+            header=_header(types, stamp, ev_cam.frame_id),
+            height=ev_cam.height,
+            width=ev_cam.width,
+            seq=seq,
+            time_base=0,
+            encoding='evt3',
+            is_bigendian=False,
+            events=np.frombuffer(payload, dtype=np.uint8),
+        )
+        msgs.append((recv, TOPIC_EVENTS, msg, packet.__msgtype__))
+
+    image = types['sensor_msgs/msg/Image']
+    info = types['sensor_msgs/msg/CameraInfo']
+    k = rgb_cam.intrinsics()
+    p = np.hstack([k, np.zeros((3, 1))])
+    for frame in rec.frames:
+        stamp = int(rec.host_ns(frame.t_stamp))
+        # Delivered after exposure, read-out (~8 ms) and the driver.
+        recv = int(rec.host_ns(frame.t_exposure + frame.exposure + 0.008)) + int(
+            rng.uniform(0.5e6, 2e6)
+        )
+        header = _header(types, stamp, rgb_cam.frame_id)
+        channels = 3 if frame.encoding == 'rgb8' else 1
+        msgs.append((recv, TOPIC_IMAGE, image(
+            header=header, height=rgb_cam.height, width=rgb_cam.width,
+            encoding=frame.encoding, is_bigendian=0, step=rgb_cam.width * channels,
+            data=np.ascontiguousarray(frame.data).reshape(-1),
+        ), image.__msgtype__))  # fmt: skip
+        msgs.append((recv, TOPIC_CAMERA_INFO, info(
+            header=header, height=rgb_cam.height, width=rgb_cam.width,
+            distortion_model='plumb_bob', d=np.zeros(5), k=k.reshape(-1),
+            r=np.eye(3).reshape(-1), p=p.reshape(-1), binning_x=0, binning_y=0,
+            roi=types['sensor_msgs/msg/RegionOfInterest'](0, 0, 0, 0, False),
+        ), info.__msgtype__))  # fmt: skip
+
+    pose_t = types['geometry_msgs/msg/PoseStamped']
+    pose = types['geometry_msgs/msg/Pose']
+    point = types['geometry_msgs/msg/Point']
+    quat = types['geometry_msgs/msg/Quaternion']
+    delay = rng.uniform(0.5e6, 2e6, (rec.vicon_t.size, 2)).astype(np.int64)
+    stamps = rec.host_ns(rec.vicon_t)
+    for i, stamp in enumerate(stamps):
+        for j, (topic, xyz) in enumerate(
+            ((TOPIC_BALL, rec.ball_world[i]), (TOPIC_DRONE, rec.drone_world[i]))
+        ):
+            msg = pose_t(
+                header=_header(types, int(stamp), WORLD_FRAME),
+                pose=pose(position=point(*map(float, xyz)), orientation=quat(0.0, 0.0, 0.0, 1.0)),
+            )
+            msgs.append((int(stamp) + int(delay[i, j]), topic, msg, pose_t.__msgtype__))
+    return msgs
+
+
+TOPIC_QOS = {
+    TOPIC_EVENTS: (False, False, 1000),
+    TOPIC_IMAGE: (False, False, 5),
+    TOPIC_CAMERA_INFO: (False, False, 5),
+    TOPIC_BALL: (True, False, 10),
+    TOPIC_DRONE: (True, False, 10),
+    TOPIC_TF_STATIC: (True, True, 1),
+    TOPIC_SCENARIO: (True, True, 1),
+}
+"""Offered QoS per topic: (reliable, transient_local, depth)."""
+
+
+def write_bag(
+    rec: Recording, path: str | Path, storage: str = 'mcap', compress: bool = True
+) -> Path:
+    """Write ``rec`` as a ROS 2 bag folder at ``path`` (rosbag2 format 9).
+
+    ``storage``: 'mcap' (zstd chunk compression when ``compress``) or 'sqlite3'. The
+    bag is written next to ``path`` and renamed into place when complete.
+
+    Raises:
+        ConfigError: unknown storage.
+        BagError: ``path`` exists or the bag cannot be written.
+    """
+    from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+    from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+
+    if storage not in STORAGES:
+        raise ConfigError(f'unknown storage {storage!r}; expected one of {STORAGES}')
+    path = Path(path)
+    if path.exists():
+        raise BagError(f'bag {str(path)!r} exists already')
+    # Written inside a hidden folder under its final name (the storage file and the
+    # metadata copy inside it carry that name), then moved into place.
+    aside = path.with_name(f'.{path.name}.partial')
+    if aside.exists():
+        shutil.rmtree(aside)
+    aside.mkdir(parents=True)
+    tmp = aside / path.name
+    store = typestore()
+    msgs = _messages(rec)
+    order = sorted(range(len(msgs)), key=lambda i: (msgs[i][0], i))
+    plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
+    try:
+        writer = Writer(tmp, version=9, storage_plugin=plugin)
+        if compress and storage == 'mcap':
+            writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+        writer.set_custom_data(CUSTOM_KEY, scenario_message(rec))
+        writer.set_custom_data('eva_ros.seed', str(rec.scenario.seed))
+        with writer:
+            conns = {}
+            for topic in TOPIC_QOS:
+                if not any(m[1] == topic for m in msgs):
+                    continue
+                msgtype = next(m[3] for m in msgs if m[1] == topic)
+                conns[topic] = writer.add_connection(
+                    topic, msgtype, typestore=store, offered_qos_profiles=[_qos(*TOPIC_QOS[topic])]
+                )
+            for i in order:
+                recv, topic, msg, msgtype = msgs[i]
+                writer.write(conns[topic], recv, store.serialize_cdr(msg, msgtype))
+    except (WriterError, OSError) as exc:
+        shutil.rmtree(aside, ignore_errors=True)
+        raise BagError(f'cannot write bag {str(path)!r}: {exc}') from None
+    tmp.rename(path)
+    aside.rmdir()
+    return path
+
+
+# ------------------------------------------------------------------------ reading
+
+
+@dataclasses.dataclass(frozen=True)
+class Poses:
+    """Vicon samples of a bag: header stamps as ``t0_ns + t * 1e9`` (t in s), ball and
+    drone positions (n, 3) in the world frame (m)."""
+
+    t0_ns: int
+    t: np.ndarray
+    ball: np.ndarray
+    drone: np.ndarray
+
+
+def iter_messages(path: str | Path, topics: tuple[str, ...]):
+    """Yield (topic, receive ns, message) of ``topics`` from a bag, in receive order.
+
+    Raises BagError for a missing or unreadable bag.
+    """
+    from rosbags.rosbag2 import Reader
+    from rosbags.rosbag2.errors import ReaderError
+
+    from eva_ros.bag import check_bag_path
+
+    path = check_bag_path(path)
+    store = typestore()
+    try:
+        with Reader(path) as reader:
+            conns = [c for c in reader.connections if c.topic in topics]
+            for conn, stamp, raw in reader.messages(connections=conns):
+                yield conn.topic, stamp, store.deserialize_cdr(raw, conn.msgtype)
+    except ReaderError as exc:
+        raise BagError(f'cannot read bag {str(path)!r}: {exc}') from None
+
+
+def _ns(stamp) -> int:
+    return int(stamp.sec) * 10**9 + int(stamp.nanosec)
+
+
+def read_poses(path: str | Path) -> Poses:
+    """The /vicon/ball and /vicon/drone samples of a bag (drone interpolated at the
+    ball's stamps). Raises BagError when the bag has no ball poses."""
+    series = {TOPIC_BALL: ([], []), TOPIC_DRONE: ([], [])}
+    for topic, _, msg in iter_messages(path, (TOPIC_BALL, TOPIC_DRONE)):
+        p = msg.pose.position
+        series[topic][0].append(_ns(msg.header.stamp))
+        series[topic][1].append((p.x, p.y, p.z))
+    if len(series[TOPIC_BALL][0]) < 5 or not series[TOPIC_DRONE][0]:
+        raise BagError(f'bag {str(path)!r} has too few {TOPIC_BALL} / {TOPIC_DRONE} poses')
+    t_ball = np.asarray(series[TOPIC_BALL][0], dtype=np.int64)
+    order = np.argsort(t_ball, kind='stable')
+    t0 = int(t_ball[order[0]])
+    t = (t_ball[order] - t0) * 1e-9
+    ball = np.asarray(series[TOPIC_BALL][1])[order]
+    t_drone = (np.asarray(series[TOPIC_DRONE][0], dtype=np.int64) - t0) * 1e-9
+    d = np.asarray(series[TOPIC_DRONE][1])
+    od = np.argsort(t_drone, kind='stable')
+    drone = np.stack([np.interp(t, t_drone[od], d[od, a]) for a in range(3)], axis=1)
+    return Poses(t0, t, ball, drone)
+
+
+def read_scenario_json(path: str | Path) -> dict:
+    """The /eva/scenario document of a simulated bag. Raises BagError if it has none."""
+    for _, _, msg in iter_messages(path, (TOPIC_SCENARIO,)):
+        return json.loads(msg.data)
+    raise BagError(f'bag {str(path)!r} has no {TOPIC_SCENARIO} message')

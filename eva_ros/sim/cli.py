@@ -1,0 +1,216 @@
+"""``eva_ros simulate``: write N synthetic ball-throw recordings as ROS 2 bags.
+
+Recording ``i`` of a run with ``--seed S`` uses the seed
+:func:`eva_ros.sim.scenario.recording_seed` (S, i) and a category (inside / outside /
+miss) from a stratified, seeded shuffle, so ``--first I -n 1`` regenerates one recording
+of a run byte for byte. Bags that already exist are kept (an interrupted run resumes).
+The folder also gets ``manifest.json`` (every recording: seed, category, label,
+split) and ``splits.json`` (``{split: [names]}``, what ``eva_ros dataset --splits``
+reads).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import multiprocessing
+import os
+import sys
+from pathlib import Path
+
+from eva_ros.errors import ConfigError, EvaError
+
+SPLITS = ('train', 'val', 'test1', 'test2')
+SPLIT_SHARES = (0.7, 0.1, 0.1, 0.1)
+MANIFEST_FORMAT = 'eva_ros.sim.manifest'
+MANIFEST_VERSION = 1
+
+
+def bag_name(index: int, width: int = 3) -> str:
+    """Folder name of recording ``index``: throw_000, throw_001, ..."""
+    return f'throw_{index:0{width}d}'
+
+
+def _one(job):
+    """Worker: simulate and write one recording (or read back an existing one)."""
+    index, seed, category, config, out, name, storage, compress = job
+    from eva_ros.sim.bagio import read_poses, write_bag
+    from eva_ros.sim.recording import simulate
+    from eva_ros.sim.scenario import sample_scenario
+
+    path = Path(out) / name
+    if not (path / 'metadata.yaml').is_file():
+        scenario = sample_scenario(seed, category, config)
+        rec = simulate(scenario)
+        write_bag(rec, path, storage=storage, compress=compress)
+    poses = read_poses(path)
+    return index, name, seed, category, poses
+
+
+def summary(index, name, seed, category, poses) -> dict:
+    """Manifest entry of a recording, its label computed from its Vicon poses."""
+    from eva_ros.labels import find_collision
+
+    col = find_collision(poses.t, poses.ball, poses.drone)
+    return {
+        'name': name,
+        'index': index,
+        'seed': seed,
+        'category': category,
+        'split': None,
+        'inside': col.inside,
+        'collision': {
+            'y': col.point[1],
+            'z': col.point[2],
+            'point': list(col.point),
+            't_ns': int(round(col.t * 1e9)) + poses.t0_ns,
+            'distance': col.distance,
+            'at_barrier': col.at_barrier,
+        },
+        'duration': float(poses.t[-1] - poses.t[0]),
+    }
+
+
+def assign_splits(entries: list[dict], seed: int, shares=SPLIT_SHARES) -> None:
+    """Set ``split`` of each entry: train / val / test1 / test2 in ``shares``, each
+    split balanced between inside and outside the central square (in place)."""
+    import numpy as np
+
+    for inside in (True, False):
+        group = sorted((e for e in entries if e['inside'] == inside), key=lambda e: e['index'])
+        order = np.random.default_rng(np.random.SeedSequence([seed, 0x5B1, inside])).permutation(
+            len(group)
+        )
+        bounds = np.round(np.cumsum((0,) + tuple(shares)) * len(group)).astype(int)
+        for split, a, b in zip(SPLITS, bounds[:-1], bounds[1:]):
+            for k in order[a:b]:
+                group[k]['split'] = split
+
+
+def write_json(path: Path, data) -> None:
+    """Write JSON aside, then rename into place."""
+    tmp = path.with_name(f'.{path.name}.tmp')
+    tmp.write_text(json.dumps(data, indent=1, sort_keys=True) + '\n')
+    tmp.replace(path)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog='eva_ros simulate', description='write synthetic ball-throw recordings as ROS 2 bags'
+    )
+    p.add_argument('--out', required=True, help='output folder (created)')
+    p.add_argument('-n', type=int, default=10, help='number of recordings (default 10)')
+    p.add_argument('--seed', type=int, default=0, help='master seed (default 0)')
+    p.add_argument('--first', type=int, default=0, help='index of the first recording')
+    p.add_argument('--total', type=int, default=None,
+                   help='size of the whole run the categories are stratified over '
+                        '(default: first + n)')  # fmt: skip
+    p.add_argument('--jobs', type=int, default=os.cpu_count() or 1, help='worker processes')
+    p.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap')
+    p.add_argument('--no-compress', action='store_true', help='no zstd chunk compression (mcap)')
+    p.add_argument('--split', action='store_true',
+                   help='assign train/val/test1/test2, balanced inside/outside the square')
+    p.add_argument('--inside-share', type=float, default=0.5)
+    p.add_argument('--miss-share', type=float, default=0.1)
+    p.add_argument('--max-duration', type=float, default=None,
+                   help='trim each recording to its last S seconds')
+    p.add_argument('--rgb-encoding', choices=('rgb8', 'bayer_rggb8'), default='rgb8')
+    p.add_argument('--no-progress', action='store_true', help='no progress bar')
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit code (2 for a user error)."""
+    args = _parser().parse_args(argv)
+    try:
+        return _run(args)
+    except EvaError as exc:
+        print(f'eva_ros simulate: {exc}', file=sys.stderr)
+        return 2
+
+
+def _run(args) -> int:
+    from eva_ros.sim.scenario import SimConfig, categories, recording_seed
+
+    if args.n < 1:
+        raise ConfigError(f'-n {args.n} must be at least 1')
+    if args.jobs < 1:
+        raise ConfigError(f'--jobs {args.jobs} must be at least 1')
+    if args.first < 0:
+        raise ConfigError(f'--first {args.first} must not be negative')
+    total = args.first + args.n if args.total is None else args.total
+    if total < args.first + args.n:
+        raise ConfigError(f'--total {total} is smaller than --first + -n = {args.first + args.n}')
+    config = SimConfig(
+        inside_share=args.inside_share,
+        miss_share=args.miss_share,
+        max_duration=args.max_duration,
+        rgb_encoding=args.rgb_encoding,
+    )
+    config.validate()
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f'--out {str(out)!r} is a file')
+    out.mkdir(parents=True, exist_ok=True)
+
+    cats = categories(total, args.seed, config)
+    width = max(3, len(str(total - 1)))
+    jobs = [
+        (i, recording_seed(args.seed, i), cats[i], config, str(out), bag_name(i, width),
+         args.storage, not args.no_compress)
+        for i in range(args.first, args.first + args.n)
+    ]  # fmt: skip
+    from tqdm import tqdm
+
+    results = []
+    failures = []
+    progress = tqdm(total=len(jobs), unit='bag', disable=args.no_progress, desc='simulate')
+    n_proc = min(args.jobs, len(jobs))
+    if n_proc == 1:
+        iterator = map(_guarded, jobs)
+        pool = None
+    else:
+        pool = multiprocessing.get_context('fork').Pool(n_proc)
+        iterator = pool.imap_unordered(_guarded, jobs)
+    try:
+        for ok, value in iterator:
+            (results if ok else failures).append(value)
+            progress.update()
+    finally:
+        progress.close()
+        if pool is not None:
+            pool.terminate()
+            pool.join()
+    for name, message in failures:
+        print(f'eva_ros simulate: {name}: {message}', file=sys.stderr)
+    entries = sorted((summary(*r) for r in results), key=lambda e: e['index'])
+    if args.split:
+        assign_splits(entries, args.seed)
+    manifest = {
+        'format': MANIFEST_FORMAT,
+        'version': MANIFEST_VERSION,
+        'seed': args.seed,
+        'total': total,
+        'config': dataclasses.asdict(config),
+        'storage': args.storage,
+        'recordings': entries,
+    }
+    write_json(out / 'manifest.json', manifest)
+    splits = {s: [e['name'] for e in entries if e['split'] == s] for s in SPLITS}
+    if args.split:
+        write_json(out / 'splits.json', splits)
+    n_in = sum(e['inside'] for e in entries)
+    print(f'wrote {len(entries)} recordings to {out} ({n_in} inside the central square)')
+    return 1 if failures else 0
+
+
+def _guarded(job):
+    try:
+        return True, _one(job)
+    except EvaError as exc:
+        return False, (job[5], str(exc))
+
+
+if __name__ == '__main__':
+    sys.exit(main())
