@@ -270,17 +270,25 @@ class _Writer:
             f.close()
 
 
+def _collect(source, rec: Recording, params: BuildParams) -> tuple[list[Window], dict]:
+    """All windows of one recording and the metadata the source found (worker side)."""
+    windows = list(source(rec, params))
+    return windows, rec.meta
+
+
 WindowSource = Callable[[Recording, BuildParams], Iterator[Window]]
 
 
 def build_cache(recordings: list[Recording], out: str | os.PathLike,
                 params: BuildParams = BuildParams(), source: WindowSource | None = None,
-                progress: bool = True, force: bool = False) -> tuple[Path, bool]:
+                progress: bool = True, force: bool = False, jobs: int = 1) -> tuple[Path, bool]:
     """Build (or confirm up to date) the cache ``out`` from ``recordings``.
 
     ``source(recording, params)`` yields the labelled windows of one recording
-    (default :func:`bag_windows`). Returns (folder, built): built is False when the
-    existing cache already matches the inputs and parameters.
+    (default :func:`bag_windows`); with ``jobs`` > 1 recordings are read by that many
+    processes (``source`` must then be picklable), written in order. Returns (folder,
+    built): built is False when the existing cache already matches the inputs and
+    parameters.
 
     Raises:
         ConfigError: duplicate recording names or an unknown split.
@@ -309,12 +317,31 @@ def build_cache(recordings: list[Recording], out: str | os.PathLike,
     t0 = time.monotonic()
     writer = _Writer(tmp)
     entries = []
-    bar = tqdm(recordings, desc='dataset', unit='bag', disable=not progress, dynamic_ncols=True)
-    for i, rec in enumerate(bar):
-        n = writer.add(i, source(rec, params))
-        entries.append({'name': rec.name, 'split': rec.split, 'path': str(rec.path),
-                        'windows': n, 'meta': rec.meta, 'files': prints[rec.name]})
-        bar.set_postfix(windows=writer.n)
+    bar = tqdm(total=len(recordings), desc='dataset', unit='bag', disable=not progress,
+               dynamic_ncols=True)
+    pool = None
+    if jobs > 1 and len(recordings) > 1:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        # spawn: the workers must not inherit threads (tqdm, torch) of this process
+        pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context('spawn'))
+        results = pool.map(_collect, [source] * len(recordings), recordings,
+                           [params] * len(recordings), chunksize=1)
+    else:
+        results = (_collect(source, rec, params) for rec in recordings)
+    try:
+        for i, (rec, (windows, meta)) in enumerate(zip(recordings, results)):
+            rec.meta.update(meta)
+            n = writer.add(i, windows)
+            entries.append({'name': rec.name, 'split': rec.split, 'path': str(rec.path),
+                            'windows': n, 'meta': rec.meta, 'files': prints[rec.name]})
+            bar.update(1)
+            bar.set_postfix(windows=writer.n)
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
+        bar.close()
     writer.finish()
     manifest = {'format': CACHE_FORMAT, 'version': CACHE_VERSION, 'hash': digest,
                 'params': asdict(params), 'windows': writer.n,
@@ -334,9 +361,119 @@ def build_cache(recordings: list[Recording], out: str | os.PathLike,
 # ----------------------------------------------------------------------------- bags
 
 
+EVENT_TYPES = ('event_camera_msgs/msg/EventPacket',)
+IMAGE_TYPE = 'sensor_msgs/msg/Image'
+POSE_TYPE = 'geometry_msgs/msg/PoseStamped'
+BALL_TOPIC, DRONE_TOPIC, SCENARIO_TOPIC = '/vicon/ball', '/vicon/drone', '/eva/scenario'
+
+
+def _poses(bag, topic: str):
+    """(stamps ns (n,), positions (n, 3), quaternions xyzw (n, 4)) of a PoseStamped topic."""
+    from eva_ros.bag import typestore
+
+    store = typestore()
+    t, xyz, q = [], [], []
+    for r in bag.records([topic]):
+        m = store.deserialize_cdr(r.data, r.msgtype)
+        t.append(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)
+        p, o = m.pose.position, m.pose.orientation
+        xyz.append((p.x, p.y, p.z))
+        q.append((o.x, o.y, o.z, o.w))
+    order = np.argsort(np.asarray(t, np.int64), kind='stable')
+    return (np.asarray(t, np.int64)[order], np.asarray(xyz, np.float64).reshape(-1, 3)[order],
+            np.asarray(q, np.float64).reshape(-1, 4)[order])
+
+
+def scenario_meta(bag) -> dict:
+    """What the dataset keeps of a simulated bag's /eva/scenario: the event camera
+    (intrinsics, mounting pose), the release time (host ns) and throw category."""
+    from eva_ros.bag import typestore
+
+    for r in bag.records([SCENARIO_TOPIC]) if SCENARIO_TOPIC in bag.topics else ():
+        doc = json.loads(typestore().deserialize_cdr(r.data, r.msgtype).data)
+        sc = doc.get('scenario', {})
+        meta = {'seed': doc.get('seed')}
+        cam = sc.get('event_camera')
+        if cam:
+            meta['event_camera'] = {k: cam[k] for k in ('width', 'height', 'fx', 'fy', 'cx',
+                                                        'cy', 'position', 'rpy') if k in cam}
+        throw = sc.get('throw') or {}
+        if 't_hold' in throw and 'host_start_ns' in sc:
+            t_release = throw['t_hold'] + throw.get('t_wind', 0.0)
+            meta['release_ns'] = int(sc['host_start_ns'] + round(t_release * 1e9))
+            meta['category'] = throw.get('category')
+        return meta
+    return {}
+
+
 def bag_windows(rec: Recording, params: BuildParams) -> Iterator[Window]:
-    """Labelled windows of one bag, through the input pipeline and the labels module."""
-    raise NotImplementedError('bag_windows needs eva_ros.pipeline and eva_ros.labels')
+    """Labelled windows of one bag: the input pipeline (decode, window, pair) and the
+    labels module (collision point and time from the Vicon poses).
+
+    Kept: windows whose TTC is in (min_ttc_s, max_ttc_s] and, for simulated bags
+    (with /eva/scenario), which start after the ball left the hand. The recording's
+    sensor sizes and event camera go into ``rec.meta``.
+
+    Raises:
+        BagError: the bag cannot be read, lacks an event topic or the poses.
+    """
+    from eva_ros.cdr import read_event_packet, read_image
+    from eva_ros.errors import BagError
+    from eva_ros.labels import label_windows
+    from eva_ros.pipeline import EventInput, InputParams
+    from eva_ros.replay import Bag
+    from eva_ros.windows import EventTensorConfig
+
+    with Bag(rec.path) as bag:
+        ev_topics = [t for t, i in bag.topics.items() if i.msgtype in EVENT_TYPES]
+        im_topics = [t for t, i in bag.topics.items() if i.msgtype == IMAGE_TYPE]
+        if not ev_topics:
+            raise BagError(f'bag {str(rec.path)!r} has no EventPacket topic')
+        for topic in (BALL_TOPIC, DRONE_TOPIC):
+            if topic not in bag.topics:
+                raise BagError(f'bag {str(rec.path)!r} has no {topic} poses to label it with')
+        tb, ball, _ = _poses(bag, BALL_TOPIC)
+        td, drone, dq = _poses(bag, DRONE_TOPIC)
+        rec.meta.update(scenario_meta(bag))
+        cfg = EventTensorConfig(window_us=params.window_us, full_scale=params.full_scale)
+        inp = EventInput(cfg, params=InputParams(
+            use_images=bool(im_topics), max_image_age_ns=params.max_image_age_us * 1000,
+            missing_image='zeros'))
+        windows = []
+        topics = ev_topics[:1] + im_topics[:1]
+        for r in bag.records(topics):
+            if r.topic == ev_topics[0]:
+                f = read_event_packet(r.data)
+                rec.meta.setdefault('event_width', f.width)
+                rec.meta.setdefault('event_height', f.height)
+                windows += inp.push_packet(f.stamp_ns, f.seq, f.width, f.height, f.encoding,
+                                           f.time_base, f.is_bigendian, f.events)
+            else:
+                f = read_image(r.data)
+                rec.meta.setdefault('rgb_width', f.width)
+                rec.meta.setdefault('rgb_height', f.height)
+                windows += inp.push_image(f.stamp_ns, f.encoding, f.width, f.height, f.step,
+                                          f.is_bigendian, f.data)
+        windows += inp.flush()
+    if not windows:
+        return
+    # drone poses on the ball's clock (the labels module wants one time base)
+    t0 = int(tb[0])
+    t = (tb - t0) * 1e-9
+    drone_on_ball = np.stack([np.interp(tb, td, drone[:, a]) for a in range(3)], axis=1)
+    quat = dq[np.clip(np.searchsorted(td, tb), 0, len(td) - 1)]
+    stamps = np.array([w.stamp_ns for w in windows], np.int64)
+    labels = label_windows(t, ball, drone_on_ball, (stamps - t0) * 1e-9, drone_quat=quat)
+    release = rec.meta.get('release_ns')
+    for w, target, dist in zip(windows, labels.targets, labels.distance):
+        ttc = float(target[2])
+        if not params.min_ttc_s < ttc <= params.max_ttc_s:
+            continue
+        if release is not None and w.stamp_ns - w.duration_ns < release:
+            continue
+        yield Window(events=w.frame[-1], rgb=None if w.rgb_stamp_ns is None else w.rgb[-3:],
+                     target=(float(target[0]), float(target[1]), ttc), distance=float(dist),
+                     window=int(w.index), t_end_ns=int(w.stamp_ns))
 
 
 def find_recordings(paths: list[str], splits_file: str | None = None) -> list[Recording]:
@@ -384,13 +521,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--full-scale', type=float, default=BuildParams.full_scale,
                         help='event count per bin mapped to +-1 (default %(default)s)')
     parser.add_argument('--force', action='store_true', help='rebuild even if up to date')
+    parser.add_argument('--jobs', type=int, default=os.cpu_count() or 1,
+                        help='processes reading bags (default: all cores, %(default)s)')
     parser.add_argument('--no-progress', action='store_true')
     args = parser.parse_args(argv)
     try:
         recs = find_recordings(args.bags, args.splits)
         params = BuildParams(window_us=args.window_us, full_scale=args.full_scale)
         out, built = build_cache(recs, args.out, params, progress=not args.no_progress,
-                                 force=args.force)
+                                 force=args.force, jobs=args.jobs)
         m = json.loads((out / 'manifest.json').read_text())
         state = 'built' if built else 'up to date, nothing to do:'
         print(f'{out} {state} {m["windows"]} windows from {len(m["recordings"])} recordings '

@@ -1,6 +1,7 @@
 """The dataset cache: layout, memory mapping, stacking, and 'nothing to do' re-runs."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -103,3 +104,20 @@ def test_find_recordings_splits(tmp_path):
     splits.write_text(json.dumps({'test1': ['c'], 'a': 'test2'}))
     recs = {r.name: r.split for r in find_recordings([str(tmp_path)], str(splits))}
     assert recs == {'a': 'test2', 'b': 'val', 'c': 'test1'}
+
+
+BUNDLED = sorted(p.parent for p in Path(__file__).resolve().parents[1].glob('bags/*/metadata.yaml'))
+
+
+@pytest.mark.skipif(not BUNDLED, reason='no bundled bags in bags/')
+def test_bundled_bag_through_pipeline_and_labels(tmp_path):
+    rec = Recording(BUNDLED[0].name, BUNDLED[0])
+    folder, built = build_cache([rec], tmp_path / 'c', progress=False)
+    cache = Cache(folder)
+    assert built and len(cache) > 5
+    ttc = np.asarray(cache.targets[:, 2])
+    assert np.all(ttc > 0) and np.all(np.diff(ttc) < 0)  # counts down, window by window
+    assert np.all(np.diff(np.asarray(cache.window)) == 1)
+    assert np.all(np.abs(np.asarray(cache.events, np.float32)) <= 1)
+    assert np.asarray(cache.has_rgb).mean() > 0.9
+    assert cache.recordings[0]['meta']['event_width'] == 320
