@@ -168,14 +168,15 @@ def config_cost(cfg, spec: str = '', label: str = '') -> ModelCost:
 
 def format_table(costs: list[ModelCost]) -> str:
     """A fixed-width text table (M = 1e6, KB = 1e3 bytes)."""
-    head = (f'{"model":<18} {"params":>8} {"mem KB":>8} {"MFLOPs":>8} {"M INT8":>8} '
+    w = max([18, *(len(c.label) for c in costs)])
+    head = (f'{"model":<{w}} {"params":>8} {"mem KB":>8} {"MFLOPs":>8} {"M INT8":>8} '
             f'{"M INT4":>8} {"M BOPs":>8} {"M OPs":>8} {"OPs/float":>9}')
     rows = [head]
     base = next((c.ops for c in costs if c.flops and not (c.int8_ops or c.int4_ops or c.bops)),
                 None)
     for c in costs:
         rel = f'{c.ops / base:.3f}' if base else ''
-        rows.append(f'{c.label:<18} {c.params:>8,} {c.memory_bytes / 1e3:>8.1f} '
+        rows.append(f'{c.label:<{w}} {c.params:>8,} {c.memory_bytes / 1e3:>8.1f} '
                     f'{c.flops / 1e6:>8.2f} {c.int8_ops / 1e6:>8.2f} {c.int4_ops / 1e6:>8.2f} '
                     f'{c.bops / 1e6:>8.2f} {c.ops / 1e6:>8.2f} {rel:>9}')
     return '\n'.join(rows)
