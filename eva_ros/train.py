@@ -332,7 +332,11 @@ def event_scaling(full_scale: float, window_us: int, stack: int) -> str:
                        'window_us': int(window_us)}, sort_keys=True)
 
 
-RGB_SCALING = 'rgb8 resized to 80x80, x = u / 127.5 - 1 (eva_ros.image); no image: zeros'
+def rgb_scaling() -> str:
+    """The image contract as JSON (eva_ros.image.ImageConfig, as the dataset used it)."""
+    from eva_ros.image import ImageConfig
+
+    return json.dumps(ImageConfig().to_dict(), sort_keys=True)
 
 
 CSV_HEADER = ('epoch,lr,train_loss,train_pos_loss,train_ttc_loss,val_loss,val_pos_loss,'
@@ -406,7 +410,7 @@ def train(tc: TrainConfig, resume: str | None = None, log=print) -> dict:
             rgb_width=int(geometry.get('rgb_width', 640)),
             rgb_height=int(geometry.get('rgb_height', 480)),
             event_scaling=event_scaling(params.full_scale, params.window_us, tc.windows_stacked),
-            rgb_scaling=RGB_SCALING)
+            rgb_scaling=rgb_scaling())
 
     model = build_model(cfg).to(device).to(memory_format=torch.channels_last)
     opt = torch.optim.Adam(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)

@@ -1,6 +1,7 @@
 """Training: a 1-epoch tiny run, determinism, resume, augmentations, errors."""
 
 import csv
+import json
 
 import numpy as np
 import pytest
@@ -31,7 +32,9 @@ def test_one_epoch_run_writes_model_state_and_metrics(cache, tmp_path, capsys):
     ckpt = load_checkpoint(out)
     assert ckpt.config.modality == 'evs' and ckpt.data_manifest and ckpt.metrics['epochs'] == 1
     assert ckpt.metrics['wall_s'] > 0 and np.isfinite(ckpt.metrics['val_pos_mm'])
-    assert '"full_scale": 16.0' in ckpt.config.event_scaling
+    assert json.loads(ckpt.config.event_scaling) == {'full_scale': 16.0, 'size': 80, 'stack': 1,
+                                                     'window_us': 20000}
+    assert json.loads(ckpt.config.rgb_scaling)['size'] == 80
     assert ckpt.train_state is None  # the shipped file carries no optimizer state
     assert load_checkpoint(tmp_path / 'evs.state.pt').train_state['epoch'] == 1
     rows = list(csv.DictReader((tmp_path / 'evs.metrics.csv').open()))

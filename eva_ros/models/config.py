@@ -38,8 +38,10 @@ class ModelConfig:
     event_height: int = 320
     rgb_width: int = 640  # RGB camera geometry (px) the model was trained on
     rgb_height: int = 480
-    # How the input side scaled event counts and images to [-1, 1]; free text written
-    # by the input side (eva_ros.windows / eva_ros.image), compared on load.
+    # How the input side made the tensors, as JSON: event_scaling holds the fields of
+    # eva_ros.windows.EventTensorConfig (window_us, size, full_scale, stack), rgb_scaling
+    # those of eva_ros.image.ImageConfig; '' when unknown. Consumers rebuild their input
+    # side from these, so that a model always sees tensors made as in training.
     event_scaling: str = ''
     rgb_scaling: str = ''
     channels: tuple[int, ...] = (48, 56, 64, 72, 84, 96)  # conv blocks (3x3, no padding)
