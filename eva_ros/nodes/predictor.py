@@ -1,0 +1,290 @@
+"""The ``predictor`` node: collision point and time to collision at 50 Hz.
+
+Subscribes to ``/event_camera/events`` (event_camera_msgs/EventPacket) and
+``/camera/image_raw`` (sensor_msgs/Image) with sensor-data QoS (best_effort, matches
+metavision_driver; rename by remapping), and publishes, one per closed 20 ms window:
+
+- ``~/collision_point`` geometry_msgs/PointStamped: stamp = window end (ROS time),
+  frame_id = ``drone_frame``, point = (0, y, z) m;
+- ``~/time_to_collision`` sensor_msgs/TimeReference: same stamp, time_ref = stamp + TTC,
+  source = the model's name;
+- ``~/marker`` visualization_msgs/Marker (``publish_marker``, off by default);
+- ``/diagnostics`` diagnostic_msgs/DiagnosticArray at 1 Hz (wall time).
+
+All the work is in :mod:`eva_ros.serve` (queues, worker, statistics); callbacks here
+only hand the serialized bytes over. Contract: msg_docs/README.md.
+
+    predictor [--model evs|rgb|fusion|PATH] [--backend auto|onnxruntime|torch] [...]
+              [--ros-args ...]
+
+Command-line options set the ROS parameters of the same names and win over
+``--ros-args -p``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import threading
+from dataclasses import fields
+
+import rclpy
+from builtin_interfaces.msg import Duration as DurationMsg
+from builtin_interfaces.msg import Time as TimeMsg
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from event_camera_msgs.msg import EventPacket
+from geometry_msgs.msg import PointStamped
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos_overriding_options import QoSOverridingOptions
+from rclpy.utilities import remove_ros_args
+from sensor_msgs.msg import Image, TimeReference
+from visualization_msgs.msg import Marker
+
+from eva_ros.errors import EvaError
+from eva_ros.serve import (
+    BACKENDS,
+    MISSING_POLICIES,
+    SHIPPED,
+    Engine,
+    Prediction,
+    PredictorConfig,
+    diagnostics,
+    load_model,
+)
+
+EVENTS_TOPIC = '/event_camera/events'
+IMAGES_TOPIC = '/camera/image_raw'
+DEFAULTS = PredictorConfig()
+
+# name -> (description, range or choices) of every parameter; types from the defaults
+PARAMS = {
+    'model': ('checkpoint (.pt) or ONNX file, or a shipped model: ' + ', '.join(SHIPPED), None),
+    'backend': ('inference backend: ' + ', '.join(BACKENDS), None),
+    'threads': ('inference threads', (1, 64)),
+    'window_ms': ('window length (ms); 0 = the model\'s, else must equal it', (0.0, 1000.0)),
+    'windows_stacked': ('windows per sample (1: 50 Hz model, 2: 25 Hz); 0 = the model\'s',
+                        (0, 2)),
+    'max_image_age_ms': ('oldest RGB frame (ms before the window end) paired with a window '
+                         'that has none inside', (0.0, 10000.0)),
+    'image_wait_ms': ('how long (ms) past its end a window waits for its frame',
+                      (0.0, 10000.0)),
+    'missing_image_policy': ('no frame for a window: ' + ' | '.join(MISSING_POLICIES)
+                             + ' (zeros: predict with a zero image; skip: no prediction)', None),
+    'max_window_wait_ms': ('a window with no later event closes this long (ms, ROS clock) '
+                           'after its end (quiet scene)', (0.0, 10000.0)),
+    'stream_timeout_ms': ('no event packet for this long (ms): the stream stopped, no more '
+                          'windows until packets come back', (0.0, 10000.0)),
+    'drone_frame': ('frame_id of the outputs (REP 103: x forward, y left, z up)', None),
+    'publish_marker': ('publish ~/marker for RViz', None),
+    'event_queue': ('event packets buffered (DDS queue and worker queue, each); oldest '
+                    'dropped when full',
+                    (1, 100000)),
+    'image_queue': ('frames buffered for the worker; oldest dropped when full', (1, 1000)),
+    'pending_windows': ('closed windows waiting for inference; older ones dropped (counted)',
+                        (1, 1000)),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command line: one option per parameter (``--window-ms`` sets ``window_ms``)."""
+    p = argparse.ArgumentParser(
+        prog='predictor',
+        description='Predict where and when a thrown ball hits the drone, from an event camera '
+        'and an RGB camera, one prediction per 20 ms window. Topics: in '
+        f'{EVENTS_TOPIC}, {IMAGES_TOPIC} (best_effort); out ~/collision_point, '
+        '~/time_to_collision, ~/marker, /diagnostics. Options set the ROS parameters of the '
+        'same names (--ros-args -p model:=evs works too; options given here win).',
+        epilog='Exit codes: 0 stopped, 1 bad parameter or model, 2 usage.')
+    for f in fields(PredictorConfig):
+        text, _ = PARAMS[f.name]
+        flag = '--' + f.name.replace('_', '-')
+        default = getattr(DEFAULTS, f.name)
+        if isinstance(default, bool):
+            p.add_argument(flag, action=argparse.BooleanOptionalAction, default=None,
+                           help=f'{text} (default {default})')
+        else:
+            p.add_argument(flag, type=type(default), default=None,
+                           metavar=f.name.upper(), help=f'{text} (default {default!r})')
+    return p
+
+
+def _descriptor(name: str, default) -> ParameterDescriptor:
+    text, bounds = PARAMS[name]
+    d = ParameterDescriptor(description=text, read_only=True)
+    if bounds is not None and isinstance(default, float):
+        d.floating_point_range = [FloatingPointRange(from_value=float(bounds[0]),
+                                                     to_value=float(bounds[1]), step=0.0)]
+    elif bounds is not None and isinstance(default, int) and not isinstance(default, bool):
+        d.integer_range = [IntegerRange(from_value=bounds[0], to_value=bounds[1], step=1)]
+    return d
+
+
+def _time_msg(ns: int) -> TimeMsg:
+    sec, nanosec = divmod(int(ns), 1_000_000_000)
+    return TimeMsg(sec=sec, nanosec=nanosec)
+
+
+class PredictorNode(Node):
+    """Wires topics, parameters, clock and diagnostics around :class:`eva_ros.serve.Engine`."""
+
+    def __init__(self, overrides: dict):
+        super().__init__('predictor', parameter_overrides=[
+            Parameter(k, value=v) for k, v in overrides.items()])
+        for f in fields(PredictorConfig):
+            default = getattr(DEFAULTS, f.name)
+            self.declare_parameter(f.name, default, _descriptor(f.name, default))
+        self.config = PredictorConfig(**{
+            f.name: self.get_parameter(f.name).value for f in fields(PredictorConfig)
+        }).validate()
+        self.model = load_model(self.config)
+        self.engine = Engine(self.config, self.model, self._publish, self._now_ns,
+                             log=self._warn, events_topic=EVENTS_TOPIC, images_topic=IMAGES_TOPIC)
+        warm = self.engine.warm_up()  # before subscribing: see Engine.warm_up
+
+        overridable = QoSOverridingOptions.with_default_policies()
+        # best_effort like the drivers (a reliable subscriber would not match them). The
+        # DDS queue is deep (event_queue packets, ~1 s): a burst after a publisher stall
+        # arrives faster than the executor takes it, and a lost packet costs more than
+        # its events (EVT3 times stay wrong until the next TIME_HIGH)
+        sensor = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.config.event_queue,
+                            reliability=ReliabilityPolicy.BEST_EFFORT)
+        frames = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
+                            reliability=ReliabilityPolicy.BEST_EFFORT)
+        self.create_subscription(EventPacket, EVENTS_TOPIC, self._on_packet, sensor, raw=True,
+                                 qos_overriding_options=overridable)
+        self.create_subscription(Image, IMAGES_TOPIC, self._on_image, frames, raw=True,
+                                 qos_overriding_options=overridable)
+        # predictions are few and matter: reliable, so a planner misses none
+        out = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                         reliability=ReliabilityPolicy.RELIABLE)
+        self._point_pub = self.create_publisher(PointStamped, '~/collision_point', out,
+                                                qos_overriding_options=overridable)
+        self._ttc_pub = self.create_publisher(TimeReference, '~/time_to_collision', out,
+                                              qos_overriding_options=overridable)
+        self._marker_pub = (self.create_publisher(Marker, '~/marker', out)
+                            if self.config.publish_marker else None)
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._point = PointStamped()
+        self._point.header.frame_id = self.config.drone_frame
+        self._ttc = TimeReference()
+        self._ttc.header.frame_id = self.config.drone_frame
+        self._ttc.source = self.model.name
+        self._marker = self._marker_template()
+        self._diag_name = f'{self.get_name()}: collision prediction'
+        self._prev = None
+        # 1 Hz in wall time: diagnostics must go on when sim time stops
+        self.create_timer(1.0, self._publish_diagnostics,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._worker = threading.Thread(target=self.engine.run, name='predictor-worker',
+                                        daemon=True)
+        self._worker.start()
+        self.get_logger().info(
+            f'model {self.model.name} ({self.model.backend}, {self.config.threads} thread(s)) '
+            f'from {self.model.source}; {EVENTS_TOPIC}'
+            + (f' + {IMAGES_TOPIC}' if self.engine.uses_images else '')
+            + f' -> {self._point_pub.topic_name}, {self._ttc_pub.topic_name} (warm-up '
+            f'{warm * 1e3:.0f} ms)')
+
+    # -- callbacks: hand the bytes over, nothing else ----------------------------------
+    def _on_packet(self, raw: bytes) -> None:
+        self.engine.offer_packet(raw)
+
+    def _on_image(self, raw: bytes) -> None:
+        self.engine.offer_image(raw)
+
+    # -- worker thread -------------------------------------------------------------------
+    def _now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
+
+    def _warn(self, line: str) -> None:
+        self.get_logger().warning(line)
+
+    def _publish(self, pred: Prediction) -> None:
+        if not self.context.ok():  # Ctrl-C: rclpy shut the context down before our finally
+            return
+        stamp = _time_msg(pred.stamp_ns)
+        self._point.header.stamp = stamp
+        self._point.point.y = pred.y
+        self._point.point.z = pred.z
+        self._point_pub.publish(self._point)
+        self._ttc.header.stamp = stamp
+        self._ttc.time_ref = _time_msg(pred.stamp_ns + round(pred.ttc * 1e9))
+        self._ttc_pub.publish(self._ttc)
+        if self._marker_pub is not None:
+            self._marker.header.stamp = stamp
+            self._marker.pose.position.y = pred.y
+            self._marker.pose.position.z = pred.z
+            self._marker.text = f'TTC {pred.ttc * 1e3:.0f} ms'
+            self._marker_pub.publish(self._marker)
+
+    def _marker_template(self) -> Marker:
+        m = Marker()
+        m.header.frame_id = self.config.drone_frame
+        m.ns = 'collision_point'
+        m.id = 0
+        m.type = Marker.SPHERE
+        m.action = Marker.ADD
+        m.pose.orientation.w = 1.0
+        m.scale.x = m.scale.y = m.scale.z = 0.15  # the ball's diameter (m)
+        m.color.r, m.color.g, m.color.b, m.color.a = 1.0, 0.3, 0.1, 0.8
+        m.lifetime = DurationMsg(sec=0, nanosec=100_000_000)  # gone 0.1 s after the last
+        return m
+
+    # -- diagnostics (executor, 1 Hz wall time) --------------------------------------------
+    def _publish_diagnostics(self) -> None:
+        cur = self.engine.snapshot()
+        level, message, values = diagnostics(self._prev, cur, IMAGES_TOPIC, EVENTS_TOPIC)
+        self._prev = cur
+        status = DiagnosticStatus(level=bytes([level]), name=self._diag_name, message=message,
+                                  hardware_id=self.model.name,
+                                  values=[KeyValue(key=k, value=v) for k, v in values])
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(array)
+
+    def destroy_node(self):
+        engine = getattr(self, 'engine', None)
+        if engine is not None:
+            engine.stop()
+            self._worker.join(timeout=5.0)
+        return super().destroy_node()
+
+
+def overrides_from_args(ns: argparse.Namespace) -> dict:
+    """The parameters the command line sets (only those given)."""
+    return {f.name: getattr(ns, f.name) for f in fields(PredictorConfig)
+            if getattr(ns, f.name, None) is not None}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console script ``predictor``; returns the exit code."""
+    argv = sys.argv if argv is None else ['predictor', *argv]
+    ns = build_parser().parse_args(remove_ros_args(argv)[1:])
+    rclpy.init(args=argv)
+    node = None
+    code = 0
+    try:
+        node = PredictorNode(overrides_from_args(ns))
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (EvaError, ParameterException) as exc:
+        print(f'predictor: error: {exc}', file=sys.stderr)
+        code = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())
