@@ -429,7 +429,19 @@ class Player:
 
     # -- the schedule -----------------------------------------------------------------
     def run(self) -> ReplayStats:
-        """Play until the bag ends (or forever when looping) or :meth:`stop`; return stats."""
+        """Play until the bag ends (or forever when looping) or :meth:`stop`; return stats.
+
+        The schedule starts when this is called (not at construction: the node may
+        have waited for subscribers in between).
+        """
+        with self._cond:
+            now = self._now()
+            if self.clock.paused:
+                self.clock.pause(now)
+            else:
+                self.clock.jump(self._start_bag, now)
+                self._active_since = now
+            self._next_tick = now
         try:
             while True:
                 played_any = False

@@ -234,3 +234,78 @@ def probe():
     p = Probe()
     yield p
     p.close()
+
+
+# -- synthetic sensor streams -----------------------------------------------------------
+def evt3_packets(seconds: float, events_per_s: float, t0_ns: int, seed: int = 0,
+                 packet_us: int = 1000, width: int = 320, height: int = 320):
+    """EVT3 packets the way metavision_driver sends them: one per ``packet_us`` of sensor
+    time, ``header.stamp`` = t0 + sensor time of its first event. Events are uniform
+    noise plus a moving blob (a ball-like cluster). Yields (stamp_ns, seq, payload,
+    n_events)."""
+    import numpy as np
+
+    from eva_ros.events import EVENT_DTYPE
+    from eva_ros.evt3 import Evt3Encoder
+
+    rng = np.random.default_rng(seed)
+    enc = Evt3Encoder()
+    per_packet = events_per_s * packet_us / 1e6
+    n_packets = int(seconds * 1e6 / packet_us)
+    for seq in range(n_packets):
+        n = int(rng.poisson(per_packet))
+        t_lo = seq * packet_us
+        ev = np.empty(n, dtype=EVENT_DTYPE)
+        ev['t'] = np.sort(rng.integers(t_lo, t_lo + packet_us, n))
+        k = n // 2  # half of them in a blob that moves across the sensor
+        cx = (width * 0.2 + (seq * packet_us / 1e6) * width * 0.5) % width
+        ev['x'][:k] = np.clip(rng.normal(cx, 6, k), 0, width - 1)
+        ev['y'][:k] = np.clip(rng.normal(height / 2, 6, k), 0, height - 1)
+        ev['x'][k:] = rng.integers(0, width, n - k)
+        ev['y'][k:] = rng.integers(0, height, n - k)
+        ev['p'] = rng.integers(0, 2, n)
+        first = int(ev['t'][0]) if n else t_lo
+        yield t0_ns + first * 1000, seq, enc.encode(ev), n
+
+
+def sensor_messages(seconds: float, events_per_s: float, t0_ns: int, seed: int = 0,
+                    image_hz: float = 50.0, image_size=(64, 48)):
+    """(topic, receive time ns, message) of a synthetic recording: EVT3 packets on
+    /event_camera/events, rgb8 frames on /camera/image_raw (received 3 ms after their
+    stamp), in receive order. Receive time of a packet = its stamp + 0.5 ms."""
+    msgs = []
+    for stamp, seq, payload, _ in evt3_packets(seconds, events_per_s, t0_ns, seed):
+        msgs.append(('/event_camera/events', stamp + 500_000, event_packet(stamp, seq, payload)))
+    period = round(1e9 / image_hz)
+    for k in range(int(seconds * image_hz)):
+        stamp = t0_ns + k * period + period // 2
+        msgs.append(('/camera/image_raw', stamp + 3_000_000,
+                      image_msg(stamp, *image_size, value=(k * 5) % 256)))
+    msgs.sort(key=lambda m: m[1])
+    return msgs
+
+
+SENSOR_TOPICS = {'/event_camera/events': ('event_camera_msgs/msg/EventPacket', 'best_effort'),
+                 '/camera/image_raw': ('sensor_msgs/msg/Image', 'best_effort')}
+
+
+def tiny_model(folder: Path, modality: str = 'evs', seed: int = 0) -> Path:
+    """An untrained (seeded) checkpoint + its ONNX export, for node tests that need a
+    model before (or without) the shipped ones; returns the .pt path."""
+    import json
+
+    import torch
+
+    from eva_ros.models.checkpoint import load_checkpoint, save_checkpoint
+    from eva_ros.models.config import ModelConfig, TargetNorm
+    from eva_ros.models.export import export_onnx
+    from eva_ros.models.nets import build_model
+
+    torch.manual_seed(seed)
+    scaling = json.dumps({'full_scale': 16.0, 'size': 80, 'stack': 1, 'window_us': 20000},
+                         sort_keys=True)
+    cfg = ModelConfig(modality=modality, event_scaling=scaling)
+    path = folder / f'{modality}.pt'
+    save_checkpoint(path, build_model(cfg).eval(), cfg, TargetNorm())
+    export_onnx(load_checkpoint(path), path.with_suffix('.onnx'))
+    return path
