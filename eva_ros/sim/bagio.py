@@ -321,6 +321,8 @@ def iter_messages(path: str | Path, topics: tuple[str, ...]):
     try:
         with Reader(path) as reader:
             conns = [c for c in reader.connections if c.topic in topics]
+            if not conns:  # rosbags reads every topic for an empty selection
+                return
             for conn, stamp, raw in reader.messages(connections=conns):
                 yield conn.topic, stamp, store.deserialize_cdr(raw, conn.msgtype)
     except ReaderError as exc:

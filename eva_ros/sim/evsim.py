@@ -193,6 +193,16 @@ def _init_state(bg, vig, rays, fx, c, radius, albedo, emissive, amb, ldir, lirr,
 
 
 @numba.njit(cache=True)
+def _frame(bg, vig, rays, fx, c, radius, albedo, emissive, amb, ldir, lirr, trans, refl, dx,
+           dy, out):  # fmt: skip
+    h, w = bg.shape
+    for y in range(h):
+        for x in range(w):
+            out[y, x] = _intensity(x, y, bg, vig, rays, fx, c, radius, albedo, emissive, amb,
+                                   ldir, lirr, trans, refl, dx, dy)  # fmt: skip
+
+
+@numba.njit(cache=True)
 def _run_jobs(j0, job_t, job_tprev, job_rect, job_ball, job_box, job_ldir, job_lirr,
               job_amb, job_disp, bg, vig, rays, fx, radius, albedo, emissive, trans, refl, log_eps,
               fc, seed, c_on, c_off, t_noise, refractory, lp, ref, target, t_upd, thr_on,
@@ -382,15 +392,17 @@ def noise_events(scenario: Scenario, t0: float, t1: float) -> np.ndarray:
     ts.append(t0 + rng.random(n) * span)
     # Leak: each pixel drifts to an ON event with its own period (rate +-30 %).
     rate = es.leak_rate_hz * np.clip(1 + 0.3 * rng.standard_normal(npix), 0.2, None)
-    period = 1.0 / rate
-    first = rng.random(npix) * period
-    count = np.maximum(0, np.ceil((span - first) / period)).astype(np.int64)
-    pix = np.repeat(np.arange(npix), count)
-    k = np.arange(pix.size) - np.repeat(np.cumsum(count) - count, count)
-    xs.append(pix % cam.width)
-    ys.append(pix // cam.width)
-    ps.append(np.ones(pix.size, np.int8))
-    ts.append(t0 + first[pix] + k * period[pix])
+    first = rng.random(npix)
+    if es.leak_rate_hz > 0:
+        period = 1.0 / rate
+        first = first * period
+        count = np.maximum(0, np.ceil((span - first) / period)).astype(np.int64)
+        pix = np.repeat(np.arange(npix), count)
+        k = np.arange(pix.size) - np.repeat(np.cumsum(count) - count, count)
+        xs.append(pix % cam.width)
+        ys.append(pix // cam.width)
+        ps.append(np.ones(pix.size, np.int8))
+        ts.append(t0 + first[pix] + k * period[pix])
     # Hot pixels: a few pixels firing at a high rate, both polarities.
     for _ in range(es.hot_pixels):
         pix = int(rng.integers(0, npix))
@@ -489,21 +501,44 @@ class EventSimulator:
         ldir, lirr, amb = lighting(sc, world, self.camera)
         return c, ldir, lirr, amb
 
+    def _look(self):
+        from eva_ros.sim.scene import luminance
+
+        sc = self.scenario
+        albedo = float(luminance(sc.ball_look.albedo_rgb))
+        tint = float(luminance(sc.room.tint))
+        return albedo, tint, sc.ball_look.emissive_ir
+
+    def frame(self, traj: Trajectory, t: float, contact=None) -> np.ndarray:
+        """Linear intensity (height, width) the pixels see at time ``t`` (s), before the
+        photoreceptor: background, ball and reflections."""
+        from eva_ros.sim.scene import ball_lighting
+
+        sc = self.scenario
+        albedo, tint, emissive = self._look()
+        c, ldir, lirr, amb = self._ball_state(traj, np.array([float(t)]), ball_lighting)
+        disp = vibration_shift(sc, np.array([float(t)]), contact)[0]
+        out = np.empty(self.bg.shape)
+        _frame(
+            self.bg, self.vig, self.rays, self.camera.fx, c[0], sc.ball.radius, albedo,
+            emissive, amb[0] * tint, ldir[0], lirr[0] * tint, sc.transmission, self.refl,
+            disp[0], disp[1], out,
+        )  # fmt: skip
+        return out
+
     def run(
         self, traj: Trajectory, contact: tuple[float, float] | None
     ) -> tuple[np.ndarray, EventSimStats]:
         """Events (EVENT_DTYPE, sensor time us, sorted) over [t_start, t_end) of the
         scenario for the ball following ``traj``; ``contact`` as in vibration_shift."""
-        from eva_ros.sim.scene import ball_lighting, luminance
+        from eva_ros.sim.scene import ball_lighting
 
         sc = self.scenario
         es = sc.event_sensor
         cam = self.camera
         t0, t1 = sc.t_start, sc.t_end
         radius = sc.ball.radius
-        albedo = float(luminance(sc.ball_look.albedo_rgb))
-        tint = float(luminance(sc.room.tint))
-        emissive = sc.ball_look.emissive_ir
+        albedo, tint, emissive = self._look()
         fc = es.cutoff_hz
         seed = sc.seed & 0x7FFFFFFFFFFFFFFF
         h, w = cam.height, cam.width
