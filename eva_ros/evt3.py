@@ -353,7 +353,9 @@ class Evt3Decoder:
                 LUT_OUT_CROP or LUT_OUT_SENSOR (y >= height, x >= width).
             geom: int64 (factor, x0, x_lo, x_hi): column = (x - x0) // factor, binned
                 sensor columns [x_lo, x_hi); must agree with xlut.
-            hist: flat int32 histogram, += 1 per ON and -= 1 per OFF event.
+            hist: flat int32 histogram, += 1 per ON and -= 1 per OFF event, with
+                HIST_PAD scratch elements after the size * size bins (vector words
+                add zeros there).
             t_end, t_late, t_reset: sensor times (us); see the return value.
             info: int64 of INFO_SIZE: INFO_ON / INFO_OFF events binned or cropped,
                 INFO_LATE events in [t_reset, t_late) (dropped), INFO_FIRST_T time of
@@ -389,6 +391,8 @@ INFO_ON, INFO_OFF, INFO_LATE, INFO_FIRST_T, INFO_OUT_OF_RANGE = range(5)
 INFO_SIZE = 8
 LUT_SIZE = 2048 + 16
 """Lookup table length: any 11-bit x plus one vector word past it."""
+HIST_PAD = 16
+"""Scratch elements a histogram given to the fused kernel has after its bins."""
 LUT_OUT_CROP = -1
 """Lookup value: on the sensor, outside the binned region (counted, not binned)."""
 LUT_OUT_SENSOR = -2
@@ -406,6 +410,10 @@ def _bin_kernel(words, start, state, xlut, ylut, geom, hist, t_end, t_late, t_re
     word whose time is >= t_end (BIN_PAST_END) or < t_reset (BIN_BACKWARD); events in
     [t_reset, t_late) are counted late and dropped.
 
+    Speed: the state lives in locals; ``ready`` (time and row valid, first time seen,
+    time inside [t_late, t_end)) is recomputed only when a time or address word
+    changes it, so an event word costs one test before its lookup and add.
+
     Returns (position of the next word to decode, status).
     """
     factor = geom[0]
@@ -413,37 +421,115 @@ def _bin_kernel(words, start, state, xlut, ylut, geom, hist, t_end, t_late, t_re
     x_lo = geom[2]
     x_hi = geom[3]
     fmask = (1 << factor) - 1
+    kmax12 = (12 + factor - 1) // factor + 1  # bins a 12-pixel word can touch
+    kmax8 = (8 + factor - 1) // factor + 1
     y = state[_Y]
     base = state[_BASE_X]
     vpol = state[_POL]
     flags = state[_FLAGS]
-    t = (state[_EPOCH] << 24) + (state[_HIGH12] << 12) + state[_LOW]
+    epoch = state[_EPOCH]
+    high = state[_HIGH12]
+    low = state[_LOW]
+    t = (epoch << 24) + (high << 12) + low
     row = ylut[y]
     n_on = 0
-    n_off = 0
+    n_all = 0
+    n_oor = 0
+    n_unknown = 0
+    n_other = 0
+    have_first = info[INFO_FIRST_T] >= 0
+    time_ok = (flags & _HAVE_TIME) == _HAVE_TIME
+    ready = time_ok and (flags & _HAVE_Y) != 0 and have_first and t_late <= t < t_end
+    vready = ready and (flags & _HAVE_BASE) != 0
     i = start
     status = BIN_DONE
     nw = words.size
     while i < nw:
         w = np.int64(words[i])
         typ = w >> 12
-        if typ == VECT_12 or typ == VECT_8 or typ == ADDR_X:  # noqa: SIM109
+        if typ == ADDR_Y:
+            y = w & 0x7FF
+            row = ylut[y]
+            if not flags & _HAVE_Y:
+                flags |= _HAVE_Y
+                ready = time_ok and have_first and t_late <= t < t_end
+                vready = ready and (flags & _HAVE_BASE) != 0
+        elif typ == ADDR_X and ready:
+            c = xlut[w & 0x7FF]
+            p = (w >> 11) & 1
+            if (c | row) >= 0:
+                hist[row + c] += 2 * p - 1
+                n_on += p
+                n_all += 1
+            elif c == LUT_OUT_SENSOR or row == LUT_OUT_SENSOR:
+                n_oor += 1
+            else:
+                n_on += p
+                n_all += 1
+        elif (typ == VECT_12 or typ == VECT_8) and vready:  # noqa: SIM109
             if typ == VECT_12:
                 mask = w & 0xFFF
                 nbits = 12
-            elif typ == VECT_8:
+            else:
                 mask = w & 0xFF
                 nbits = 8
+            s = 2 * vpol - 1
+            if row >= 0 and base >= x_lo and base + nbits <= x_hi:
+                # All 12 (8) pixels binned: one popcount per bin, a fixed number of
+                # bins per word (zeros added past the last set bit land in the
+                # histogram's scratch tail), so no data-dependent branch.
+                n = _popcount(mask)
+                c = np.uint64(row + xlut[base])
+                m = mask << ((base - x0) % factor)
+                for k in range(kmax12 if nbits == 12 else kmax8):
+                    hist[c + np.uint64(k)] += s * _popcount((m >> (k * factor)) & fmask)
+            elif row == LUT_OUT_SENSOR or base >= 2048:
+                n = 0
+                n_oor += _popcount(mask)
+            else:
+                n = 0
+                while mask:
+                    b = _popcount((mask & -mask) - 1)  # lowest set bit
+                    mask &= mask - 1
+                    c = xlut[base + b]
+                    if c == LUT_OUT_SENSOR:
+                        n_oor += 1
+                    else:
+                        n += 1
+                        if row >= 0 and c >= 0:
+                            hist[row + c] += s
+            n_all += n
+            n_on += n * vpol
+            base += nbits
+        elif typ == TIME_LOW:
+            low = w & 0xFFF
+            flags |= _HAVE_LOW
+            t = (epoch << 24) + (high << 12) + low
+            time_ok = (flags & _HAVE_TIME) == _HAVE_TIME
+            ready = time_ok and (flags & _HAVE_Y) != 0 and have_first and t_late <= t < t_end
+            vready = ready and (flags & _HAVE_BASE) != 0
+        elif typ == VECT_BASE_X:
+            base = w & 0x7FF
+            vpol = (w >> 11) & 1
+            flags |= _HAVE_BASE
+            vready = ready
+        elif typ == ADDR_X or typ == VECT_12 or typ == VECT_8:  # noqa: SIM109
+            # An event word when not ready: no time / address yet, first event, or
+            # outside [t_late, t_end). Decide, then let the fast path have it.
+            if typ == VECT_12:
+                mask = w & 0xFFF
+            elif typ == VECT_8:
+                mask = w & 0xFF
             else:
                 mask = 1
-                nbits = 0
-            if (flags & _HAVE_TIME) != _HAVE_TIME:
+            if not time_ok:
                 state[_C_NO_TIME] += _popcount(mask)
-            elif (flags & _HAVE_Y) == 0 or (nbits and (flags & _HAVE_BASE) == 0):
+            elif (flags & _HAVE_Y) == 0 or (typ != ADDR_X and (flags & _HAVE_BASE) == 0):
                 state[_C_NO_ADDR] += _popcount(mask)
             else:
-                if info[INFO_FIRST_T] < 0:
+                if not have_first:
                     info[INFO_FIRST_T] = t
+                    have_first = True
                 if t >= t_end:
                     status = BIN_PAST_END
                     break
@@ -452,83 +538,46 @@ def _bin_kernel(words, start, state, xlut, ylut, geom, hist, t_end, t_late, t_re
                         status = BIN_BACKWARD
                         break
                     info[INFO_LATE] += _popcount(mask)
-                elif nbits == 0:
-                    x = w & 0x7FF
-                    c = xlut[x]
-                    if row == LUT_OUT_SENSOR or c == LUT_OUT_SENSOR:
-                        state[_C_OUT_OF_RANGE] += 1
-                    else:
-                        s = 1
-                        if (w >> 11) & 1:
-                            n_on += 1
-                        else:
-                            n_off += 1
-                            s = -1
-                        if row >= 0 and c >= 0:
-                            hist[row + c] += s
                 else:
-                    s = 1 if vpol else -1
-                    if row >= 0 and base >= x_lo and base + nbits <= x_hi:
-                        # Fast path, all 12 (8) pixels binned: a popcount per bin.
-                        n = _popcount(mask)
-                        c = row + xlut[base]
-                        r = factor - (base - x0) % factor
-                        hist[c] += s * _popcount(mask & ((1 << r) - 1))
-                        mask >>= r
-                        while mask:
-                            c += 1
-                            hist[c] += s * _popcount(mask & fmask)
-                            mask >>= factor
-                    elif row == LUT_OUT_SENSOR or base >= 2048:
-                        n = 0
-                        state[_C_OUT_OF_RANGE] += _popcount(mask)
-                    else:
-                        n = 0
-                        while mask:
-                            b = _popcount((mask & -mask) - 1)  # lowest set bit
-                            mask &= mask - 1
-                            c = xlut[base + b]
-                            if c == LUT_OUT_SENSOR:
-                                state[_C_OUT_OF_RANGE] += 1
-                            else:
-                                n += 1
-                                if row >= 0 and c >= 0:
-                                    hist[row + c] += s
-                    if vpol:
-                        n_on += n
-                    else:
-                        n_off += n
-            base += nbits
-        elif typ == ADDR_Y:
-            y = w & 0x7FF
-            row = ylut[y]
-            flags |= _HAVE_Y
-        elif typ == TIME_LOW:
-            state[_LOW] = w & 0xFFF
-            flags |= _HAVE_LOW
-            t = (state[_EPOCH] << 24) + (state[_HIGH12] << 12) + state[_LOW]
-        elif typ == VECT_BASE_X:
-            base = w & 0x7FF
-            vpol = (w >> 11) & 1
-            flags |= _HAVE_BASE
+                    ready = True
+                    vready = (flags & _HAVE_BASE) != 0
+                    continue  # the same word again, now on the fast path
+            if typ != ADDR_X:
+                base += 12 if typ == VECT_12 else 8
         elif typ == TIME_HIGH:
-            state[_FLAGS] = flags
-            t = _set_high(state, w & 0xFFF) + state[_LOW]
-            flags = state[_FLAGS]
+            h12 = w & 0xFFF
+            if flags & _HAVE_HIGH and h12 < high:
+                if high - h12 >= _HALF_RANGE_HIGH:
+                    epoch += 1
+                    state[_C_WRAPS] += 1
+                else:
+                    state[_C_BACKSTEPS] += 1
+            high = h12
+            flags |= _HAVE_HIGH
+            t = (epoch << 24) + (high << 12) + low
+            time_ok = (flags & _HAVE_TIME) == _HAVE_TIME
+            ready = time_ok and (flags & _HAVE_Y) != 0 and have_first and t_late <= t < t_end
+            vready = ready and (flags & _HAVE_BASE) != 0
         elif typ == EXT_TRIGGER:
-            if (flags & _HAVE_TIME) != _HAVE_TIME:
+            if not time_ok:
                 state[_C_TRIG_NO_TIME] += 1
         elif typ == OTHERS or typ == CONTINUED_4 or typ == CONTINUED_12:  # noqa: SIM109
-            state[_C_OTHER] += 1
+            n_other += 1
         else:
-            state[_C_UNKNOWN] += 1
+            n_unknown += 1
         i += 1
     state[_Y] = y
     state[_BASE_X] = base
     state[_POL] = vpol
     state[_FLAGS] = flags
+    state[_EPOCH] = epoch
+    state[_HIGH12] = high
+    state[_LOW] = low
+    state[_C_OUT_OF_RANGE] += n_oor
+    state[_C_UNKNOWN] += n_unknown
+    state[_C_OTHER] += n_other
     info[INFO_ON] += n_on
-    info[INFO_OFF] += n_off
+    info[INFO_OFF] += n_all - n_on
     return i, status
 
 

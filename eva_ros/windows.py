@@ -37,6 +37,7 @@ from eva_ros.evt3 import (
     BIN_BACKWARD,
     BIN_DONE,
     BIN_PAST_END,
+    HIST_PAD,
     INFO_FIRST_T,
     INFO_LATE,
     INFO_OFF,
@@ -204,6 +205,8 @@ def scale_counts(counts: np.ndarray, config: EventTensorConfig) -> np.ndarray:
 
 # ----------------------------------------------------------------------------- windows
 
+_LOW = -(1 << 62)  # a time before any other
+
 
 @dataclasses.dataclass(frozen=True)
 class RawWindow:
@@ -309,12 +312,13 @@ class WindowBuilder:
         self.grid = binning(width, height, config.size)
         self.max_backstep_us = int(max_backstep_us)
         self.max_gap_windows = int(max_gap_windows)
-        self.stats = WindowStats()
+        self._stats = WindowStats()
         self.reset_flag = False
         self._xlut, self._ylut = self.grid.luts
-        self._hist = np.zeros(config.size * config.size, dtype=np.int32)
+        self._hist = np.zeros(config.size * config.size + HIST_PAD, dtype=np.int32)
         self._info = np.zeros(INFO_SIZE, dtype=np.int64)
         self._index: int | None = None
+        self._bounds = (_LOW, _LOW, _LOW)  # t_end, t_late, t_reset of the open window
         self.first_t_us: int | None = None
         """Sensor time (us) of the first event of the last push (None: no event)."""
         self.restart_split = 0
@@ -323,37 +327,47 @@ class WindowBuilder:
         """When reset_flag: sensor time (us) of the first event after the restart."""
 
     @property
+    def stats(self) -> WindowStats:
+        """Counts since construction (late and out-of-range events included)."""
+        s = self._stats
+        s.late_events = int(self._info[INFO_LATE])
+        s.out_of_range_events = int(self._info[INFO_OUT_OF_RANGE])
+        return s
+
+    @property
     def open_index(self) -> int | None:
         """Grid index of the open window (None before the first event)."""
         return self._index
 
     def reset(self) -> None:
         """Drop the open window and start again with the next event."""
-        self._index = None
+        self._open(None)
         self._hist[:] = 0
-        self._info[:] = 0
+        self._info[INFO_ON] = self._info[INFO_OFF] = 0
 
-    def _bounds(self) -> tuple[int, int, int]:
-        if self._index is None:
-            low = -(1 << 62)
-            return low, low, low  # the first event stops the kernel: it opens a window
-        t0 = self._index * self.config.window_us
-        return t0 + self.config.window_us, t0, t0 - self.max_backstep_us
+    def _open(self, index: int | None) -> None:
+        self._index = index
+        if index is None:  # the first event stops the kernel: it opens a window
+            self._bounds = (_LOW, _LOW, _LOW)
+        else:
+            t0 = index * self.config.window_us
+            self._bounds = (t0 + self.config.window_us, t0, t0 - self.max_backstep_us)
 
     def _emit(self, out: list[RawWindow]) -> None:
         info = self._info
         w = self.config.window_us
+        n = self.config.size
         n_on, n_off = int(info[INFO_ON]), int(info[INFO_OFF])
         out.append(
             RawWindow(
                 index=self._index, t_start_us=self._index * w, t_end_us=(self._index + 1) * w,
-                counts=self._hist.reshape(self.config.size, self.config.size).copy(),
+                counts=self._hist[: n * n].reshape(n, n).copy(),
                 n_on=n_on, n_off=n_off,
             )  # fmt: skip
         )
-        self.stats.windows += 1
+        self._stats.windows += 1
         if n_on + n_off == 0:
-            self.stats.empty_windows += 1
+            self._stats.empty_windows += 1
         self._hist[:] = 0
         info[INFO_ON] = 0
         info[INFO_OFF] = 0
@@ -364,70 +378,61 @@ class WindowBuilder:
             self._emit(out)
             gap = index - self._index - 1
             if gap > self.max_gap_windows:
-                self.stats.skipped_windows += gap
+                self._stats.skipped_windows += gap
             else:
                 for k in range(self._index + 1, index):
                     self._index = k
                     self._emit(out)
-        self._index = index
+        self._open(index)
 
     def _restart(self, t_us: int, out: list[RawWindow]) -> None:
         self._emit(out)
         self.restart_split = len(out)
         self.restart_t_us = t_us
-        self.stats.time_resets += 1
+        self._stats.time_resets += 1
         self.reset_flag = True
-        self._index = t_us // self.config.window_us
+        self._open(t_us // self.config.window_us)
 
-    def _run(self, step, time_at) -> list[RawWindow]:
-        out: list[RawWindow] = []
-        info = self._info
-        info[INFO_FIRST_T] = -1
-        info[INFO_LATE] = 0
-        info[INFO_OUT_OF_RANGE] = 0
-        pos = 0
-        while True:
-            t_end, t_late, t_reset = self._bounds()
-            pos, status = step(pos, t_end, t_late, t_reset)
-            if status == BIN_DONE:
-                break
-            t = time_at(pos)
-            if status == BIN_PAST_END:
-                self._advance(t // self.config.window_us, out)
-            else:
-                self._restart(t, out)
-        self.stats.late_events += int(info[INFO_LATE])
-        self.stats.out_of_range_events += int(info[INFO_OUT_OF_RANGE])
-        first = int(info[INFO_FIRST_T])
+    def _stopped(self, status: int, t: int, out: list[RawWindow]) -> None:
+        if status == BIN_PAST_END:
+            self._advance(t // self.config.window_us, out)
+        else:
+            self._restart(t, out)
+
+    def _first(self) -> None:
+        first = int(self._info[INFO_FIRST_T])
         self.first_t_us = first if first >= 0 else None
-        return out
 
     def push_evt3(self, decoder: Evt3Decoder, words: np.ndarray) -> list[RawWindow]:
         """Decode EVT3 ``words`` (uint16, see evt3.payload_words) with ``decoder``'s
         state straight into windows; return the windows this closed, oldest first."""
-        xlut, ylut, hist, info = self._xlut, self._ylut, self._hist, self._info
-        geom = self.grid.geom
-
-        def step(pos, t_end, t_late, t_reset):
-            return decoder.bin_into(
-                words, pos, xlut, ylut, geom, hist, t_end, t_late, t_reset, info
-            )
-
-        return self._run(step, lambda _pos: decoder.time_us)
+        # The per-packet path: kept to one kernel call and a few attribute reads
+        # (a packet per ms; its Python overhead is a few us).
+        out: list[RawWindow] = []
+        info = self._info
+        info[INFO_FIRST_T] = -1
+        args = (self._xlut, self._ylut, self.grid.geom, self._hist)
+        pos, status = decoder.bin_into(words, 0, *args, *self._bounds, info)
+        while status != BIN_DONE:
+            self._stopped(status, decoder.time_us, out)
+            pos, status = decoder.bin_into(words, pos, *args, *self._bounds, info)
+        self._first()
+        return out
 
     def push_events(self, events: np.ndarray) -> list[RawWindow]:
         """Add events (EVENT_DTYPE, in stream order); return the windows this closed."""
         x, y, p, t = events['x'], events['y'], events['p'], events['t']
-        grid = self.grid
-        xlut, ylut, hist, info = self._xlut, self._ylut, self._hist, self._info
-
-        def step(pos, t_end, t_late, t_reset):
-            return _bin_arrays(
-                x, y, p, t, pos, grid.width, grid.height, xlut, ylut, hist,
-                t_end, t_late, t_reset, info,
-            )  # fmt: skip
-
-        return self._run(step, lambda pos: int(t[pos]))
+        g = self.grid
+        out: list[RawWindow] = []
+        info = self._info
+        info[INFO_FIRST_T] = -1
+        args = (g.width, g.height, self._xlut, self._ylut, self._hist)
+        pos, status = _bin_arrays(x, y, p, t, 0, *args, *self._bounds, info)
+        while status != BIN_DONE:
+            self._stopped(status, int(t[pos]), out)
+            pos, status = _bin_arrays(x, y, p, t, pos, *args, *self._bounds, info)
+        self._first()
+        return out
 
     def close_until(self, t_us: int) -> list[RawWindow]:
         """Close every window that ends at or before sensor time ``t_us`` (us).

@@ -7,7 +7,15 @@ import pytest
 
 from eva_ros.errors import ConfigError
 from eva_ros.events import EVENT_DTYPE
-from eva_ros.evt3 import INFO_OFF, INFO_ON, INFO_SIZE, Evt3Decoder, Evt3Encoder, payload_words
+from eva_ros.evt3 import (
+    HIST_PAD,
+    INFO_OFF,
+    INFO_ON,
+    INFO_SIZE,
+    Evt3Decoder,
+    Evt3Encoder,
+    payload_words,
+)
 from eva_ros.windows import (
     EventTensorConfig,
     FrameStack,
@@ -129,11 +137,12 @@ def test_fused_binning_equals_decode_then_bin(rng, width, height):
         assert events.size > 300 and a.counters.time_wraps > 0
         assert a.counters.time_backsteps > 0
         expected = bin_events(events, grid)
-        hist = np.zeros(80 * 80, dtype=np.int32)
+        hist = np.zeros(80 * 80 + HIST_PAD, dtype=np.int32)
         info = np.zeros(INFO_SIZE, dtype=np.int64)
         pos, status = b.bin_into(words, 0, xlut, ylut, grid.geom, hist, BIG, -BIG, -BIG, info)
         assert (pos, status) == (words.size, 0)
-        np.testing.assert_array_equal(hist.reshape(80, 80), expected)
+        np.testing.assert_array_equal(hist[: 80 * 80].reshape(80, 80), expected)
+        assert not hist[80 * 80 :].any()  # the scratch tail only ever gets zeros
         assert info[INFO_ON] == np.count_nonzero(events['p'] == 1)
         assert info[INFO_OFF] == np.count_nonzero(events['p'] == 0)
         assert a.counters == b.counters, trial

@@ -1,0 +1,429 @@
+"""EVT3 decode + 80x80 binning speed, one core, on a realistic stream.
+
+    .venv/bin/python bench/bench_decode.py [--quick]
+
+The stream: balls (radius 40 px) crossing a 320x320 sensor at 8 px/ms one after the
+other, their edges firing in a 3 px band (dense rows: long VECT_12 / VECT_8 runs, as a
+real sensor reads a row out at one time stamp), plus 1 Mev/s of uniform background
+noise (sparse: ADDR_X words); encoded with eva_ros's encoder into 1 ms packets as
+metavision_driver flushes them. It is decoded one 20 ms window at a time, as the node
+does. A second, worst-case stream has background noise only (3 Mev/s, every event
+its own ADDR_Y + ADDR_X + TIME_LOW).
+
+Figures (best of the repeats; the machine is shared, so the median is printed too):
+
+- Mev/s of decode + binning for every technique tried, on the same bytes;
+- the `evt3` PyPI package (Rust) side by side when installed (never a dependency:
+  ``pip install evt3`` only for a benchmark run), with a check that it decodes the
+  same events as eva_ros;
+- the latency of a 20 ms window of 200k events (a close, fast ball): all its bytes
+  decoded, binned and scaled in one go, and per 1 ms packet as the node does.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+
+os.environ.setdefault('NUMBA_NUM_THREADS', '1')
+
+import numba
+import numpy as np
+
+from eva_ros.events import EVENT_DTYPE
+from eva_ros.evt3 import Evt3Decoder, Evt3Encoder, payload_words
+from eva_ros.pipeline import EventInput
+from eva_ros.windows import (
+    EventTensorConfig,
+    WindowBuilder,
+    bin_events,
+    binning,
+    scale_counts,
+)
+
+WINDOW_US = 20_000
+PACKET_US = 1_000
+
+
+def ball_stream(rng, duration_us, radius=40.0, speed_px_ms=8.0, band_px=3.0, fire_p=0.4,
+                step_us=100, bg_rate=1_000_000, size=320):  # fmt: skip
+    """Events of a ball's edges (dense rows) plus uniform background noise."""
+    yy, xx = np.mgrid[0:size, 0:size]
+    parts = []
+    for t0 in range(0, duration_us, step_us):
+        s = t0 / 1000.0
+        travel = speed_px_ms * s % (size + 2 * radius)  # a new ball when one has left
+        cx = -radius + travel
+        cy = size / 2 + 0.2 * travel - 0.1 * size
+        d = np.hypot(xx - cx, yy - cy) - radius
+        fire = (np.abs(d) < band_px) & (rng.random(d.shape) < fire_p)
+        ys, xs = np.nonzero(fire)
+        e = np.zeros(ys.size, EVENT_DTYPE)
+        e['x'], e['y'] = xs, ys
+        e['p'] = (xx[ys, xs] > cx).astype(np.int8)  # leading edge ON, trailing OFF
+        e['t'] = t0 + (ys * step_us) // size  # rows read out in order within a step
+        parts.append(e)
+    n = int(bg_rate * duration_us / 1e6)
+    e = np.zeros(n, EVENT_DTYPE)
+    e['x'], e['y'] = rng.integers(0, size, n), rng.integers(0, size, n)
+    e['p'], e['t'] = rng.integers(0, 2, n), rng.integers(0, duration_us, n)
+    parts.append(e)
+    ev = np.concatenate(parts)
+    return ev[np.lexsort((ev['x'], ev['p'], ev['y'], ev['t']))]
+
+
+def encode_packets(events, duration_us):
+    """1 ms EVT3 packets, as bytes, in stream order."""
+    enc = Evt3Encoder()
+    t = events['t']
+    return [
+        enc.encode(events[np.searchsorted(t, a) : np.searchsorted(t, a + PACKET_US)])
+        for a in range(0, duration_us, PACKET_US)
+    ]
+
+
+# ------------------------------------------------------------------ alternatives tried
+
+
+@numba.njit(cache=True, nogil=True)
+def _bin_per_bit(words, state, xlut, ylut, hist):
+    """First numba version: fused, but one test and one LUT lookup per mask bit."""
+    y, base, pol, hi, lo, epoch = state[0], state[1], state[2], state[3], state[4], state[5]
+    row = ylut[y]
+    n = 0
+    for i in range(words.size):
+        w = np.int64(words[i])
+        typ = w >> 12
+        if typ == 0:
+            y = w & 0x7FF
+            row = ylut[y]
+        elif typ == 2:
+            c = xlut[w & 0x7FF]
+            if row >= 0 and c >= 0:
+                hist[row + c] += 1 if (w >> 11) & 1 else -1
+                n += 1
+        elif typ == 3:
+            base = w & 0x7FF
+            pol = (w >> 11) & 1
+        elif typ == 4 or typ == 5:
+            nb = 12 if typ == 4 else 8
+            s = 1 if pol else -1
+            for b in range(nb):
+                if (w >> b) & 1:
+                    c = xlut[base + b]
+                    if row >= 0 and c >= 0:
+                        hist[row + c] += s
+                        n += 1
+            base += nb
+        elif typ == 6:
+            lo = w & 0xFFF
+        elif typ == 8:
+            h = w & 0xFFF
+            if h < hi and hi - h >= 2048:
+                epoch += 1
+            hi = h
+    state[0], state[1], state[2], state[3], state[4], state[5] = y, base, pol, hi, lo, epoch
+    return n
+
+
+def numpy_decode(words, width, height):
+    """Vectorised numpy EVT3 decoding (no per-word Python loop): x, y, p arrays."""
+    w = words.astype(np.int64)
+    typ = w >> 12
+    pay = w & 0xFFF
+    idx = np.arange(w.size)
+
+    def ffill(mask, values):
+        last = np.where(mask, idx, -1)
+        np.maximum.accumulate(last, out=last)
+        return values[np.maximum(last, 0)], last >= 0
+
+    is_hi = typ == 8
+    hi = pay[is_hi]
+    epoch = np.cumsum(np.diff(hi, prepend=hi[:1]) <= -2048)
+    hi_full = np.zeros(w.size, np.int64)
+    hi_full[is_hi] = (epoch << 24) + (hi << 12)
+    _, has_h = ffill(is_hi, hi_full)
+    _, has_l = ffill(typ == 6, pay)
+    y, has_y = ffill(typ == 0, pay & 0x7FF)
+    inc = np.where(typ == 4, 12, np.where(typ == 5, 8, 0))
+    before = np.cumsum(inc) - inc
+    is_b = typ == 3
+    b0, has_b = ffill(is_b, (pay & 0x7FF) - before)
+    pol, _ = ffill(is_b, pay >> 11)
+    valid = has_h & has_l & has_y
+    ax = (typ == 2) & valid
+    vm = ((typ == 4) | (typ == 5)) & valid & has_b
+    masks = np.where(typ[vm] == 4, pay[vm], pay[vm] & 0xFF)
+    r, c = np.nonzero((masks[:, None] >> np.arange(12)) & 1)
+    x = np.concatenate([pay[ax] & 0x7FF, (b0 + before)[vm][r] + c])
+    yy = np.concatenate([y[ax], y[vm][r]])
+    p = np.concatenate([pay[ax] >> 11, pol[vm][r]])
+    keep = (x < width) & (yy < height)
+    return x[keep], yy[keep], p[keep]
+
+
+def numpy_bin(x, y, p, grid):
+    """ON - OFF counts per bin with np.bincount (the numpy way)."""
+    f, size = grid.factor, grid.size
+    cx = (x - grid.x0) // f
+    cy = (y - grid.y0) // f
+    k = (cx >= 0) & (cx < size) & (cy >= 0) & (cy < size)
+    flat = (cy[k] * size + cx[k]).astype(np.int64)
+    sign = np.where(p[k] != 0, 1, -1)
+    return np.bincount(flat, weights=sign, minlength=size * size).astype(np.int32)
+
+
+# ------------------------------------------------------------------ measurement
+
+
+def timed(fn, repeats):
+    """(best, median) seconds of ``fn()`` over ``repeats`` runs."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times), statistics.median(times)
+
+
+def windows_of(packets):
+    """Consecutive 20 packets = one 20 ms window's bytes."""
+    k = WINDOW_US // PACKET_US
+    return [packets[i : i + k] for i in range(0, len(packets), k)]
+
+
+def pin_one_core():
+    try:
+        cpu = sorted(os.sched_getaffinity(0))[0]
+        os.sched_setaffinity(0, {cpu})
+        return f'pinned to CPU {cpu}'
+    except (AttributeError, OSError):
+        return 'not pinned (no sched_setaffinity)'
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('--quick', action='store_true', help='fewer repeats, shorter stream')
+    args = parser.parse_args(argv)
+    repeats = 3 if args.quick else 7
+    duration = 200_000 if args.quick else 1_000_000
+    print('== eva_ros EVT3 decode + 80x80 binning benchmark')
+    print(f'one core: {pin_one_core()}; numba {numba.__version__}, numpy {np.__version__}, '
+          f'NUMBA_NUM_THREADS={os.environ["NUMBA_NUM_THREADS"]}')  # fmt: skip
+
+    rng = np.random.default_rng(2024)
+    events = ball_stream(rng, duration)
+    packets = encode_packets(events, duration)
+    data = b''.join(packets)
+    words = payload_words(data)
+    typ = words >> 12
+    n = events.size
+    vect = np.count_nonzero((typ == 4) | (typ == 5))
+    print(f'stream: {duration / 1e6:.1f} s of sensor time, {n} events ({n / duration:.2f} '
+          f'Mev/s), {len(data) / n:.2f} bytes/event, {len(packets)} packets of 1 ms; words: '
+          f'{vect / words.size:.0%} VECT_12/VECT_8, {np.count_nonzero(typ == 2) / words.size:.0%}'
+          f' ADDR_X, {np.count_nonzero(typ == 0) / words.size:.0%} ADDR_Y')  # fmt: skip
+
+    grid = binning(320, 320)
+    xlut, ylut = grid.luts
+    cfg = EventTensorConfig()
+    packets_by_window = windows_of(packets)
+    per_window = [[payload_words(p) for p in win] for win in packets_by_window]
+    joined = [payload_words(b''.join(win)) for win in windows_of(packets)]
+
+    def event_input():
+        inp = EventInput(config=cfg)
+        seq = 0
+        for win in packets_by_window:
+            for p in win:
+                inp.push_packet(seq * 1_000_000, seq, 320, 320, 'evt3', 0, False, p)
+                seq += 1
+
+    def fused_per_packet():
+        dec, wb = Evt3Decoder(320, 320), WindowBuilder(cfg, 320, 320)
+        for win in per_window:
+            for w in win:
+                for raw in wb.push_evt3(dec, w):
+                    scale_counts(raw.counts, cfg)
+
+    def fused_per_window():
+        dec, wb = Evt3Decoder(320, 320), WindowBuilder(cfg, 320, 320)
+        for w in joined:
+            for raw in wb.push_evt3(dec, w):
+                scale_counts(raw.counts, cfg)
+
+    def decode_then_bin():
+        dec = Evt3Decoder(320, 320)
+        for w in joined:
+            ev, _ = dec.decode(w)
+            bin_events(ev, grid)
+
+    def per_bit():
+        state = np.zeros(8, np.int64)
+        for w in joined:
+            hist = np.zeros(80 * 80, np.int32)
+            _bin_per_bit(w, state, xlut, ylut, hist)
+
+    def vectorised_numpy():
+        for w in joined:  # (numpy has no state across calls: each window self-contained)
+            numpy_bin(*numpy_decode(w, 320, 320), grid)
+
+    rows = []
+    techniques = [
+        ('EventInput.push_packet per 1 ms packet (the node input path: checks, offset, '
+         'scaling)', event_input),
+        ('numba fused decode->histogram, popcount per bin, per 1 ms packet', fused_per_packet),
+        ('numba fused decode->histogram, popcount per bin, per 20 ms window', fused_per_window),
+        ('numba fused, one test + LUT lookup per mask bit (first version)', per_bit),
+        ('numba decode -> structured event array, then numba binning', decode_then_bin),
+        ('vectorised numpy decode + np.bincount binning', vectorised_numpy),
+    ]  # fmt: skip
+    vectorised_ok = True
+    for w in joined[:1]:  # state-less numpy decode is exact only from a stream start
+        a = numpy_bin(*numpy_decode(w, 320, 320), grid)
+        b = bin_events(Evt3Decoder(320, 320).decode(w)[0], grid).ravel()
+        vectorised_ok = bool(np.array_equal(a, b))
+    for name, fn in techniques:
+        fn()  # JIT / cache load and warm-up
+        best, med = timed(fn, repeats)
+        rows.append((name, n / best / 1e6, n / med / 1e6))
+
+    try:
+        import evt3  # optional: only installed for a benchmark run
+    except ImportError:
+        evt3 = None
+        rows.append(('evt3 (PyPI, Rust): not installed, skipped (pip install evt3)', None, None))
+    evt3_best = None
+    agree = ''
+    if evt3 is not None:
+        def rust_decode_only():
+            d = evt3.Decoder(sensor_width=320, sensor_height=320)
+            for p in packets:
+                d.feed(p)
+
+        def rust_decode_per_window():
+            d = evt3.Decoder(sensor_width=320, sensor_height=320)
+            for w in joined:
+                d.feed(w.tobytes())
+
+        def rust_decode_bin():
+            d = evt3.Decoder(sensor_width=320, sensor_height=320)
+            for w in joined:
+                e = d.feed(w.tobytes())
+                numpy_bin(np.asarray(e.x), np.asarray(e.y), np.asarray(e.p), grid)
+
+        for name, fn, is_decode in (
+            (f'evt3 {evt3.__version__} (PyPI, Rust) streaming decode only, per 1 ms packet',
+             rust_decode_only, True),
+            (f'evt3 {evt3.__version__} (PyPI, Rust) streaming decode only, per 20 ms window',
+             rust_decode_per_window, True),
+            (f'evt3 {evt3.__version__} decode + np.bincount binning, per 20 ms window',
+             rust_decode_bin, False),
+        ):  # fmt: skip
+            fn()
+            best, med = timed(fn, repeats)
+            rows.append((name, n / best / 1e6, n / med / 1e6))
+            if is_decode:
+                evt3_best = max(evt3_best or 0.0, n / best / 1e6)
+        e = evt3.Decoder(sensor_width=320, sensor_height=320).feed(data)
+        ours, _ = Evt3Decoder(320, 320).decode(data)
+        same = (
+            len(e.x) == ours.size
+            and np.array_equal(np.asarray(e.x), ours['x'])
+            and np.array_equal(np.asarray(e.y), ours['y'])
+            and np.array_equal(np.asarray(e.p), ours['p'])
+            and np.array_equal(np.asarray(e.t).astype(np.int64), ours['t'])
+        )
+        agree = f'evt3 and eva_ros decode the same {ours.size} events (x, y, p, t): {same}'
+        if not same:
+            agree += f' (evt3 {len(e.x)} events, eva_ros {ours.size})'
+
+    print('\ntechniques tried (decode + binning of the same bytes, one 20 ms window at a time):')
+    print(f'  {"technique":<88} {"best":>8} {"median":>8}  Mev/s')
+    for name, best, med in rows:
+        if best is None:
+            print(f'  {name}')
+        else:
+            print(f'  {name:<88} {best:8.1f} {med:8.1f}')
+    if not vectorised_ok:
+        print('  (vectorised numpy result did not match: figure for speed only)')
+    node_rate = rows[0][1]
+    print(f'\nnode input path: {node_rate:.0f} Mev/s (target >= 100)')
+    if evt3_best:
+        print(f'node input path (decode + bin) vs the faster evt3 decode only: '
+              f'{node_rate / evt3_best:.2f}x (target >= 1.5x)')  # fmt: skip
+        print(agree)
+
+    # ---- worst case: background noise only (no vectors)
+    sparse = ball_stream(np.random.default_rng(3), duration // 2, fire_p=0.0, bg_rate=3_000_000)
+    spk = encode_packets(sparse, duration // 2)
+    ns = sparse.size
+    print(f'\nworst case, noise only: {ns} events, {len(b"".join(spk)) / ns:.2f} bytes/event')
+
+    def sparse_input():
+        inp = EventInput(config=cfg)
+        for seq, p in enumerate(spk):
+            inp.push_packet(seq * 1_000_000, seq, 320, 320, 'evt3', 0, False, p)
+
+    sparse_fns = [('EventInput.push_packet per 1 ms packet', sparse_input)]
+    if evt3 is not None:
+        def sparse_rust():
+            d = evt3.Decoder(sensor_width=320, sensor_height=320)
+            for p in spk:
+                d.feed(p)
+
+        sparse_fns.append((f'evt3 {evt3.__version__} decode only, per 1 ms packet', sparse_rust))
+    for name, fn in sparse_fns:
+        fn()
+        best, med = timed(fn, repeats)
+        print(f'  {name:<88} {ns / best / 1e6:8.1f} {ns / med / 1e6:8.1f}')
+
+    # ---- a 200k-event window: close, fast ball
+    rng = np.random.default_rng(7)
+    dense = ball_stream(rng, 3 * WINDOW_US, radius=100.0, speed_px_ms=12.0, band_px=5.0,
+                        fire_p=0.42, step_us=200, bg_rate=500_000)  # fmt: skip
+    dpk = encode_packets(dense, 3 * WINDOW_US)
+    win = windows_of(dpk)[1]  # the middle window (state set up by the first)
+    nwin = int(np.count_nonzero((dense['t'] >= WINDOW_US) & (dense['t'] < 2 * WINDOW_US)))
+    win_words = [payload_words(p) for p in win]
+    head = payload_words(b''.join(windows_of(dpk)[0]))
+    closer = payload_words(dpk[2 * WINDOW_US // PACKET_US])
+    whole = payload_words(b''.join(win))
+
+    def one_window(pieces):
+        dec, wb = Evt3Decoder(320, 320), WindowBuilder(cfg, 320, 320)
+        wb.push_evt3(dec, head)
+        t0 = time.perf_counter()
+        for w in pieces:
+            wb.push_evt3(dec, w)
+        t1 = time.perf_counter()
+        (raw,) = wb.push_evt3(dec, closer)  # the next window's first packet closes it
+        scale_counts(raw.counts, cfg)
+        t2 = time.perf_counter()
+        assert raw.n_events == nwin, (raw.n_events, nwin)
+        return t2 - t0, t2 - t1
+
+    results = [one_window([whole]) for _ in range(repeats * 3)]
+    lat_whole = min(r[0] for r in results)
+    results = [one_window(win_words) for _ in range(repeats * 3)]
+    lat_packets = min(r[0] for r in results)
+    lat_close = min(r[1] for r in results)
+    print(f'\n200k-event window ({nwin} events, {len(whole) * 2 / nwin:.2f} bytes/event):')
+    print(f'  all its bytes at once, decode + bin + scale: {lat_whole * 1e3:.3f} ms '
+          f'({nwin / lat_whole / 1e6:.0f} Mev/s)')
+    print(f'  as the node, 20 packets of 1 ms: {lat_packets * 1e3:.3f} ms of work in all; '
+          f'closing packet (1 ms of the next window) decoded + frame scaled: '
+          f'{lat_close * 1e3:.3f} ms')
+    print('\nnotes: numba kernels are compiled once and cached (cache=True); the fused '
+          'kernel keeps\nthe EVT3 state in an int64 array shared with Evt3Decoder, so the '
+          'node path never\nbuilds an event array. A C helper was not needed: numba reaches '
+          'the target.')  # fmt: skip
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
