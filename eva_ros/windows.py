@@ -61,7 +61,9 @@ class EventTensorConfig:
         window_us: window length, us of sensor time (paper: 20 ms).
         size: output side, bins (paper: 80).
         full_scale: net ON-OFF count per bin that maps to +-1 (frame =
-            clip(count / full_scale, -1, 1)).
+            clip(count / full_scale, -1, 1)). Default 16: one net event per pixel
+            of a 4x4 bin in the window; the fast ball's edge bins saturate, single
+            noise events give +-1/16.
         stack: consecutive windows stacked as channels (1: 50 Hz model; 2: the
             paper's 25 Hz variant).
     """
