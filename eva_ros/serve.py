@@ -46,7 +46,7 @@ class PredictorConfig:
     threads: int = 1  # inference threads
     window_ms: float = 0.0  # 0: the model's; else must equal it
     windows_stacked: int = 0  # 0: the model's; else must equal it
-    max_image_age_ms: float = 40.0  # oldest frame paired with a window that has none inside
+    max_image_age_ms: float = 20.0  # oldest frame paired when none is inside (as the dataset)
     image_wait_ms: float = 30.0  # how long past its end a window waits for its frame
     missing_image_policy: str = 'zeros'  # zeros: zero image; skip: no prediction
     max_window_wait_ms: float = 10.0  # a quiet window closes this long after its end
@@ -121,22 +121,20 @@ def resolve_model(model: str) -> Path:
 def input_configs(model_config):
     """(EventTensorConfig, ImageConfig) the model was trained on, from its config.
 
-    The checkpoint records the event tensor as JSON in ``event_scaling``; older
-    checkpoints without it get the defaults for their window length and stacking.
+    The checkpoint records both contracts as JSON (``event_scaling``, ``rgb_scaling``);
+    a checkpoint without them (or with a free-text ``rgb_scaling``, as early ones) gets
+    the defaults for its window length, stacking and input size.
 
     Raises:
-        ModelLoadError: ``event_scaling`` is not the JSON of an EventTensorConfig.
+        ModelLoadError: a contract is not the JSON of its config class, or disagrees
+            with the model's window length / stacking.
     """
     from eva_ros.image import ImageConfig
     from eva_ros.windows import EventTensorConfig
 
     text = model_config.event_scaling
     if text:
-        try:
-            event = EventTensorConfig.from_dict(json.loads(text))
-        except (ValueError, TypeError, ConfigError) as exc:
-            raise ModelLoadError(f'model {model_config.name} has an unreadable event tensor '
-                                 f'contract {text!r}: {exc}') from None
+        event = _contract(EventTensorConfig, text, model_config.name)
     else:
         event = EventTensorConfig(window_us=model_config.window_us,
                                   size=model_config.in_size,
@@ -145,7 +143,20 @@ def input_configs(model_config):
         raise ModelLoadError(f'model {model_config.name}: event tensor contract {text!r} '
                              f'disagrees with window_us={model_config.window_us}, '
                              f'windows_stacked={model_config.windows_stacked}')
-    return event, ImageConfig(size=event.size)
+    rgb_text = model_config.rgb_scaling
+    if rgb_text.lstrip().startswith('{'):
+        image = _contract(ImageConfig, rgb_text, model_config.name)
+    else:
+        image = ImageConfig(size=event.size)
+    return event, image
+
+
+def _contract(cls, text: str, name: str):
+    try:
+        return cls.from_dict(json.loads(text))
+    except (ValueError, TypeError, ConfigError) as exc:
+        raise ModelLoadError(f'model {name} has an unreadable input contract {text!r}: '
+                             f'{exc}') from None
 
 
 def load_model(config: PredictorConfig):
