@@ -71,6 +71,9 @@ def test_window_parameters_must_match_the_model(models):
 # -- the engine, no ROS -----------------------------------------------------------------
 def run_engine(model_path, messages, **kw):
     """Feed (kind, raw) into an Engine one message per step; return predictions."""
+    # a long max_window_wait_ms: windows close by data only (not by the clock), so the
+    # result does not depend on how fast this machine is
+    kw.setdefault('max_window_wait_ms', 1000.0)
     cfg = PredictorConfig(model=str(model_path), backend='onnxruntime', **kw).validate()
     model = load_model(cfg)
     out, logs = [], []
@@ -112,8 +115,8 @@ def test_engine_survives_garbage_and_unknown_encodings(models):
 
 
 def test_pending_windows_beyond_the_bound_are_dropped_oldest_first(models):
-    cfg = PredictorConfig(model=str(models['evs']), backend='onnxruntime',
-                          pending_windows=2).validate()
+    cfg = PredictorConfig(model=str(models['evs']), backend='onnxruntime', pending_windows=2,
+                          max_window_wait_ms=1000.0).validate()
     out = []
     engine = Engine(cfg, load_model(cfg), out.append, lambda: 0)
     for s, q, p, _ in evt3_packets(0.2, 2e5, T0):  # 10 windows queued, one step
