@@ -4,7 +4,8 @@ Per pixel (the ESIM / v2e model, simulation.md):
 
 - input ``u = log(eps + I)`` of the pixel's linear intensity I (background through the
   barrier, the ball drawn as an exact perspective sphere with Lambertian shading and IR
-  glow, additive barrier reflections that shift with the barrier's vibration);
+  glow, its edge blurred over ``blur_px`` by the optics, additive barrier reflections
+  that shift with the barrier's vibration);
 - a first-order low-pass photoreceptor, ``tau = 1 / (2 pi f_c)`` with
   ``f_c = cutoff_hz (I + 0.1) / 1.1`` (darker pixels are slower); it is integrated
   exactly for an input that holds, then ramps linearly, between two updates;
@@ -77,7 +78,7 @@ def _sigmoid(a):
 
 
 @numba.njit(cache=True)
-def _intensity(x, y, bg, vig, rays, fx, c, radius, albedo, emissive, amb, ldir, lirr,
+def _intensity(x, y, bg, vig, rays, fx, blur, c, radius, albedo, emissive, amb, ldir, lirr,
                trans, refl, dx, dy):  # fmt: skip
     """Linear intensity of pixel (x, y): background, ball (exact sphere), reflections."""
     value = bg[y, x]
@@ -94,8 +95,9 @@ def _intensity(x, y, bg, vig, rays, fx, c, radius, albedo, emissive, amb, ldir, 
         # (linearised in cos, exact enough where it matters, |sd| < 1), radial pixel
         # stretch 1 / cos^2 off-axis.
         sd = (b / cc - cos_a) / sin_a * fx / (dzr * dzr)
-        if sd > -0.5:
-            cov = min(1.0, sd + 0.5)
+        # Optics blur the edge over ``blur`` px (a linear ramp of the coverage).
+        if sd > -0.5 * blur:
+            cov = min(1.0, sd / blur + 0.5)
             disc = b * b - (cc * cc - radius * radius)
             th = b - math.sqrt(max(disc, 0.0))
             nx = (th * dxr - c[0]) / radius
@@ -172,15 +174,15 @@ def _crossings(p, x, y, y0, y1, t0, t1, hold_u, hold_tau, ref, thr_on, thr_off, 
 
 
 @numba.njit(cache=True)
-def _init_state(bg, vig, rays, fx, c, radius, albedo, emissive, amb, ldir, lirr, trans,
+def _init_state(bg, vig, rays, fx, blur, c, radius, albedo, emissive, amb, ldir, lirr, trans,
                 refl, dx, dy, log_eps, seed, c_on, c_off, lp, ref, target, thr_on,
                 thr_off):  # fmt: skip
     h, w = bg.shape
     for y in range(h):
         for x in range(w):
             p = y * w + x
-            i = _intensity(x, y, bg, vig, rays, fx, c, radius, albedo, emissive, amb, ldir,
-                           lirr, trans, refl, dx, dy)  # fmt: skip
+            i = _intensity(x, y, bg, vig, rays, fx, blur, c, radius, albedo, emissive, amb,
+                           ldir, lirr, trans, refl, dx, dy)  # fmt: skip
             u = math.log(log_eps + i)
             lp[p] = u
             target[p] = u
@@ -193,20 +195,21 @@ def _init_state(bg, vig, rays, fx, c, radius, albedo, emissive, amb, ldir, lirr,
 
 
 @numba.njit(cache=True)
-def _frame(bg, vig, rays, fx, c, radius, albedo, emissive, amb, ldir, lirr, trans, refl, dx,
+def _frame(bg, vig, rays, fx, blur, c, radius, albedo, emissive, amb, ldir, lirr, trans, refl, dx,
            dy, out):  # fmt: skip
     h, w = bg.shape
     for y in range(h):
         for x in range(w):
-            out[y, x] = _intensity(x, y, bg, vig, rays, fx, c, radius, albedo, emissive, amb,
-                                   ldir, lirr, trans, refl, dx, dy)  # fmt: skip
+            out[y, x] = _intensity(x, y, bg, vig, rays, fx, blur, c, radius, albedo, emissive,
+                                   amb, ldir, lirr, trans, refl, dx, dy)  # fmt: skip
 
 
 @numba.njit(cache=True)
 def _run_jobs(j0, job_t, job_tprev, job_rect, job_ball, job_box, job_ldir, job_lirr,
-              job_amb, job_disp, bg, vig, rays, fx, radius, albedo, emissive, trans, refl, log_eps,
-              fc, seed, c_on, c_off, t_noise, refractory, lp, ref, target, t_upd, thr_on,
-              thr_off, last_ev, count, out_x, out_y, out_p, out_t, n, dropped):  # fmt: skip
+              job_amb, job_disp, bg, vig, rays, fx, blur, radius, albedo, emissive, trans,
+              refl, log_eps, fc, seed, c_on, c_off, t_noise, refractory, lp, ref, target,
+              t_upd, thr_on, thr_off, last_ev, count, out_x, out_y, out_p, out_t, n,
+              dropped):  # fmt: skip
     """Run jobs from j0 until done or the event buffer may not hold the next one.
 
     Returns (next job index, events written).
@@ -246,7 +249,7 @@ def _run_jobs(j0, job_t, job_tprev, job_rect, job_ball, job_box, job_ldir, job_l
                     tu = tp
                 # The ball's own box at t1 (outside it, no ball maths).
                 inside = bx0 <= x <= bx1 and by0 <= y <= by1
-                i1 = _intensity(x, y, bg, vig, rays, fx, c, radius if inside else 0.0,
+                i1 = _intensity(x, y, bg, vig, rays, fx, blur, c, radius if inside else 0.0,
                                 albedo, emissive,
                                 job_amb[j], ldir, job_lirr[j], trans, refl, job_disp[j, 0],
                                 job_disp[j, 1])  # fmt: skip
@@ -519,8 +522,9 @@ class EventSimulator:
         c, ldir, lirr, amb = self._ball_state(traj, np.array([float(t)]), ball_lighting)
         disp = vibration_shift(sc, np.array([float(t)]), contact)[0]
         out = np.empty(self.bg.shape)
+        blur = max(sc.event_sensor.blur_px, 1.0)
         _frame(
-            self.bg, self.vig, self.rays, self.camera.fx, c[0], sc.ball.radius, albedo,
+            self.bg, self.vig, self.rays, self.camera.fx, blur, c[0], sc.ball.radius, albedo,
             emissive, amb[0] * tint, ldir[0], lirr[0] * tint, sc.transmission, self.refl,
             disp[0], disp[1], out,
         )  # fmt: skip
@@ -539,6 +543,7 @@ class EventSimulator:
         t0, t1 = sc.t_start, sc.t_end
         radius = sc.ball.radius
         albedo, tint, emissive = self._look()
+        blur = max(es.blur_px, 1.0)
         fc = es.cutoff_hz
         seed = sc.seed & 0x7FFFFFFFFFFFFFFF
         h, w = cam.height, cam.width
@@ -560,10 +565,11 @@ class EventSimulator:
         idx = _select_jobs(cum, grid, self.max_px, self.max_dt)
         union = _union_since(boxes, visible, idx)
         rect = np.empty((idx.size, 4), dtype=np.int64)
-        rect[:, 0] = np.clip(np.floor(union[:, 0]) - 2, 0, w)
-        rect[:, 1] = np.clip(np.floor(union[:, 1]) - 2, 0, h)
-        rect[:, 2] = np.clip(np.ceil(union[:, 2]) + 3, 0, w)
-        rect[:, 3] = np.clip(np.ceil(union[:, 3]) + 3, 0, h)
+        m = 2 + math.ceil(blur / 2)
+        rect[:, 0] = np.clip(np.floor(union[:, 0]) - m, 0, w)
+        rect[:, 1] = np.clip(np.floor(union[:, 1]) - m, 0, h)
+        rect[:, 2] = np.clip(np.ceil(union[:, 2]) + m + 1, 0, w)
+        rect[:, 3] = np.clip(np.ceil(union[:, 3]) + m + 1, 0, h)
         empty = (rect[:, 2] <= rect[:, 0]) | (rect[:, 3] <= rect[:, 1])
         rect[empty] = 0
         ball_t = grid[idx]
@@ -596,8 +602,8 @@ class EventSimulator:
 
         job_ball, job_ldir, job_lirr, job_amb = self._ball_state(traj, job_t, ball_lighting)
         job_box, job_vis = sphere_boxes(cam, job_ball, radius)
-        job_box[:, :2] -= 1.5
-        job_box[:, 2:] += 1.5
+        job_box[:, :2] -= 1.0 + blur / 2
+        job_box[:, 2:] += 1.0 + blur / 2
         job_box[~job_vis] = -10.0
         job_disp = vibration_shift(sc, job_t, contact)
         job_lirr = job_lirr * tint
@@ -615,7 +621,7 @@ class EventSimulator:
         c_init, ldir0, lirr0, amb0 = self._ball_state(traj, np.array([t0]), ball_lighting)
         disp0 = vibration_shift(sc, np.array([t0]), contact)[0]
         _init_state(
-            self.bg, self.vig, self.rays, cam.fx, c_init[0], radius, albedo, emissive,
+            self.bg, self.vig, self.rays, cam.fx, blur, c_init[0], radius, albedo, emissive,
             amb0[0] * tint, ldir0[0], lirr0[0] * tint, sc.transmission, self.refl,
             disp0[0], disp0[1], es.log_eps, seed, c_on, c_off, lp, ref, target, thr_on,
             thr_off,
@@ -633,8 +639,8 @@ class EventSimulator:
             out_t = np.empty(capacity, np.float64)
             j_next, n = _run_jobs(
                 j, job_t, job_tprev, job_rect, job_ball, job_box, job_ldir, job_lirr,
-                job_amb, job_disp, self.bg, self.vig, self.rays, cam.fx, radius, albedo, emissive,
-                sc.transmission, self.refl, es.log_eps, fc, seed, c_on, c_off,
+                job_amb, job_disp, self.bg, self.vig, self.rays, cam.fx, blur, radius, albedo,
+                emissive, sc.transmission, self.refl, es.log_eps, fc, seed, c_on, c_off,
                 es.threshold_noise, refractory, lp, ref, target, t_upd, thr_on, thr_off,
                 last_ev, count, out_x, out_y, out_p, out_t, 0, dropped,
             )  # fmt: skip

@@ -5,6 +5,7 @@
   ``target_level`` (gamma-encoded for ``rgb8``, linear for ``bayer_rggb8``).
 - Motion blur: the ball is rendered at enough instants over the exposure for its image
   to move <= 0.5 px between two, and averaged; only its bounding box is re-rendered.
+  Its edge is spread over ``blur_px`` by the optics.
 - Noise: photon shot noise (``full_well`` electrons at full scale) and read noise, then
   the analogue gain, clipping and 8-bit quantisation.
 - ``rgb8``: gray-world white balance (gains from the background), gamma 1/2.2 (what an
@@ -54,7 +55,7 @@ class Exposure:
 
 
 @numba.njit(cache=True)
-def _render_roi(out, bg, vig, rays, fx, centres, radius, albedo, amb, ldir, lirr, trans,
+def _render_roi(out, bg, vig, rays, fx, blur, centres, radius, albedo, amb, ldir, lirr, trans,
                 x0, y0, x1, y1):  # fmt: skip
     """Average over the given ball positions of the scene in the box, into ``out``."""
     m = centres.shape[0]
@@ -77,8 +78,8 @@ def _render_roi(out, bg, vig, rays, fx, centres, radius, albedo, amb, ldir, lirr
                     theta = math.acos(min(1.0, b / cc))
                     alpha = math.asin(radius / cc)
                     sd = (alpha - theta) * fx / (dzr * dzr)
-                    if sd > -0.5:
-                        cov = min(1.0, sd + 0.5)
+                    if sd > -0.5 * blur:
+                        cov = min(1.0, sd / blur + 0.5)
                         disc = b * b - (cc * cc - radius * radius)
                         th = b - math.sqrt(max(disc, 0.0))
                         nx = (th * dxr - cx) / radius
@@ -171,6 +172,8 @@ def render_frames(
     drone = np.asarray(scenario.drone_position)
     ev_f = scenario.event_camera.fx
     h, w = cam.height, cam.width
+    blur = max(rs.blur_px, 1.0)
+    margin = 2 + math.ceil(blur / 2)
     scale = SENSITIVITY * exp.time
     levels = np.linspace(0, 1, 4096)
     if encoding == 'rgb8':
@@ -196,12 +199,12 @@ def render_frames(
             pos, _ = traj.sample(ts)
             c = cam.to_optical(pos)
             ldir, lirr, amb = scene.ball_lighting(scenario, pos + drone, cam)
-            x0 = int(np.clip(math.floor(b[:, 0].min()) - 2, 0, w))
-            y0 = int(np.clip(math.floor(b[:, 1].min()) - 2, 0, h))
-            x1 = int(np.clip(math.ceil(b[:, 2].max()) + 3, 0, w))
-            y1 = int(np.clip(math.ceil(b[:, 3].max()) + 3, 0, h))
+            x0 = int(np.clip(math.floor(b[:, 0].min()) - margin, 0, w))
+            y0 = int(np.clip(math.floor(b[:, 1].min()) - margin, 0, h))
+            x1 = int(np.clip(math.ceil(b[:, 2].max()) + margin + 1, 0, w))
+            y1 = int(np.clip(math.ceil(b[:, 3].max()) + margin + 1, 0, h))
             _render_roi(
-                img, img, vig64, rays, cam.fx, np.ascontiguousarray(c), radius, albedo,
+                img, img, vig64, rays, cam.fx, blur, np.ascontiguousarray(c), radius, albedo,
                 amb, np.ascontiguousarray(ldir), lirr, scenario.transmission, x0, y0, x1, y1,
             )  # fmt: skip
         shift = vibration_shift(scenario, np.array([t_s + exp.time / 2]), contact)[0]

@@ -23,7 +23,7 @@ Throw sampling (documented ranges, ABCD's in brackets):
   0.02-2.01 m [0.02-2.01];
 - speed (mean horizontal speed, flight length / flight time) kept in 0.33-7.74 m/s
   [0.33-7.74] by rejection;
-- release height 0.4-2.1 m above the floor, azimuth N(0, 12 deg);
+- release point in front of the drone: y uniform in +-0.6 m, 0.4-2.1 m above the floor;
 - the flight time is the drag-free one for that apex; the launch velocity is then solved
   with drag (:func:`eva_ros.sim.physics.aim`).
 """
@@ -196,6 +196,8 @@ class Vibration:
 class EventSensor:
     """GenX320-like pixel model (log intensity, thresholds in log units)."""
 
+    blur_px: float
+    """Width (px) over which the optics spread an edge."""
     threshold_on: float
     threshold_off: float
     threshold_sigma: float
@@ -222,6 +224,7 @@ class RgbSensor:
     """IMX219-like camera: 50 fps, auto exposure, shot and read noise."""
 
     fps: float
+    blur_px: float
     phase: float
     """Start of the first exposure after simulation time 0 (s)."""
     target_level: float
@@ -333,7 +336,11 @@ def _throw(rng, category, ball, barrier, drone_z, ceiling) -> Throw:
     for _ in range(1000):
         target = _target(rng, category, barrier, ball)
         length = rng.uniform(*LENGTH_RANGE)
-        azimuth = float(np.clip(rng.normal(0, math.radians(12)), -0.5, 0.5))
+        # The thrower stands in front of the drone; a throw aimed wide crosses the view.
+        y_rel = rng.uniform(-0.6, 0.6)
+        dy = y_rel - target[1]
+        if abs(dy) > 0.8 * length:
+            continue
         z_rel = rng.uniform(0.4, 2.1) + floor_z
         rise = _loguniform(rng, *ELEVATION_RANGE)
         if max(z_rel, target[2]) + rise > ceiling - drone_z - 0.3:
@@ -342,10 +349,7 @@ def _throw(rng, category, ball, barrier, drone_z, ceiling) -> Throw:
         speed = length / flight_time
         if not SPEED_RANGE[0] <= speed <= SPEED_RANGE[1]:
             continue
-        release = target + np.array(
-            [length * math.cos(azimuth), length * math.sin(azimuth), 0.0]
-        )
-        release[2] = z_rel
+        release = np.array([target[0] + math.sqrt(length**2 - dy**2), y_rel, z_rel])
         try:
             v0 = physics.aim(release, target, flight_time, ball)
         except ConfigError:
@@ -453,7 +457,7 @@ def sample_scenario(
     )
     ball_look = BallLook(
         albedo_rgb=_colour(rng, (0.2, 0.9), (0.6, 1.0)),
-        emissive_ir=float(rng.uniform(0.1, 0.8)),
+        emissive_ir=float(rng.uniform(0.5, 3.0)),
     )
 
     def mount(y):
@@ -469,6 +473,7 @@ def sample_scenario(
         'camera', 'camera_optical_frame', 640, 480, config.rgb_hfov_deg, rgb_pos, rgb_rpy
     )
     event_sensor = EventSensor(
+        blur_px=float(rng.uniform(1.0, 2.0)),
         threshold_on=float(rng.uniform(0.22, 0.30)),
         threshold_off=float(rng.uniform(0.22, 0.30)),
         threshold_sigma=float(rng.uniform(0.02, 0.05)),
@@ -487,6 +492,7 @@ def sample_scenario(
     )
     rgb_sensor = RgbSensor(
         fps=50.0,
+        blur_px=float(rng.uniform(1.0, 2.0)),
         phase=float(rng.uniform(0, 0.02)),
         target_level=float(rng.uniform(0.3, 0.45)),
         max_exposure=float(rng.uniform(0.008, 0.016)),
