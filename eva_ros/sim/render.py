@@ -128,7 +128,10 @@ def render(bag: str | Path, out: str | Path, columns: int = 5, span: float = 0.5
         radius = data['scenario']['scenario']['ball']['diameter'] / 2
 
     fig = plt.figure(figsize=(3.2 * columns, 10.4), dpi=100)
-    gs = fig.add_gridspec(3, columns, height_ratios=[1, 0.8, 0.9], hspace=0.25, wspace=0.05)
+    gs = fig.add_gridspec(
+        3, columns, height_ratios=[1, 0.8, 0.9], hspace=0.25, wspace=0.05,
+        left=0.04, right=0.99, top=0.92, bottom=0.05,
+    )  # fmt: skip
 
     def overlay(ax, cam, t_now, w, h):
         if cam is None:
