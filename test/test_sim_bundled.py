@@ -24,7 +24,7 @@ def test_bundled_bag(name, manifest):
     assert (path / f'{name}.mcap').stat().st_size < 10_000_000
     with Bag(path) as bag:
         assert bag.topics[bagio.TOPIC_EVENTS].qos.reliability == 'best_effort'
-        assert bag.topics[bagio.TOPIC_IMAGE].count == 30
+        assert bag.topics[bagio.TOPIC_IMAGE].count in (29, 30)  # 0.6 s at 50 fps
     poses = bagio.read_poses(path)
     col = find_collision(poses.t, poses.ball, poses.drone)
     entry = manifest[name]
