@@ -176,6 +176,8 @@ def test_loop_kill_and_restart_of_the_replayer(tmp_path, spawn, probe, models):
     assert predictor.running()
     probe.wait(lambda: int(diag_values(probe)['stream restarts']) >= 2, 5, 'restarts counted')
     assert diag_values(probe)['window clock'] == 'ROS clock'  # sim time matched the stamps
+    assert predictor.stop(signal.SIGTERM) == 0  # clean shutdown, no traceback
+    assert 'Traceback' not in predictor.stderr()
 
 
 def _last_pass(points) -> int:

@@ -192,7 +192,7 @@ def test_node_predicts_50hz_over_a_replayed_bag(tmp_path, spawn, probe, models):
     window grid, frame_id and units per msg_docs, TTC pairs by stamp, diagnostics."""
     bag = write_bag(tmp_path / 'bag', SENSOR_TOPICS, sensor_messages(2.0, 5e5, T0))
     subscribe_outputs(probe)
-    spawn('eva_ros.nodes.predictor', '--model', str(models['evs']), name='predictor')
+    node = spawn('eva_ros.nodes.predictor', '--model', str(models['evs']), name='predictor')
     probe.wait_for_publisher('/predictor/collision_point', timeout=30)
     player = spawn('eva_ros.nodes.replayer', str(bag), '--wait-for', '/event_camera/events',
                    name='replayer')
@@ -224,3 +224,4 @@ def test_node_predicts_50hz_over_a_replayed_bag(tmp_path, spawn, probe, models):
         assert t.source == 'evs-50Hz'
         assert t.time_ref.sec * 10**9 + t.time_ref.nanosec >= 0
     assert values['model'] == 'evs-50Hz' and float(values['latency p50 ms']) > 0
+    assert node.stop() == 0 and 'Traceback' not in node.stderr()  # Ctrl-C: clean exit

@@ -24,6 +24,7 @@ from dataclasses import fields
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import ParameterException, ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -278,6 +279,11 @@ def main(argv: list[str] | None = None) -> int:
             executor.spin_once(timeout_sec=0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        # Ctrl-C / SIGTERM: rclpy's handler shut the context down while the executor
+        # was building its wait set; anything else is a real error
+        if rclpy.ok():
+            raise
     except (BagError, ConfigError, EvaError, ParameterException) as exc:
         print(f'replayer: error: {exc}', file=sys.stderr)
         code = 1
