@@ -10,7 +10,7 @@ metavision_driver flushes them. It is decoded one 20 ms window at a time, as the
 does. A second, worst-case stream has background noise only (3 Mev/s, every event
 its own ADDR_Y + ADDR_X + TIME_LOW).
 
-Figures (best of the repeats; the machine is shared, so the median is printed too):
+Figures (from CPU time, best of the repeats and median; the machine may be shared):
 
 - Mev/s of decode + binning for every technique tried, on the same bytes;
 - the `evt3` PyPI package (Rust) side by side when installed (never a dependency:
@@ -181,12 +181,16 @@ def numpy_bin(x, y, p, grid):
 
 
 def timed(fn, repeats):
-    """(best, median) seconds of ``fn()`` over ``repeats`` runs."""
+    """(best, median) CPU seconds of ``fn()`` over ``repeats`` runs.
+
+    CPU time of this process, pinned to one core: on a shared machine wall time also
+    counts the other processes that run on that core meanwhile.
+    """
     times = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(time.process_time() - t0)
     return min(times), statistics.median(times)
 
 
@@ -342,7 +346,8 @@ def main(argv=None) -> int:
         if not same:
             agree += f' (evt3 {len(e.x)} events, eva_ros {ours.size})'
 
-    print('\ntechniques tried (decode + binning of the same bytes, one 20 ms window at a time):')
+    print('\ntechniques tried (decode + binning of the same bytes, one 20 ms window at a time;'
+          '\nMev/s from CPU time, best and median of the repeats):')  # fmt: skip
     print(f'  {"technique":<88} {"best":>8} {"median":>8}  Mev/s')
     for name, best, med in rows:
         if best is None:

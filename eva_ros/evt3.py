@@ -399,7 +399,7 @@ LUT_OUT_SENSOR = -2
 """Lookup value: outside the sensor (dropped, counted as out of range)."""
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model='numpy')
 def _bin_kernel(words, start, state, xlut, ylut, geom, hist, t_end, t_late, t_reset, info):
     """Decode EVT3 words[start:] straight into the int32 histogram ``hist`` (flat).
 
@@ -410,19 +410,17 @@ def _bin_kernel(words, start, state, xlut, ylut, geom, hist, t_end, t_late, t_re
     word whose time is >= t_end (BIN_PAST_END) or < t_reset (BIN_BACKWARD); events in
     [t_reset, t_late) are counted late and dropped.
 
-    Speed: the state lives in locals; ``ready`` (time and row valid, first time seen,
-    time inside [t_late, t_end)) is recomputed only when a time or address word
-    changes it, so an event word costs one test before its lookup and add.
+    Speed (measured in bench/bench_decode.py): the state lives in locals (few enough
+    to stay in registers); ``ready`` (time and row valid, first time seen, time in
+    [t_late, t_end)) is recomputed only by the words that change it, so an event word
+    costs one test before its lookups; the dispatch is a plain chain on the word type
+    (a jump table), the rare cases handled after it; a vector word adds one popcount
+    per bin over a fixed number of bins (4 for the 4x4 binning; zeros past the last
+    set bit land in the histogram's HIST_PAD tail), with no data-dependent loop.
 
     Returns (position of the next word to decode, status).
     """
     factor = geom[0]
-    x0 = geom[1]
-    x_lo = geom[2]
-    x_hi = geom[3]
-    fmask = (1 << factor) - 1
-    kmax12 = (12 + factor - 1) // factor + 1  # bins a 12-pixel word can touch
-    kmax8 = (8 + factor - 1) // factor + 1
     y = state[_Y]
     base = state[_BASE_X]
     vpol = state[_POL]
@@ -435,8 +433,6 @@ def _bin_kernel(words, start, state, xlut, ylut, geom, hist, t_end, t_late, t_re
     n_on = 0
     n_all = 0
     n_oor = 0
-    n_unknown = 0
-    n_other = 0
     have_first = info[INFO_FIRST_T] >= 0
     time_ok = (flags & _HAVE_TIME) == _HAVE_TIME
     ready = time_ok and (flags & _HAVE_Y) != 0 and have_first and t_late <= t < t_end
@@ -447,6 +443,7 @@ def _bin_kernel(words, start, state, xlut, ylut, geom, hist, t_end, t_late, t_re
     while i < nw:
         w = np.int64(words[i])
         typ = w >> 12
+        slow = False  # an event word while not ready: decided after the chain
         if typ == ADDR_Y:
             y = w & 0x7FF
             row = ylut[y]
@@ -454,53 +451,70 @@ def _bin_kernel(words, start, state, xlut, ylut, geom, hist, t_end, t_late, t_re
                 flags |= _HAVE_Y
                 ready = time_ok and have_first and t_late <= t < t_end
                 vready = ready and (flags & _HAVE_BASE) != 0
-        elif typ == ADDR_X and ready:
-            c = xlut[w & 0x7FF]
-            p = (w >> 11) & 1
-            if (c | row) >= 0:
-                hist[row + c] += 2 * p - 1
-                n_on += p
-                n_all += 1
-            elif c == LUT_OUT_SENSOR or row == LUT_OUT_SENSOR:
-                n_oor += 1
+        elif typ == ADDR_X:
+            if ready:
+                c = xlut[w & 0x7FF]
+                p = (w >> 11) & 1
+                if (c | row) >= 0:
+                    hist[np.uint64(row + c)] += 2 * p - 1
+                    n_on += p
+                    n_all += 1
+                elif c == LUT_OUT_SENSOR or row == LUT_OUT_SENSOR:
+                    n_oor += 1
+                else:  # on the sensor, outside the crop
+                    n_on += p
+                    n_all += 1
             else:
-                n_on += p
-                n_all += 1
-        elif (typ == VECT_12 or typ == VECT_8) and vready:  # noqa: SIM109
-            if typ == VECT_12:
-                mask = w & 0xFFF
-                nbits = 12
-            else:
-                mask = w & 0xFF
-                nbits = 8
-            s = 2 * vpol - 1
-            if row >= 0 and base >= x_lo and base + nbits <= x_hi:
-                # All 12 (8) pixels binned: one popcount per bin, a fixed number of
-                # bins per word (zeros added past the last set bit land in the
-                # histogram's scratch tail), so no data-dependent branch.
-                n = _popcount(mask)
-                c = np.uint64(row + xlut[base])
-                m = mask << ((base - x0) % factor)
-                for k in range(kmax12 if nbits == 12 else kmax8):
-                    hist[c + np.uint64(k)] += s * _popcount((m >> (k * factor)) & fmask)
-            elif row == LUT_OUT_SENSOR or base >= 2048:
-                n = 0
-                n_oor += _popcount(mask)
-            else:
-                n = 0
-                while mask:
-                    b = _popcount((mask & -mask) - 1)  # lowest set bit
-                    mask &= mask - 1
-                    c = xlut[base + b]
-                    if c == LUT_OUT_SENSOR:
-                        n_oor += 1
+                slow = True
+        elif typ == VECT_BASE_X:
+            base = w & 0x7FF
+            vpol = (w >> 11) & 1
+            flags |= _HAVE_BASE
+            vready = ready
+        elif typ == VECT_12 or typ == VECT_8:  # noqa: SIM109 (plain compares in numba)
+            if vready:
+                if typ == VECT_12:
+                    mask = w & 0xFFF
+                    nbits = 12
+                else:
+                    mask = w & 0xFF
+                    nbits = 8
+                s = 2 * vpol - 1
+                if row >= 0 and base >= geom[2] and base + nbits <= geom[3]:
+                    # Every pixel of the word is binned: one popcount per bin.
+                    n = _popcount(mask)
+                    c = np.uint64(row + xlut[base])
+                    if factor == 4:
+                        m = mask << ((base - geom[1]) & 3)
+                        hist[c] += s * _popcount(m & 15)
+                        hist[c + np.uint64(1)] += s * _popcount((m >> 4) & 15)
+                        hist[c + np.uint64(2)] += s * _popcount((m >> 8) & 15)
+                        hist[c + np.uint64(3)] += s * _popcount((m >> 12) & 15)
                     else:
-                        n += 1
-                        if row >= 0 and c >= 0:
-                            hist[row + c] += s
-            n_all += n
-            n_on += n * vpol
-            base += nbits
+                        m = mask << ((base - geom[1]) % factor)
+                        fmask = (1 << factor) - 1
+                        for k in range((nbits + factor - 1) // factor + 1):
+                            hist[c + np.uint64(k)] += s * _popcount((m >> (k * factor)) & fmask)
+                elif row == LUT_OUT_SENSOR or base >= 2048:
+                    n = 0
+                    n_oor += _popcount(mask)
+                else:  # partly outside the sensor or the crop: pixel by pixel
+                    n = 0
+                    while mask:
+                        b = _popcount((mask & -mask) - 1)  # lowest set bit
+                        mask &= mask - 1
+                        c2 = xlut[base + b]
+                        if c2 == LUT_OUT_SENSOR:
+                            n_oor += 1
+                        else:
+                            n += 1
+                            if row >= 0 and c2 >= 0:
+                                hist[row + c2] += s
+                n_all += n
+                n_on += n * vpol
+                base += nbits
+            else:
+                slow = True
         elif typ == TIME_LOW:
             low = w & 0xFFF
             flags |= _HAVE_LOW
@@ -508,14 +522,30 @@ def _bin_kernel(words, start, state, xlut, ylut, geom, hist, t_end, t_late, t_re
             time_ok = (flags & _HAVE_TIME) == _HAVE_TIME
             ready = time_ok and (flags & _HAVE_Y) != 0 and have_first and t_late <= t < t_end
             vready = ready and (flags & _HAVE_BASE) != 0
-        elif typ == VECT_BASE_X:
-            base = w & 0x7FF
-            vpol = (w >> 11) & 1
-            flags |= _HAVE_BASE
-            vready = ready
-        elif typ == ADDR_X or typ == VECT_12 or typ == VECT_8:  # noqa: SIM109
-            # An event word when not ready: no time / address yet, first event, or
-            # outside [t_late, t_end). Decide, then let the fast path have it.
+        elif typ == TIME_HIGH:
+            h12 = w & 0xFFF
+            if flags & _HAVE_HIGH and h12 < high:
+                if high - h12 >= _HALF_RANGE_HIGH:
+                    epoch += 1
+                    state[_C_WRAPS] += 1
+                else:
+                    state[_C_BACKSTEPS] += 1
+            high = h12
+            flags |= _HAVE_HIGH
+            t = (epoch << 24) + (high << 12) + low
+            time_ok = (flags & _HAVE_TIME) == _HAVE_TIME
+            ready = time_ok and (flags & _HAVE_Y) != 0 and have_first and t_late <= t < t_end
+            vready = ready and (flags & _HAVE_BASE) != 0
+        elif typ == EXT_TRIGGER:
+            if not time_ok:
+                state[_C_TRIG_NO_TIME] += 1
+        elif typ == OTHERS or typ == CONTINUED_4 or typ == CONTINUED_12:  # noqa: SIM109
+            state[_C_OTHER] += 1
+        else:
+            state[_C_UNKNOWN] += 1
+        if slow:
+            # No time or address yet, the first event of the call, or a time outside
+            # [t_late, t_end): count it, stop, or make ready and take the word again.
             if typ == VECT_12:
                 mask = w & 0xFFF
             elif typ == VECT_8:
@@ -544,27 +574,6 @@ def _bin_kernel(words, start, state, xlut, ylut, geom, hist, t_end, t_late, t_re
                     continue  # the same word again, now on the fast path
             if typ != ADDR_X:
                 base += 12 if typ == VECT_12 else 8
-        elif typ == TIME_HIGH:
-            h12 = w & 0xFFF
-            if flags & _HAVE_HIGH and h12 < high:
-                if high - h12 >= _HALF_RANGE_HIGH:
-                    epoch += 1
-                    state[_C_WRAPS] += 1
-                else:
-                    state[_C_BACKSTEPS] += 1
-            high = h12
-            flags |= _HAVE_HIGH
-            t = (epoch << 24) + (high << 12) + low
-            time_ok = (flags & _HAVE_TIME) == _HAVE_TIME
-            ready = time_ok and (flags & _HAVE_Y) != 0 and have_first and t_late <= t < t_end
-            vready = ready and (flags & _HAVE_BASE) != 0
-        elif typ == EXT_TRIGGER:
-            if not time_ok:
-                state[_C_TRIG_NO_TIME] += 1
-        elif typ == OTHERS or typ == CONTINUED_4 or typ == CONTINUED_12:  # noqa: SIM109
-            n_other += 1
-        else:
-            n_unknown += 1
         i += 1
     state[_Y] = y
     state[_BASE_X] = base
@@ -574,8 +583,6 @@ def _bin_kernel(words, start, state, xlut, ylut, geom, hist, t_end, t_late, t_re
     state[_HIGH12] = high
     state[_LOW] = low
     state[_C_OUT_OF_RANGE] += n_oor
-    state[_C_UNKNOWN] += n_unknown
-    state[_C_OTHER] += n_other
     info[INFO_ON] += n_on
     info[INFO_OFF] += n_all - n_on
     return i, status
