@@ -146,6 +146,9 @@ def test_write_errors(recording, tmp_path):
     (tmp_path / 'exists').mkdir()
     with pytest.raises(BagError, match='exists already'):
         bagio.write_bag(recording, tmp_path / 'exists')
+    (tmp_path / 'file').write_text('')
+    with pytest.raises(BagError, match='cannot write bag .*file/throw'):
+        bagio.write_bag(recording, tmp_path / 'file' / 'throw')
 
 
 def test_read_errors(tmp_path):
@@ -158,3 +161,41 @@ def test_read_errors(tmp_path):
     path = bagio.write_bag(empty, tmp_path / 'nopose')
     with pytest.raises(BagError, match='too few /vicon/ball'):
         bagio.read_poses(path)
+
+
+def foreign_bag(path, encoding='mono'):
+    """A bag from elsewhere: one EventPacket in ``encoding``, no poses, no scenario."""
+    from rosbags.rosbag2 import Writer
+
+    store = typestore()
+    types = store.types
+    msg = types[EVENT_PACKET](
+        header=types['std_msgs/msg/Header'](
+            stamp=types['builtin_interfaces/msg/Time'](sec=1, nanosec=0), frame_id='cam'
+        ),
+        height=320, width=320, seq=0, time_base=0, encoding=encoding, is_bigendian=False,
+        events=np.zeros(8, np.uint8),
+    )  # fmt: skip
+    with Writer(path, version=9) as writer:
+        conn = writer.add_connection(bagio.TOPIC_EVENTS, EVENT_PACKET, typestore=store)
+        writer.write(conn, 10**9, store.serialize_cdr(msg, EVENT_PACKET))
+    return path
+
+
+def test_foreign_bag_errors(tmp_path, capsys):
+    from eva_ros import cli
+
+    path = foreign_bag(tmp_path / 'mono')
+    with pytest.raises(BagError, match=r"has no /eva/scenario message"):
+        bagio.read_scenario_json(path)
+    with pytest.raises(BagError, match=r"too few /vicon/ball / /vicon/drone poses"):
+        bagio.read_poses(path)
+    assert cli.main(['render', str(path), '--out', str(tmp_path / 'x.png')]) == 2
+    assert "event encoding 'mono' is not evt3" in capsys.readouterr().err
+
+
+def test_corrupt_bag(tmp_path):
+    (tmp_path / 'bad').mkdir()
+    (tmp_path / 'bad' / 'metadata.yaml').write_text('rosbag2_bagfile_information: {version: 99}')
+    with pytest.raises(BagError, match="cannot read bag '.*bad'"):
+        bagio.read_poses(tmp_path / 'bad')

@@ -258,15 +258,15 @@ def write_bag(
     # Written inside a hidden folder under its final name (the storage file and the
     # metadata copy inside it carry that name), then moved into place.
     aside = path.with_name(f'.{path.name}.partial')
-    if aside.exists():
-        shutil.rmtree(aside)
-    aside.mkdir(parents=True)
     tmp = aside / path.name
     store = typestore()
     msgs = _messages(rec)
     order = sorted(range(len(msgs)), key=lambda i: (msgs[i][0], i))
     plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
     try:
+        if aside.exists():
+            shutil.rmtree(aside)
+        aside.mkdir(parents=True)
         writer = Writer(tmp, version=9, storage_plugin=plugin)
         if compress and storage == 'mcap':
             writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
