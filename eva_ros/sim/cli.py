@@ -4,9 +4,9 @@ Recording ``i`` of a run with ``--seed S`` uses the seed
 :func:`eva_ros.sim.scenario.recording_seed` (S, i) and a category (inside / outside /
 miss) from a stratified, seeded shuffle, so ``--first I -n 1`` regenerates one recording
 of a run byte for byte. Bags that already exist are kept (an interrupted run resumes).
-The folder also gets ``manifest.json`` (every recording: seed, category, label,
-split) and ``splits.json`` (``{split: [names]}``, what ``eva_ros dataset --splits``
-reads).
+The folder also gets ``manifest.json`` (the recordings of this invocation: seed,
+category, label, split) and, with ``--split``, ``splits.json`` (``{split: [names]}``,
+what ``eva_ros dataset --splits`` reads); both are rewritten by each invocation.
 """
 
 from __future__ import annotations
