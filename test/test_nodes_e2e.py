@@ -31,8 +31,19 @@ EVENTS = '/event_camera/events'
 
 @pytest.fixture(scope='module')
 def models(tmp_path_factory):
+    """The shipped models when installed (trained: outputs that vary with the input make
+    the node-vs-offline comparison meaningful), else untrained ones of the same nets."""
+    from eva_ros.errors import ModelLoadError
+    from eva_ros.serve import resolve_model
+
     folder = tmp_path_factory.mktemp('models')
-    return {m: tiny_model(folder, m) for m in ('evs', 'fusion')}
+    out = {}
+    for m in ('evs', 'fusion'):
+        try:
+            out[m] = resolve_model(m)
+        except ModelLoadError:
+            out[m] = tiny_model(folder, m)
+    return out
 
 
 def stamp_ns(msg) -> int:
@@ -85,21 +96,29 @@ def test_node_gives_the_offline_numbers(tmp_path, spawn, probe, models):
     probe.wait_for_count('/predictor/time_to_collision', int(0.9 * len(offline)), timeout=10)
     points = {stamp_ns(m): m for _, m in probe.messages('/predictor/collision_point')}
     ttcs = {stamp_ns(m): m for _, m in probe.messages('/predictor/time_to_collision')}
-    common = sorted(set(points) & set(offline))
-    assert len(common) >= 0.9 * len(offline), (len(common), len(offline), len(points))
+    # Pair windows by stamp within 1 ms (they are 20 ms apart): a stamp is sensor time +
+    # the clock offset estimate at the moment the window closed, which may differ by a
+    # few us between a window closed by the next packet (offline) and by the clock (live).
+    live = np.array(sorted(points), dtype=np.int64)
+    pairs = []
+    for s in sorted(offline):
+        i = int(np.argmin(np.abs(live - s)))
+        if abs(int(live[i]) - s) < 1_000_000:
+            pairs.append((s, int(live[i])))
+    assert len(pairs) >= 0.9 * len(offline), (len(pairs), len(offline), len(points))
     same = 0
-    for s in common:
+    for s, n in pairs:
         y, z, ttc = offline[s]
-        t = ttcs[s]
-        node_ttc = (t.time_ref.sec * 10**9 + t.time_ref.nanosec - s) * 1e-9
-        got = np.array([points[s].point.y, points[s].point.z, node_ttc])
+        t = ttcs[n]
+        node_ttc = (t.time_ref.sec * 10**9 + t.time_ref.nanosec - n) * 1e-9
+        got = np.array([points[n].point.y, points[n].point.z, node_ttc])
         same += bool(np.allclose(got, [y, z, ttc], atol=2e-6))
     # a window may differ when the live stream lost a packet of it (host stalls);
     # the diagnostics count those losses
     lost = int(diag_values(probe)['lost packets']) if probe.messages('/diagnostics') else 0
-    print(f'{same} of {len(common)} windows identical to the offline path ({len(offline)} '
+    print(f'{same} of {len(pairs)} windows identical to the offline path ({len(offline)} '
           f'offline, {lost} packets lost live)')
-    assert same >= len(common) - 3 * lost - 1
+    assert same >= len(pairs) - 3 * lost - 1
 
 
 def bad_input_bag(path: Path) -> Path:
