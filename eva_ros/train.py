@@ -14,6 +14,14 @@ Speed on a small CPU: the cache is memory-mapped and batches are gathered on a
 background thread; the network runs channels-last; bf16 autocast is used when a short
 measurement at start shows it is faster (``--bf16 auto``; the result is printed).
 
+Compressed variants (eva_ros.compress): ``--quant lsq+:4`` (LSQ+, 2 to 8 bits) or
+``--binary irnet`` (dorefa, irnet, irnet*, reactnet); first convolution and output
+layer stay at 8 bits unless the value ends in ``:all``. ``--init FLOAT.pt`` starts
+from a trained float model (its config and target ranges are kept); ReActNet needs it
+and learns from it (distillation: MSE to the float model's outputs instead of the
+targets). IR-Net's EDE schedule follows the epochs; LSQ+ scales and offsets are
+initialised from the first training batches; compressed models train in fp32.
+
 Outputs: ``OUT`` (the selected model), ``OUT.state.pt`` (last epoch, for ``--resume``),
 ``OUT.metrics.csv`` (one row per epoch). Multi-process (DDP) training is the same
 command under torchrun, e.g. ``torchrun --standalone --nproc-per-node 4 -m eva_ros.train
@@ -41,6 +49,7 @@ import numpy as np
 import torch
 from torch.nn import functional
 
+from eva_ros.compress.spec import CompressionSpec
 from eva_ros.errors import ConfigError, EvaError
 from eva_ros.models.config import MODALITIES, ModelConfig, TargetNorm
 
@@ -78,6 +87,8 @@ class TrainConfig:
     device: str = 'auto'  # 'auto' (cuda if present), 'cpu', 'cuda'
     max_minutes: float = 0.0  # wall-time budget; 0: none
     progress: bool = True
+    compression: str = ''  # eva_ros.compress.spec string ('lsq+:4', 'binary:irnet'); '': float
+    init: str = ''  # float checkpoint to start from (ReActNet: also the teacher)
 
     def __post_init__(self):
         if self.modality not in MODALITIES:
@@ -92,6 +103,15 @@ class TrainConfig:
         for name in ('drop_pixels', 'aug_p'):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ConfigError(f'{name} must be in [0, 1], got {getattr(self, name)!r}')
+        if self.compression:
+            from eva_ros.compress.spec import CompressionSpec
+
+            spec = CompressionSpec.parse(self.compression)
+            if spec.method == 'reactnet' and not self.init:
+                raise ConfigError('ReActNet distils from a float model: give --init FLOAT.pt')
+        elif self.init:
+            raise ConfigError('--init starts a compressed model from a float one; give '
+                              '--quant or --binary too')
 
 
 # ----------------------------------------------------------------------------- data
@@ -410,9 +430,40 @@ def train(tc: TrainConfig, resume: str | None = None, log=print) -> dict:
             rgb_width=int(geometry.get('rgb_width', 640)),
             rgb_height=int(geometry.get('rgb_height', 480)),
             event_scaling=event_scaling(params.full_scale, params.window_us, tc.windows_stacked),
-            rgb_scaling=rgb_scaling())
+            rgb_scaling=rgb_scaling(), compression=tc.compression)
+    init = load_checkpoint(tc.init) if tc.init else None
+    if init is not None:
+        if init.config.compression:
+            raise ConfigError(f'--init {tc.init!r} is a compressed model '
+                              f'({init.config.compression}); give a float one')
+        if (init.config.modality, init.config.windows_stacked) != (cfg.modality,
+                                                                    cfg.windows_stacked):
+            raise ConfigError(f'--init {tc.init!r} holds a {init.config.name} model, this '
+                              f'run trains {cfg.name}')
+        if not state:  # its architecture, input contract and target ranges
+            cfg = dataclasses.replace(init.config, compression=cfg.compression,
+                                      dropout=tc.dropout)
+            norm = init.norm
 
-    model = build_model(cfg).to(device).to(memory_format=torch.channels_last)
+    if init is not None and not state:
+        from eva_ros.compress.models import compress_model
+
+        model = compress_model(init.build(), cfg.compression)  # float weights carried over
+    else:
+        model = build_model(cfg)
+    model = model.to(device).to(memory_format=torch.channels_last)
+    teacher = None
+    if cfg.compression:
+        from eva_ros.compress.models import initialise_quantizers
+        from eva_ros.compress.quantizers import set_epoch
+
+        if not state:  # before the SWA copy and DDP's broadcast of rank 0's values
+            first = BatchLoader(cache, train_s, tc.batch_size, shuffle=True, seed=tc.seed + 2,
+                                norm=norm, limit=8 * tc.batch_size, rank=rank, world=world)
+            initialise_quantizers(model, (_inputs(b, cfg, device) for b in first.epoch(0)))
+        if init is not None and CompressionSpec.parse(cfg.compression).method == 'reactnet':
+            teacher = init.build().to(device).to(memory_format=torch.channels_last).eval()
+            teacher.requires_grad_(False)
     opt = torch.optim.Adam(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, mode='min', factor=tc.plateau_factor,
                                                        patience=tc.plateau_patience)
@@ -429,7 +480,11 @@ def train(tc: TrainConfig, resume: str | None = None, log=print) -> dict:
         bad, swa_on, elapsed0 = state['bad_epochs'], state['swa_on'], state['elapsed_s']
         torch.set_rng_state(state['torch_rng'])
 
-    if tc.bf16 == 'auto':
+    if cfg.compression:
+        bf16 = False
+        if tc.bf16 == 'on':
+            say('compressed model: training in fp32 (bf16 would blur the quantizer grids)')
+    elif tc.bf16 == 'auto':
         t32, t16 = measure_bf16(cfg, tc.batch_size, device)
         bf16 = bool(_broadcast(float(t16 < 0.95 * t32), dist, device))
         say(f'bf16 autocast measured on {device}: {1e3 * t16:.0f} ms/step vs fp32 '
@@ -466,6 +521,8 @@ def train(tc: TrainConfig, resume: str | None = None, log=print) -> dict:
     epoch = start_epoch
     for epoch in range(start_epoch, tc.epochs):
         ddp_model.train()
+        if cfg.compression:
+            set_epoch(model, epoch, tc.epochs)  # IR-Net's EDE schedule
         t_ep = time.monotonic()
         sums = np.zeros(3)
         n_b = 0
@@ -474,9 +531,14 @@ def train(tc: TrainConfig, resume: str | None = None, log=print) -> dict:
                    mininterval=0.5 if tty else 30.0, file=sys.stderr)
         over_budget = False
         for batch in bar:
+            xs = _inputs(batch, cfg, device)
             with _autocast(device, bf16):
-                out = ddp_model(*_inputs(batch, cfg, device))
-            lp, lt = _losses(out.float(), batch['norm_targets'].to(device))
+                out = ddp_model(*xs)
+            target = batch['norm_targets'].to(device)
+            if teacher is not None:  # ReActNet: MSE to the float model's outputs
+                with torch.no_grad():
+                    target = teacher(*xs).float()
+            lp, lt = _losses(out.float(), target)
             loss = lp + tc.time_weight * lt
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -590,6 +652,12 @@ def _parser() -> argparse.ArgumentParser:
         default = getattr(d, name)
         p.add_argument('--' + name.replace('_', '-'), type=type(default), default=default,
                        help=f'default {default}')
+    p.add_argument('--quant', metavar='METHOD:BITS', help="quantized variant, e.g. 'lsq+:4' "
+                   "(suffix ':all': first and last layer too)")
+    p.add_argument('--binary', metavar='METHOD', help='binary variant: dorefa, irnet, irnet*, '
+                   'reactnet')
+    p.add_argument('--init', default='', help='float checkpoint to start from (ReActNet: '
+                   'the teacher)')
     p.add_argument('--deterministic', action='store_true', help='deterministic algorithms')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
     return p
@@ -616,6 +684,8 @@ def main(argv: list[str] | None = None) -> int:
             fields = {f.name for f in dataclasses.fields(TrainConfig)}
             values = {k: v for k, v in vars(args).items() if k in fields}
             values['progress'] = not args.no_progress
+            spec = CompressionSpec.from_flags(args.quant, args.binary)
+            values['compression'] = str(spec) if spec else ''
             tc = TrainConfig(**values)
         train(tc, resume=args.resume)
     except EvaError as exc:

@@ -50,6 +50,9 @@ class ModelConfig:
     embed: int = 16  # embedding per branch (= attention token width)
     dropout: float = 0.5  # after every block and the hidden layer
     negative_slope: float = 0.1015625  # LeakyReLU slope of the FPGA DPU (13/128)
+    # '' (a float model) or a compression of eva_ros.compress.spec, e.g. 'lsq+:4',
+    # 'binary:irnet' (stored canonical; absent from float models' dicts)
+    compression: str = ''
 
     def __post_init__(self):
         if self.modality not in MODALITIES:
@@ -66,6 +69,13 @@ class ModelConfig:
             raise ConfigError(f'dropout must be in [0, 1), got {self.dropout!r}')
         if self.hidden <= 0 or self.embed <= 0:
             raise ConfigError(f'hidden and embed must be positive, got {self.hidden}, {self.embed}')
+        if self.compression:
+            from eva_ros.compress.spec import CompressionSpec
+
+            if self.modality == 'fusion':
+                raise ConfigError('compression is implemented for the single-branch models '
+                                  "(evs, rgb), got modality 'fusion'")
+            object.__setattr__(self, 'compression', str(CompressionSpec.parse(self.compression)))
         if self.feature_size() < 1:
             raise ConfigError(f'in_size {self.in_size!r} is too small for {len(self.channels)} '
                               'unpadded 3x3 convolutions and the pooling')
@@ -111,12 +121,15 @@ class ModelConfig:
     def name(self) -> str:
         """Short human name, e.g. ``evs-50Hz``."""
         hz = round(1e6 / (self.window_us * self.windows_stacked))
-        return f'{self.modality}-{hz}Hz'
+        return f'{self.modality}-{hz}Hz' + (f'-{self.compression}' if self.compression else '')
 
     def to_dict(self) -> dict:
         """Plain dict (str, int, float, list) for checkpoints and ONNX metadata."""
-        return {k: list(v) if isinstance(v, tuple) else v
-                for k, v in dataclasses.asdict(self).items()}
+        d = {k: list(v) if isinstance(v, tuple) else v
+             for k, v in dataclasses.asdict(self).items()}
+        if not d['compression']:  # float models keep the dict of before compression existed
+            del d['compression']
+        return d
 
     @classmethod
     def from_dict(cls, d: dict) -> ModelConfig:
@@ -125,6 +138,8 @@ class ModelConfig:
         Raises:
             ConfigError: on unknown or missing keys or invalid values.
         """
+        if isinstance(d, dict) and 'compression' not in d:
+            d = {**d, 'compression': ''}  # float model (see to_dict)
         return _strict_from_dict(cls, d)
 
 

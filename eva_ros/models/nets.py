@@ -121,7 +121,14 @@ class FusionNet(nn.Module):
 
 
 def build_model(cfg: ModelConfig) -> nn.Module:
-    """The network for ``cfg``; call it as ``model(*inputs)`` in ``cfg.input_names`` order."""
+    """The network for ``cfg``; call it as ``model(*inputs)`` in ``cfg.input_names`` order.
+
+    With ``cfg.compression`` set, its quantized or binary variant (eva_ros.compress).
+    """
+    if cfg.compression:
+        from eva_ros.compress.models import build_compressed
+
+        return build_compressed(cfg)
     return FusionNet(cfg) if cfg.modality == 'fusion' else SingleNet(cfg)
 
 

@@ -1,0 +1,122 @@
+"""Compressed variants end to end: config field, strict checkpoints, training flags."""
+
+import numpy as np
+import pytest
+import torch
+from cache_helpers import make_cache
+
+from eva_ros.compress import quantizers as q
+from eva_ros.compress.layers import QuantConv2d
+from eva_ros.errors import ConfigError, ModelLoadError
+from eva_ros.models.checkpoint import load_checkpoint, save_checkpoint
+from eva_ros.models.config import ModelConfig, TargetNorm
+from eva_ros.models.nets import build_model
+from eva_ros.train import TrainConfig, main
+
+SMALL = dict(channels=(4, 4, 4, 4, 4, 4), hidden=8, embed=4)
+
+
+@pytest.fixture(scope='module')
+def cache(tmp_path_factory):
+    return make_cache(tmp_path_factory.mktemp('data') / 'cache')[0]
+
+
+@pytest.fixture(scope='module')
+def float_ckpt(cache, tmp_path_factory):
+    out = tmp_path_factory.mktemp('float') / 'evs.pt'
+    assert _run(cache, out, '--epochs', '1') == 0
+    return out
+
+
+def _run(cache, out, *extra):
+    return main(['--data', str(cache), '--out', str(out), '--no-progress', '--bf16', 'off',
+                 '--threads', '1', '--swa-start', '0.5', *extra])
+
+
+def test_config_field_is_canonical_and_optional_in_dicts():
+    cfg = ModelConfig(compression='LSQ+:4')
+    assert cfg.compression == 'lsq+:4' and cfg.name == 'evs-50Hz-lsq+:4'
+    assert ModelConfig.from_dict(cfg.to_dict()) == cfg
+    plain = ModelConfig().to_dict()
+    assert 'compression' not in plain  # float checkpoints read as before
+    assert ModelConfig.from_dict(plain).compression == ''
+    with pytest.raises(ConfigError, match="unknown compression method 'int'"):
+        ModelConfig(compression='int:8')
+    with pytest.raises(ConfigError, match="single-branch models .* got modality 'fusion'"):
+        ModelConfig(modality='fusion', compression='lsq+:8')
+
+
+def test_build_model_dispatches_and_checkpoints_load_strictly(tmp_path):
+    cfg = ModelConfig(compression='binary:irnet', **SMALL)
+    torch.manual_seed(0)
+    net = build_model(cfg)
+    assert isinstance(net.encoder.features[5], QuantConv2d)
+    x = torch.rand(2, 1, 80, 80) * 2 - 1
+    net.eval()
+    save_checkpoint(tmp_path / 'b.pt', net, cfg, TargetNorm())
+    back = load_checkpoint(tmp_path / 'b.pt').build()
+    with torch.no_grad():
+        assert torch.equal(back(x), net(x))
+    float_cfg = ModelConfig(**SMALL)
+    save_checkpoint(tmp_path / 'f.pt', build_model(float_cfg), cfg, TargetNorm())
+    with pytest.raises(ModelLoadError, match=r'does not match its config \(evs-50Hz-binary:irn'):
+        load_checkpoint(tmp_path / 'f.pt')
+
+
+def test_quant_from_float_init(cache, float_ckpt, tmp_path):
+    out = tmp_path / 'q4.pt'
+    assert _run(cache, out, '--epochs', '1', '--quant', 'lsq+:4', '--init', str(float_ckpt)) == 0
+    ckpt = load_checkpoint(out)
+    teacher = load_checkpoint(float_ckpt)
+    assert ckpt.config.compression == 'lsq+:4'
+    assert ckpt.norm == teacher.norm  # the float model's target ranges
+    model = ckpt.build()
+    quants = [m for m in model.modules() if isinstance(m, q.LsqPlusQuantizer)]
+    assert len(quants) == 18 and all(int(m.init_count) >= 1 for m in quants)
+    assert np.isfinite(ckpt.metrics['val_pos_mm'])
+
+
+@pytest.mark.parametrize('flags', [('--binary', 'irnet'),
+                                   ('--binary', 'reactnet', '--init', '{float}')])
+def test_binary_variants_train(cache, float_ckpt, tmp_path, flags, monkeypatch):
+    calls = []
+    real = q.set_epoch
+    monkeypatch.setattr(q, 'set_epoch', lambda m, e, n: calls.append((e, n)) or real(m, e, n))
+    out = tmp_path / 'b.pt'
+    flags = [f.replace('{float}', str(float_ckpt)) for f in flags]
+    assert _run(cache, out, '--epochs', '2', *flags) == 0
+    assert load_checkpoint(out).config.compression == f'binary:{flags[1]}'
+    assert calls == [(0, 2), (1, 2)]  # the EDE schedule follows the epochs
+
+
+def test_errors(cache, float_ckpt, tmp_path, capsys):
+    with pytest.raises(ConfigError, match='ReActNet distils from a float model: give --init'):
+        TrainConfig(compression='binary:reactnet')
+    with pytest.raises(ConfigError, match='--init starts a compressed model from a float one'):
+        TrainConfig(init='evs.pt')
+    assert _run(cache, tmp_path / 'x.pt', '--quant', 'lsq+:4', '--binary', 'irnet') == 1
+    assert 'give --quant or --binary, not both' in capsys.readouterr().err
+    assert _run(cache, tmp_path / 'x.pt', '--quant', 'lsq+:12') == 1
+    assert capsys.readouterr().err == 'eva_ros train: bits must be 1 or 2 to 8, got 12\n'
+    q2 = tmp_path / 'q2.pt'
+    assert _run(cache, q2, '--epochs', '1', '--quant', 'lsq+:2') == 0
+    assert _run(cache, tmp_path / 'x.pt', '--quant', 'lsq+:4', '--init', str(q2)) == 1
+    assert 'is a compressed model (lsq+:2); give a float one' in capsys.readouterr().err
+    assert _run(cache, tmp_path / 'x.pt', '--quant', 'lsq+:4', '--init', str(float_ckpt),
+                '--modality', 'rgb') == 1
+    assert 'holds a evs-50Hz model, this run trains rgb-50Hz-lsq+:4' in capsys.readouterr().err
+
+
+def test_report_table_and_plot(cache, float_ckpt, tmp_path, capsys):
+    from eva_ros.compress.report import main as report
+
+    q8 = tmp_path / 'q8.pt'
+    assert _run(cache, q8, '--epochs', '1', '--quant', 'lsq+:8', '--init', str(float_ckpt)) == 0
+    out = tmp_path / 'docs'
+    assert report(['--data', str(cache), '--model', f'float={float_ckpt}', '--model',
+                   f'8 bit={q8}', '--out-dir', str(out), '--name', 'c']) == 0
+    table = (out / 'c.md').read_text()
+    assert '| float | float | float | ' in table and '| 8 bit | lsq+:8 | 8 bit | ' in table
+    assert (out / 'c.png').stat().st_size > 1000 and (out / 'c.csv').is_file()
+    assert report(['--data', str(cache)]) == 1
+    assert 'nothing to report: give --model NAME=CHECKPOINT' in capsys.readouterr().err
