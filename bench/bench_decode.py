@@ -44,6 +44,21 @@ from eva_ros.windows import (
     scale_counts,
 )
 
+NOTES = """
+notes:
+- numba kernels are compiled once and cached (cache=True); the fused kernel keeps the
+  EVT3 state in an int64 array shared with Evt3Decoder, so the node path never builds an
+  event array.
+- fused kernel steps, each measured here (kernel alone, same stream): per-bit loop
+  ~100 Mev/s; a popcount per bin (LLVM ctpop) ~160; state in locals + a 'ready' flag
+  recomputed only by time/address words ~180; plain type chain with the rare cases after
+  it, fewer live values, 4x4 bins unrolled, numpy error model ~200.
+- a C port of the same kernel (gcc 12 -O3 -march=native, ctypes) was measured at ~13%
+  faster than the numba kernel alone: not enough to ship a compiled helper and its build.
+- evt3 (Rust) runs at 90-190 Mev/s on this machine depending on load, not the 55-62
+  Mev/s quoted for the 640x480 recording; compare within one run only.
+"""
+
 WINDOW_US = 20_000
 PACKET_US = 1_000
 
@@ -423,10 +438,7 @@ def main(argv=None) -> int:
     print(f'  as the node, 20 packets of 1 ms: {lat_packets * 1e3:.3f} ms of work in all; '
           f'closing packet (1 ms of the next window) decoded + frame scaled: '
           f'{lat_close * 1e3:.3f} ms')
-    print('\nnotes: numba kernels are compiled once and cached (cache=True); the fused '
-          'kernel keeps\nthe EVT3 state in an int64 array shared with Evt3Decoder, so the '
-          'node path never\nbuilds an event array. A C helper was not needed: numba reaches '
-          'the target.')  # fmt: skip
+    print(NOTES)
     return 0
 
 

@@ -328,29 +328,31 @@ class EventInput:
                 return []
             self._restart(f'header stamp went back by {back / 1e9:.3f} s')
         self._last_seq = seq
-        if encoding not in ENCODINGS:
-            return self._drop('unknown_encoding', f'seq {seq}: unknown encoding {encoding!r}')
-        try:
-            check_geometry(width, height)
-        except DecodeError as e:
-            return self._drop('bad_geometry', f'seq {seq}: {e}')
         d = self.decoder
-        if d.encoding is not None and (
-            (width, height) != (d.width, d.height) or encoding != d.encoding
-        ):
-            new = (width, height, encoding)
-            if new != self._pending_geometry:
-                self._pending_geometry, self._pending_count = new, 0
-            self._pending_count += 1
-            if self._pending_count < p.geometry_confirm:
-                return self._drop(
-                    'geometry_changes',
-                    f'seq {seq}: sensor {width}x{height} {encoding!r}, stream is '
-                    f'{d.width}x{d.height} {d.encoding!r}',
-                )
-            self._restart(f'sensor changed to {width}x{height} {encoding!r}')
-            d = self.decoder
-        self._pending_geometry, self._pending_count = None, 0
+        # The common case, a packet like the last ones, skips the checks below.
+        same = encoding == d.encoding and width == d.width and height == d.height
+        if not same:
+            if encoding not in ENCODINGS:
+                return self._drop('unknown_encoding', f'seq {seq}: unknown encoding {encoding!r}')
+            try:
+                check_geometry(width, height)
+            except DecodeError as e:
+                return self._drop('bad_geometry', f'seq {seq}: {e}')
+            if d.encoding is not None:
+                new = (width, height, encoding)
+                if new != self._pending_geometry:
+                    self._pending_geometry, self._pending_count = new, 0
+                self._pending_count += 1
+                if self._pending_count < p.geometry_confirm:
+                    return self._drop(
+                        'geometry_changes',
+                        f'seq {seq}: sensor {width}x{height} {encoding!r}, stream is '
+                        f'{d.width}x{d.height} {d.encoding!r}',
+                    )
+                self._restart(f'sensor changed to {width}x{height} {encoding!r}')
+                d = self.decoder
+        elif self._pending_geometry is not None:
+            self._pending_geometry, self._pending_count = None, 0
         try:
             if encoding == 'evt3':
                 words = payload_words(payload)
@@ -359,14 +361,17 @@ class EventInput:
         except DecodeError as e:
             return self._drop('truncated', f'seq {seq}: {e}')
         self._last_stamp = stamp_ns
-        d.check(encoding, width, height)
-        if self.builder is None:
-            self.builder = WindowBuilder(
-                self.config, width, height, p.max_backstep_us, p.max_gap_windows
-            )
-        if self._resync and d.evt3 is not None:
-            d.evt3.resync_address()
-        self._resync = False
+        if not same:
+            d.check(encoding, width, height)
+            self._pending_geometry, self._pending_count = None, 0
+            if self.builder is None:
+                self.builder = WindowBuilder(
+                    self.config, width, height, p.max_backstep_us, p.max_gap_windows
+                )
+        if self._resync:
+            if d.evt3 is not None:
+                d.evt3.resync_address()
+            self._resync = False
         self.stats.packets += 1
         b = self.builder
         raws = b.push_evt3(d.evt3, words) if encoding == 'evt3' else b.push_events(events)
