@@ -18,6 +18,8 @@ COMMANDS = {
     'model-info': ('eva_ros.models.info', 'print parameters and FLOPs of the models'),
     'export': ('eva_ros.models.export', 'export a checkpoint to ONNX'),
     'cost': ('eva_ros.compress.cost', 'print memory, BOPs and OPs of (compressed) models'),
+    'int8': ('eva_ros.compress.int8', 'export an EVS checkpoint to an integer (int8) ONNX graph'),
+    'compress-report': ('eva_ros.compress.report', 'errors vs OPs of compressed models'),
 }
 
 
