@@ -25,7 +25,7 @@ COMMANDS = {
 
 def _usage() -> str:
     lines = ['usage: eva_ros COMMAND [ARGS...]', '', 'commands:']
-    lines += [f'  {name:<11} {text}' for name, (_, text) in COMMANDS.items()]
+    lines += [f'  {name:<16} {text}' for name, (_, text) in COMMANDS.items()]
     lines += ['', "run 'eva_ros COMMAND --help' for the options of a command"]
     return '\n'.join(lines)
 
