@@ -132,11 +132,20 @@ def model_paths(names, folder: Path) -> tuple[dict, bool]:
 
     out, untrained = {}, False
     for name in names:
+        if name == 'evs-int8':  # made from the EVS model (eva_ros.compress.int8)
+            base, was_untrained = model_paths(['evs'], folder)
+            untrained |= was_untrained
+            path = folder / 'evs.int8.onnx'
+            subprocess.run([sys.executable, '-m', 'eva_ros.compress.int8', str(base['evs']),
+                            '-o', str(path)], check=True, cwd=ROOT, capture_output=True)
+            out[name] = path
+            continue
         try:
             out[name] = resolve_model(name)
             continue
         except ModelLoadError:
-            pass
+            if name not in ('evs', 'rgb', 'fusion'):
+                raise
         import torch
 
         from eva_ros.models.checkpoint import load_checkpoint, save_checkpoint
@@ -310,7 +319,10 @@ def latencies(received, sent, last_t) -> np.ndarray:
 
 def run_model(bench: Bench, name: str, path: Path, block, seconds: float, threads: int,
               env: dict, logs: Path, sample: bool = False):
-    images = name in ('rgb', 'fusion')
+    from eva_ros.models.backend import load_backend
+
+    with load_backend(path) as probe:
+        images = probe.config.uses_rgb
     log = (logs / f'predictor_{name}.log').open('w')
     proc = subprocess.Popen([sys.executable, '-m', 'eva_ros.nodes.predictor', '--model',
                              str(path), '--threads', str(threads)], cwd=ROOT, env=env,
@@ -362,7 +374,8 @@ def main(argv=None) -> int:
     p.add_argument('--quick', action='store_true', help='short runs (latency 5 s, long 15 s)')
     p.add_argument('--rate-mev', type=float, default=10.0, help='events per second, millions')
     p.add_argument('--threads', type=int, nargs='+', default=[1], help='inference threads')
-    p.add_argument('--models', nargs='+', default=['evs', 'fusion'])
+    p.add_argument('--models', nargs='+', default=['evs', 'fusion'],
+                   help='evs, rgb, fusion, evs-int8 (int8 ONNX of the EVS model) or paths')
     p.add_argument('--seconds', type=float, default=15.0, help='latency run per model')
     p.add_argument('--long', type=float, default=60.0, help='CPU / RSS run (s), 0 = none')
     args = p.parse_args(argv)
@@ -386,7 +399,7 @@ def main(argv=None) -> int:
     mb = sum(w.nbytes for w in block[0]) / 1e6 / (BLOCK_PACKETS * PACKET_US / 1e6)
     print(f'stream encoded in {time.monotonic() - t:.1f} s: {mb:.1f} MB/s of EVT3, '
           f'{block[3].mean() / PACKET_US:.2f} Mev per ms', flush=True)
-    targets = {'evs': (2.1, 5.0), 'fusion': (4.0, None)}
+    targets = {'evs': (2.1, 5.0), 'evs-int8': (2.1, 5.0), 'fusion': (4.0, None)}
     bench = Bench()
     try:
         for name in args.models:

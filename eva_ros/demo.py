@@ -184,6 +184,24 @@ class Listener:
     def publisher_count(self) -> int:
         return self.subs[0].get_publisher_count()
 
+    def resume_when_matched(self, replayer: subprocess.Popen, deadline: float) -> bool:
+        """Wait until the sensor topics have a publisher here, then call the replayer's
+        ~/resume; False if it died or the deadline passed."""
+        from std_srvs.srv import Trigger
+
+        client = self.node.create_client(Trigger, '/replayer/resume')
+        while not (all(s.get_publisher_count() for s in self.subs[3:])
+                   and client.service_is_ready()):
+            if replayer.poll() is not None or time.monotonic() > deadline:
+                return False
+            time.sleep(0.02)
+        future = client.call_async(Trigger.Request())
+        while not future.done():
+            if replayer.poll() is not None or time.monotonic() > deadline:
+                return False
+            time.sleep(0.01)
+        return True
+
     def close(self):
         import rclpy
 
@@ -275,11 +293,15 @@ def run(args) -> int:
                     print('demo: the predictor did not come up', file=sys.stderr)
                     return 1
                 time.sleep(0.05)
-        wait_for = [EVENTS, IMAGES] if model is not None else []
+        # Paused until this process sees the replayer's sensor topics (so it counts them
+        # all), and playing only once the predictor subscribed too (--wait-for).
         replayer = _start('eva_ros.nodes.replayer',
-                          [str(bag), '--rate', str(args.rate),
-                           *(['--wait-for', *wait_for] if wait_for else [])],
-                          env, logs / 'replayer.log')
+                          [str(bag), '--rate', str(args.rate), '--start-paused',
+                           '--wait-for', EVENTS, IMAGES], env, logs / 'replayer.log')
+        if not listener.resume_when_matched(replayer, deadline):
+            print(f'demo: the replayer did not come up:\n{_tail(logs / "replayer.log")}',
+                  file=sys.stderr)
+            return 1
         rows = []
         shown = 0
         if model is not None:
@@ -345,7 +367,7 @@ def _summary(rows, truth, listener, replay_line: str, model) -> None:
     print(f'predictions: {len(rows)} over {span:.2f} s of sensor time = '
           f'{len(rows) / span:.1f} Hz (one per 20 ms window)')
     if diag:
-        print(f'predictor diagnostics: {diag.get("message")}; latency p50 '
+        print(f'predictor diagnostics: latency p50 '
               f'{diag.get("latency p50 ms")} ms, p99 {diag.get("latency p99 ms")} ms; dropped '
               f'windows {diag.get("dropped windows")}, lost packets {diag.get("lost packets")}, '
               f'missing images {diag.get("missing images")}; model {diag.get("model")} '

@@ -5,6 +5,7 @@ replayer, a looping bag) never stops it; diagnostics say what happened."""
 from __future__ import annotations
 
 import signal
+import time
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +21,7 @@ from ros_helpers import (
     tiny_model,
     write_bag,
 )
-from test_predictor import diag_values, subscribe_outputs
+from test_predictor import diag_values, output_qos, subscribe_outputs
 
 __all__ = ['probe', 'spawn']
 
@@ -146,12 +147,18 @@ def test_bad_input_keeps_predictions_coming_and_diagnostics_say_why(tmp_path, sp
     subscribe_outputs(probe)
     junk = probe.node.create_publisher(EventPacket, EVENTS, QoSProfile(
         depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
-    spawn('eva_ros.nodes.predictor', '--model', str(models['fusion']), name='predictor')
+    from visualization_msgs.msg import Marker
+
+    probe.subscribe('/predictor/marker', Marker, output_qos())
+    spawn('eva_ros.nodes.predictor', '--model', str(models['fusion']), '--publish-marker',
+          name='predictor')
     probe.wait_for_publisher('/predictor/collision_point', timeout=30)
     probe.wait(lambda: junk.get_subscription_count() > 0, 10, 'predictor subscribed')
     player = play(spawn, bag)
-    for _ in range(5):
+    # while it plays (the predictor's side of this second publisher may match late)
+    while player.running():
         junk.publish(b'\x00\x01\x00\x00 not an EventPacket')
+        time.sleep(0.05)
     assert player.wait(timeout=60) == 0
     points = probe.wait_for_count('/predictor/collision_point', 60, timeout=10)
     k = np.round((np.array([stamp_ns(m) for _, m in points]) - T0) / 20e6).astype(int)
@@ -166,6 +173,10 @@ def test_bad_input_keeps_predictions_coming_and_diagnostics_say_why(tmp_path, sp
     assert any('no images on /camera/image_raw' in m for m in msgs)
     assert any('unknown encodings' in m for m in msgs)
     assert values['level'] == 1  # WARN, not ERROR: it works, on degraded input
+    markers = probe.messages('/predictor/marker')
+    assert len(markers) >= 0.9 * len(points)
+    m = markers[-1][1]
+    assert m.header.frame_id == 'base_link' and m.type == Marker.SPHERE and m.scale.x == 0.15
 
 
 def test_loop_kill_and_restart_of_the_replayer(tmp_path, spawn, probe, models):

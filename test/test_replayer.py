@@ -61,6 +61,26 @@ def test_bag_yields_recorded_bytes_in_time_order_with_recorded_qos(tmp_path, sto
     assert msg.encoding == 'evt3' and msg.seq == 0
 
 
+def test_old_metadata_versions_are_read(tmp_path):
+    """A version 4 metadata.yaml (no per-file info, no type hashes, QoS as a YAML
+    string): what Foxy / Galactic wrote."""
+    bag_path = sensor_bag(tmp_path / 'b', seconds=0.05, storage='sqlite3', version=8)
+    meta_path = bag_path / 'metadata.yaml'
+    yaml = YAML(typ='safe')
+    meta = yaml.load(meta_path.read_text())
+    info = meta['rosbag2_bagfile_information']
+    info['version'] = 4
+    for key in ('files', 'custom_data', 'ros_distro'):
+        info.pop(key, None)
+    for topic in info['topics_with_message_count']:
+        topic['topic_metadata'].pop('type_description_hash', None)
+    with meta_path.open('w') as out:
+        yaml.dump(meta, out)
+    with Bag(bag_path) as bag:
+        assert bag.topics[EVENTS].qos.reliability == 'best_effort'
+        assert len(list(bag.records())) == sum(i.count for i in bag.topics.values())
+
+
 def test_bag_without_storage_identifier_is_inferred_from_file_extensions(tmp_path):
     bag_path = sensor_bag(tmp_path / 'b', seconds=0.05)
     meta_path = bag_path / 'metadata.yaml'
