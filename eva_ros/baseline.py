@@ -6,7 +6,8 @@ The classical pipeline of event-based catching (see simulation.md), on the same
 
 1. **Detect**: bins with |frame| >= ``threshold`` (net events per bin, in counts);
    the 8-connected component with the most activity is the ball. Its centroid
-   (activity weighted) gives the bearing; its minor-axis spread the apparent
+   (activity weighted) gives the bearing (blobs of fewer than ``min_bins`` bins or
+   ``min_activity`` events are noise); its minor-axis spread the apparent
    diameter: a disk of diameter d has variance d^2 / 16 along every axis, and motion
    blur only stretches the major axis, so d = 4 sqrt(lambda_min) (times
    ``size_gain``, a calibration constant; ``calibrate_size_gain`` fits it on training
@@ -17,14 +18,16 @@ The classical pipeline of event-based catching (see simulation.md), on the same
 3. **Fit** over the last ``history`` windows (causal: only windows up to the current
    one) x(t) = x0 + vx t, y(t) = y0 + vy t, z(t) = z0 + vz t - g t^2 / 2 (g known,
    drag ignored), least squares, dropping the worst outlier once when its residual
-   is over ``outlier_m``.
+   is over ``outlier_m``; at least ``min_fit`` detections.
 4. **Intersect** with the drone plane x = 0 (base_link): t* = -x0 / vx for a ball
    that approaches (vx < 0); collision point (y(t*), z(t*)), TTC = t* - t_now.
 
-Windows where this cannot work (no ball detected, fewer than 2 detections, a ball
-moving away) get the fallback prediction: the last valid prediction of the same
-recording with its TTC counted down, else ``prior`` (by default the centre of the
-drone plane and a TTC of 0.5 s). Their share is reported.
+Windows where this cannot work (no ball detected, a blob cut by the frame border,
+fewer than ``min_fit`` detections, a ball moving away, a collision point further than
+``max_offset_m`` from the drone) get the fallback prediction: the last valid prediction of the same
+recording with its TTC counted down, else ``prior`` (the median training target when
+run on a cache, else the centre of the drone plane and a TTC of 0.5 s). Their share
+is reported.
 """
 
 from __future__ import annotations
@@ -38,7 +41,7 @@ from eva_ros.errors import ConfigError
 
 BALL_DIAMETER_M = 0.15
 G = 9.81
-SIZE_GAINS = (0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.3, 1.4, 1.5, 1.6)
+SIZE_GAINS = (0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.4)
 
 
 @dataclass(frozen=True)
@@ -83,9 +86,12 @@ class CameraModel:
 @dataclass(frozen=True)
 class BaselineParams:
     threshold: float = 2.0  # |net events| per bin to count as active (counts)
-    min_bins: int = 2  # smallest blob taken for the ball (bins)
+    min_bins: int = 3  # smallest blob taken for the ball (bins)
+    min_activity: float = 24.0  # least |net events| in the blob (noise blobs have a few)
     size_gain: float = 1.0  # apparent diameter calibration
     history: int = 8  # windows in the trajectory fit (8 x 20 ms = 160 ms)
+    min_fit: int = 4  # detections needed for a fit (2-3 give wild velocities)
+    max_offset_m: float = 2.5  # a collision point further from the drone is a failed fit
     outlier_m: float = 0.3  # drop the worst point once if its residual is above (m)
     max_ttc_s: float = 3.0
     prior: tuple[float, float, float] = (0.0, 0.0, 0.5)  # y m, z m, ttc s
@@ -118,8 +124,11 @@ def detect(frame: np.ndarray, params: BaselineParams, factor: int = 4, x0: int =
     sums[0] = 0.0
     sums[stats[:, cv2.CC_STAT_AREA] < params.min_bins] = 0.0
     best = int(np.argmax(sums))
-    if sums[best] <= 0:
+    if sums[best] < params.min_activity:
         return None
+    x, y, w_, h_ = (int(v) for v in stats[best, :4])
+    if x == 0 or y == 0 or x + w_ == frame.shape[1] or y + h_ == frame.shape[0]:
+        return None  # cut by the border: its size says nothing about its depth
     rr, cc = np.nonzero(labels == best)
     w = act[rr, cc]
     w = w / w.sum()
@@ -207,7 +216,7 @@ def predict_recording(frames: np.ndarray, t_mid_s: np.ndarray, t_end_s: np.ndarr
     last = None  # (y, z, t_collision absolute)
     for i, frame in enumerate(frames):
         stats.windows += 1
-        if hist_w and window[i] - hist_w[-1] > 1:
+        if i and window[i] - window[i - 1] != 1:  # a gap in the windows: start afresh
             hist_t, hist_p, hist_w, last = [], [], [], None
         det = detect(frame, params, factor, x0, y0)
         if det is not None:
@@ -220,11 +229,13 @@ def predict_recording(frames: np.ndarray, t_mid_s: np.ndarray, t_end_s: np.ndarr
             hist_p.pop(0)
             hist_w.pop(0)
         hit = None
-        if len(hist_t) >= 2:
+        if len(hist_t) >= params.min_fit:
             t_now = float(t_end_s[i])
             fit = fit_ballistic(np.array(hist_t) - t_now, np.array(hist_p), params.outlier_m)
             if fit is not None:
                 hit = intersect(fit[0], fit[1], params.max_ttc_s)
+            if hit is not None and math.hypot(hit[0], hit[1]) > params.max_offset_m:
+                hit = None
         if hit is not None:
             stats.fitted += 1
             out[i] = hit
@@ -243,10 +254,15 @@ def predict_cache(cache, rows: np.ndarray, params: BaselineParams | None = None,
     """Baseline predictions (N, 3) for cache ``rows`` (newest windows), causal per recording.
 
     Every recording is run from its first cached window, so the fit has the same
-    history a live run would; only ``rows`` are returned. With ``calibrate``, the size
+    history a live run would; only ``rows`` are returned. Default parameters take the
+    fallback ``prior`` from the median training target; with ``calibrate``, the size
     gain is first fitted on training windows (:func:`calibrate_size_gain`).
     """
-    params = params or BaselineParams(full_scale=cache.params.full_scale)
+    if params is None:
+        train = cache.samples('train', 1)[:, 0]
+        prior = tuple(float(v) for v in np.median(np.asarray(cache.targets)[train], axis=0)) \
+            if len(train) else BaselineParams.prior
+        params = BaselineParams(full_scale=cache.params.full_scale, prior=prior)
     if calibrate:
         gain = calibrate_size_gain(cache, params)
         params = BaselineParams(**{**params.__dict__, 'size_gain': gain})
@@ -285,7 +301,7 @@ def _run(cache, recordings: np.ndarray, params: BaselineParams, stats: BaselineS
 def calibrate_size_gain(cache, params: BaselineParams, split: str = 'train',
                         max_recordings: int = 40,
                         gains: tuple[float, ...] = SIZE_GAINS) -> float:
-    """The size gain with the lowest mean position error on up to ``max_recordings``
+    """The size gain with the lowest median position error on up to ``max_recordings``
     training recordings (a camera calibration constant, not learning)."""
     rows = cache.samples(split, 1)[:, 0]
     if len(rows) == 0:
@@ -297,7 +313,7 @@ def calibrate_size_gain(cache, params: BaselineParams, split: str = 'train',
     for g in gains:
         p = BaselineParams(**{**params.__dict__, 'size_gain': float(g)})
         r, pred = _run(cache, np.array(recs), p, BaselineStats())
-        err = np.linalg.norm(pred[:, :2] - true_all[r, :2], axis=1).mean()
+        err = float(np.median(np.linalg.norm(pred[:, :2] - true_all[r, :2], axis=1)))
         if err < best_err:
             best, best_err = float(g), err
     return best

@@ -16,13 +16,16 @@ folder of ``.npy`` arrays, one row per window (all recordings concatenated):
 ``recording.npy``  int32 (N,)              index into manifest ``recordings``
 ``window.npy``     int64 (N,)              window index on the sensor-time grid
 ``t_end_ns.npy``   int64 (N,)              window end, ROS time (ns)
+``visible.npy``    bool (N,)               ball centre inside the event camera's view
+                                           mid-window (True when the camera is unknown)
 =================  ======================  ========================================
 
 Windows are stored singly; the 25 Hz variant stacks window i-1 and i of the same
 recording at load time (:meth:`Cache.samples`), oldest first, as the input side does.
 
 ``manifest.json`` lists the recordings (name, split, windows), the builder
-parameters and a fingerprint of every input file (size, mtime, SHA-256); its
+parameters, a fingerprint of every input file (size, mtime, SHA-256) and of the code
+that makes the tensors and labels (:data:`CODE_MODULES`); its
 ``hash`` names the training data inside each checkpoint. Re-running with the same
 inputs and parameters does nothing. The cache is built aside and renamed into place,
 so an interrupted build never leaves a half-written cache.
@@ -57,6 +60,7 @@ ARRAYS = {
     'recording': (np.int32, ()),
     'window': (np.int64, ()),
     't_end_ns': (np.int64, ()),
+    'visible': (np.bool_, ()),
 }
 SPLITS = ('train', 'val', 'test1', 'test2')
 
@@ -92,6 +96,7 @@ class Window:
     distance: float  # m
     window: int  # index on the sensor-time grid
     t_end_ns: int  # ROS time of the window end
+    visible: bool = True  # ball centre in the event camera's view (True if unknown)
 
 
 @dataclass
@@ -173,7 +178,8 @@ class Cache:
                 'targets': np.asarray(self.targets[last], np.float32),
                 'distance': np.asarray(self.distance[last], np.float32),
                 'recording': np.asarray(self.recording[last]),
-                't_end_ns': np.asarray(self.t_end_ns[last])}
+                't_end_ns': np.asarray(self.t_end_ns[last]),
+                'visible': np.asarray(self.visible[last])}
 
 
 # ----------------------------------------------------------------------------- writing
@@ -197,6 +203,21 @@ def _files_of(rec: Recording) -> list[Path]:
     return sorted(f for f in p.rglob('*') if f.is_file()) if p.is_dir() else [p]
 
 
+# The modules whose code shapes the cached tensors and labels: a change rebuilds the cache.
+CODE_MODULES = ('dataset', 'pipeline', 'windows', 'evt3', 'decode', 'image', 'sync', 'cdr',
+                'labels')
+
+
+def code_fingerprint() -> str:
+    """SHA-256 of the source of :data:`CODE_MODULES` (missing modules count as empty)."""
+    h = hashlib.sha256()
+    here = Path(__file__).resolve().parent
+    for name in CODE_MODULES:
+        src = here / f'{name}.py'
+        h.update(name.encode() + b'\0' + (src.read_bytes() if src.is_file() else b''))
+    return h.hexdigest()
+
+
 def fingerprint(recordings: list[Recording], params: BuildParams, previous: dict | None,
                 root: Path | None = None) -> tuple[dict, str]:
     """(per-recording file fingerprints, hash of inputs + parameters + format)."""
@@ -210,6 +231,7 @@ def fingerprint(recordings: list[Recording], params: BuildParams, previous: dict
         prints[rec.name] = files
     content = {
         'format': CACHE_FORMAT, 'version': CACHE_VERSION, 'params': asdict(params),
+        'code': code_fingerprint(),
         'recordings': [{'name': r.name, 'split': r.split,
                         'files': {k: v['sha256'] for k, v in sorted(prints[r.name].items())}}
                        for r in recordings],
@@ -253,7 +275,7 @@ class _Writer:
                 np.zeros((3, SIZE, SIZE), np.uint8)
             row = {'events': ev, 'rgb': rgb, 'has_rgb': has, 'targets': w.target,
                    'distance': w.distance, 'recording': rec_index, 'window': w.window,
-                   't_end_ns': w.t_end_ns}
+                   't_end_ns': w.t_end_ns, 'visible': w.visible}
             for name, (dtype, _) in ARRAYS.items():
                 self.files[name].write(np.asarray(row[name], dtype).tobytes())
             count += 1
@@ -465,7 +487,9 @@ def bag_windows(rec: Recording, params: BuildParams) -> Iterator[Window]:
     stamps = np.array([w.stamp_ns for w in windows], np.int64)
     labels = label_windows(t, ball, drone_on_ball, (stamps - t0) * 1e-9, drone_quat=quat)
     release = rec.meta.get('release_ns')
-    for w, target, dist in zip(windows, labels.targets, labels.distance):
+    visible = _ball_visible(rec.meta.get('event_camera'), stamps - windows[0].duration_ns // 2,
+                            tb, ball, td, drone)
+    for w, target, dist, vis in zip(windows, labels.targets, labels.distance, visible):
         ttc = float(target[2])
         if not params.min_ttc_s < ttc <= params.max_ttc_s:
             continue
@@ -473,7 +497,25 @@ def bag_windows(rec: Recording, params: BuildParams) -> Iterator[Window]:
             continue
         yield Window(events=w.frame[-1], rgb=None if w.rgb_stamp_ns is None else w.rgb[-3:],
                      target=(float(target[0]), float(target[1]), ttc), distance=float(dist),
-                     window=int(w.index), t_end_ns=int(w.stamp_ns))
+                     window=int(w.index), t_end_ns=int(w.stamp_ns), visible=bool(vis))
+
+
+def _ball_visible(camera: dict | None, t_ns, tb, ball, td, drone) -> np.ndarray:
+    """Whether the ball centre projects inside the event sensor at times ``t_ns``
+    (pinhole camera from the scenario metadata; all True when it is unknown)."""
+    t_ns = np.asarray(t_ns)
+    if not camera:
+        return np.ones(len(t_ns), bool)
+    from eva_ros.baseline import CameraModel
+
+    cam = CameraModel.from_meta({'event_camera': camera})
+    rel = np.stack([np.interp(t_ns, tb, ball[:, a]) - np.interp(t_ns, td, drone[:, a])
+                    for a in range(3)], axis=1)
+    p = (rel - np.asarray(cam.position)) @ cam.rotation()  # optical frame
+    z = np.maximum(p[:, 2], 1e-9)
+    u, v = cam.fx * p[:, 0] / z + cam.cx, cam.fy * p[:, 1] / z + cam.cy
+    return (p[:, 2] > 0) & (u >= -0.5) & (u < cam.width - 0.5) & (v >= -0.5) & \
+        (v < cam.height - 0.5)
 
 
 def find_recordings(paths: list[str], splits_file: str | None = None) -> list[Recording]:

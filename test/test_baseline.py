@@ -91,14 +91,16 @@ def test_recovers_a_simulated_throw():
     stats = BaselineStats()
     pred = predict_recording(np.array(frames), t_end - 0.01, t_end, np.arange(n), cam, PARAMS,
                              stats)
-    assert stats.detected == n and stats.fallback == 1  # the first window has no history
+    # the first min_fit - 1 windows have too short a history for a fit; near the end the
+    # ball's disk reaches the frame border (no size, no detection)
+    assert stats.detected >= n - 2 and stats.fitted >= n - PARAMS.min_fit - 1
     late = slice(8, n)
     pos_err = np.hypot(pred[late, 0] - y_hit, pred[late, 1] - z_hit)
     ttc_err = np.abs(pred[late, 2] - (t_hit - t_end[late]))
     # depth from a few bins of apparent size is coarse far away, better as the ball nears
     assert pos_err.mean() < 0.12 and pos_err[-8:].mean() < 0.05
     assert ttc_err.mean() < 0.03
-    assert 'detected in 100%' in str(stats)
+    assert 'ball detected in 9' in str(stats)
 
 
 def test_camera_from_meta():

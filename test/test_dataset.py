@@ -31,6 +31,7 @@ def test_layout_and_values(tmp_path):
     np.testing.assert_allclose(cache.targets[5], first[5].target, rtol=1e-6)
     assert cache.window[5] == 105 and cache.t_end_ns[5] == 106 * 20_000_000
     assert not cache.has_rgb[3] and cache.has_rgb[4]
+    assert cache.visible.dtype == np.bool_ and cache.visible.all()  # no camera: unknown
     m = cache.manifest
     assert m['splits'] == {'train': 36, 'val': 12, 'test1': 12, 'test2': 12}
     assert len(cache.hash) == 64
@@ -121,3 +122,4 @@ def test_bundled_bag_through_pipeline_and_labels(tmp_path):
     assert np.all(np.abs(np.asarray(cache.events, np.float32)) <= 1)
     assert np.asarray(cache.has_rgb).mean() > 0.9
     assert cache.recordings[0]['meta']['event_width'] == 320
+    assert 0.0 < np.asarray(cache.visible).mean() <= 1.0  # from the scenario's camera
