@@ -310,6 +310,12 @@ def test_encoder_rejects_bad_input():
         encode_evt3(ev((1, 1, 1, 10), (1, 1, 1, 5)))
     with pytest.raises(ValueError, match='above 2047'):
         encode_evt3(ev((2048, 1, 1, 10)))
+    with pytest.raises(ValueError, match='events must have EVENT_DTYPE'):
+        encode_evt3(np.zeros(3, dtype=np.int64))
+    with pytest.raises(ValueError, match='triggers must have TRIGGER_DTYPE'):
+        encode_evt3(ev((1, 1, 1, 10)), np.zeros(1, dtype=EVENT_DTYPE))
+    with pytest.raises(ValueError, match='trigger channel 16 above 15'):
+        encode_evt3(ev((1, 1, 1, 10)), np.array([(10, 16, 1)], dtype=TRIGGER_DTYPE))
     enc = Evt3Encoder()
     enc.encode(ev((1, 1, 1, 10)))
     with pytest.raises(ValueError, match='time 5 us is before the stream time 10 us'):

@@ -96,6 +96,8 @@ def test_errors_name_the_value():
         image_to_tensor('mono16', 80, 80, 161, False, bytes(161 * 80))
     with pytest.raises(DecodeError, match='image size 0x80 is empty'):
         image_to_tensor('rgb8', 0, 80, 0, False, b'')
+    with pytest.raises(ConfigError, match='image size 4 is out of 8..1024'):
+        ImageConfig(size=4)
     with pytest.raises(ConfigError, match='bits16 4 is out of'):
         ImageConfig(bits16=4)
     with pytest.raises(ConfigError, match="image config keys .*'x'"):

@@ -275,6 +275,10 @@ def test_mono_and_legacy_paths(rng, log):
 
 
 def test_params_validation():
+    from eva_ros.image import ImageConfig
+
+    with pytest.raises(ConfigError, match='image size 64 != event tensor size 80'):
+        EventInput(image_config=ImageConfig(size=64))
     with pytest.raises(ConfigError, match='max_wait_ns -1 must be >= 0'):
         InputParams(max_wait_ns=-1)
     with pytest.raises(ConfigError, match='reorder_window 0 must be >= 1'):
