@@ -11,9 +11,10 @@ grouped by the true ball-to-collision-point distance, ranges 0.2-0.5, 0.5-1.0,
 SD (sample, ddof = 1) and maximum absolute deviation (max |e - mean|) of each error.
 
 Outputs in ``--out-dir`` (default ``docs``), named by ``--name`` (default
-``eval_SPLIT``): ``NAME.md`` (Markdown tables), ``NAME.csv`` (one row per model and
-range), ``NAME_error_vs_distance.png`` (mean error and SD band vs true distance),
-``NAME_pred_vs_true.png`` and, when models of both 50 Hz and 25 Hz are given,
+``eval_SPLIT``): ``NAME.md`` (Markdown tables; when some windows do not show the ball
+to the event camera, also the mean errors over those that do), ``NAME.csv`` (one row
+per subset, model and range), ``NAME_error_vs_distance.png`` (mean error and SD band
+vs true distance), ``NAME_pred_vs_true.png`` and, when models of both 50 Hz and 25 Hz are given,
 ``NAME_framerate.png``. Models that stack two windows (25 Hz) need the previous
 window of the same recording, so all entries are scored on the windows every entry
 can see.
@@ -72,16 +73,19 @@ class Entry:
     kind: str = 'model'
 
 
-def table_rows(entries: list[Entry], true: np.ndarray, distance: np.ndarray) -> list[dict]:
-    """One row per entry and range: n and the four statistics of both errors (mm, ms)."""
+def table_rows(entries: list[Entry], true: np.ndarray, distance: np.ndarray,
+               mask: np.ndarray | None = None, subset: str = 'all') -> list[dict]:
+    """One row per entry and range: n and the four statistics of both errors (mm, ms),
+    over the windows where ``mask`` is True (default all), labelled ``subset``."""
     rows = []
     bins = [(range_label(lo, hi), lo, hi) for lo, hi in RANGES] + list(SUMMARY_RANGES)
+    keep = np.ones(len(distance), bool) if mask is None else np.asarray(mask, bool)
     for e in entries:
         pos, tim = errors(e.pred, true)
         for label, lo, hi in bins:
-            sel = (distance >= lo) & (distance < hi)
+            sel = (distance >= lo) & (distance < hi) & keep
             p, t = describe(1e3 * pos[sel]), describe(1e3 * tim[sel])
-            rows.append({'model': e.name, 'range_m': label, 'n': p['n'],
+            rows.append({'subset': subset, 'model': e.name, 'range_m': label, 'n': p['n'],
                          **{f'pos_{k}_mm': p[k] for k in STATS},
                          **{f'time_{k}_ms': t[k] for k in STATS}})
     return rows
@@ -92,8 +96,10 @@ def _fmt(v) -> str:
         v, float) else str(v)
 
 
-def markdown(rows: list[dict], title: str, notes: list[str] = ()) -> str:
-    """The tables: position and time error by range, each model's four statistics."""
+def markdown(rows: list[dict], title: str, notes: list[str] = (),
+             extra: list[tuple[str, list[dict]]] = ()) -> str:
+    """The tables: position and time error by range, each model's four statistics;
+    then the mean errors, and those of each ``extra`` (heading, rows) subset."""
     models = list(dict.fromkeys(r['model'] for r in rows))
     ranges = list(dict.fromkeys(r['range_m'] for r in rows))
     by = {(r['model'], r['range_m']): r for r in rows}
@@ -109,14 +115,20 @@ def markdown(rows: list[dict], title: str, notes: list[str] = ()) -> str:
                      for m in models]
             out.append(f'| {rg} | {n} | ' + ' | '.join(cells) + ' |')
         out.append('')
-    out += ['## Mean errors', '', '| range (m) | ' + ' | '.join(
-        f'{m} pos (mm) | {m} time (ms)' for m in models) + ' |',
-        '|---|' + '---:|---:|' * len(models)]
+    for heading, subset in [('Mean errors', rows), *extra]:
+        out += [f'## {heading}', ''] + _mean_table(subset, models, ranges) + ['']
+    return '\n'.join(out)
+
+
+def _mean_table(rows: list[dict], models: list[str], ranges: list[str]) -> list[str]:
+    by = {(r['model'], r['range_m']): r for r in rows}
+    out = ['| range (m) | n | ' + ' | '.join(f'{m} pos (mm) | {m} time (ms)' for m in models)
+           + ' |', '|---|---:|' + '---:|---:|' * len(models)]
     for rg in ranges:
         cells = [f'{_fmt(by[(m, rg)]["pos_mean_mm"])} | {_fmt(by[(m, rg)]["time_mean_ms"])}'
                  for m in models]
-        out.append(f'| {rg} | ' + ' | '.join(cells) + ' |')
-    return '\n'.join(out) + '\n'
+        out.append(f'| {rg} | {by[(models[0], rg)]["n"]} | ' + ' | '.join(cells) + ' |')
+    return out
 
 
 def write_csv(rows: list[dict], path: Path):
@@ -288,6 +300,13 @@ def evaluate(cache_dir: str, split: str, models: list[tuple[str, str]], baseline
         entries.append(Entry('Baseline', pred, kind='baseline'))
         log(f'Baseline: {info}')
     table = table_rows(entries, true, distance)
+    visible = np.asarray(cache.visible[rows], bool)
+    extra = []
+    if not visible.all():
+        vis_rows = table_rows(entries, true, distance, visible, 'visible')
+        extra.append((f"Mean errors, ball in the event camera's view ({visible.sum()} of "
+                      f'{len(rows)} windows)', vis_rows))
+        table = table + vis_rows
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     recs = sorted({int(r) for r in np.asarray(cache.recording[rows])})
@@ -298,7 +317,8 @@ def evaluate(cache_dir: str, split: str, models: list[tuple[str, str]], baseline
              'Models: ' + ', '.join(f'{lb} = `{Path(p).name}`' for lb, p in models) +
              ('; Baseline = eva_ros.baseline (ball detection, depth from size, ballistic '
               'fit, intersection with x = 0)' if baseline else '')]
-    (out / f'{name}.md').write_text(markdown(table, f'Evaluation on {split}', notes))
+    main_rows = [r for r in table if r['subset'] == 'all']
+    (out / f'{name}.md').write_text(markdown(main_rows, f'Evaluation on {split}', notes, extra))
     write_csv(table, out / f'{name}.csv')
     plot_error_vs_distance(entries, true, distance, out / f'{name}_error_vs_distance.png',
                            split)
@@ -334,7 +354,7 @@ def main(argv: list[str] | None = None) -> int:
         rows = evaluate(args.data, args.split, args.model, args.baseline, args.out_dir,
                         args.name or f'eval_{args.split}', args.backend, args.threads)
         for r in rows:
-            if r['range_m'] in ('all', '0.5+'):
+            if r['range_m'] in ('all', '0.5+') and r['subset'] == 'all':
                 print(f'{r["model"]:>12} {r["range_m"]:>5}: n {r["n"]}, position '
                       f'{r["pos_mean_mm"]:.0f} mm, time {r["time_mean_ms"]:.0f} ms (mean)')
     except EvaError as exc:

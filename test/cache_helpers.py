@@ -20,7 +20,7 @@ def synthetic_windows(seed: int, n: int = 12):
         ev = np.clip(blob * 0.5 + rng.normal(0, 0.02, (80, 80)), -1, 1)
         rgb = np.clip(np.stack([blob, blob * 0.5, -blob]) + rng.normal(0, 0.02, (3, 80, 80)), -1, 1)
         yield Window(events=ev, rgb=None if i == 3 else rgb, target=(y, z, ttc), distance=dist,
-                     window=100 + i, t_end_ns=(100 + i + 1) * 20_000_000)
+                     window=100 + i, t_end_ns=(100 + i + 1) * 20_000_000, visible=i % 5 != 1)
 
 
 def make_cache(folder, splits=('train', 'train', 'train', 'val', 'test1', 'test2'), n=12,

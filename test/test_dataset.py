@@ -31,7 +31,7 @@ def test_layout_and_values(tmp_path):
     np.testing.assert_allclose(cache.targets[5], first[5].target, rtol=1e-6)
     assert cache.window[5] == 105 and cache.t_end_ns[5] == 106 * 20_000_000
     assert not cache.has_rgb[3] and cache.has_rgb[4]
-    assert cache.visible.dtype == np.bool_ and cache.visible.all()  # no camera: unknown
+    assert cache.visible.dtype == np.bool_ and not cache.visible[1] and cache.visible[2]
     m = cache.manifest
     assert m['splits'] == {'train': 36, 'val': 12, 'test1': 12, 'test2': 12}
     assert len(cache.hash) == 64

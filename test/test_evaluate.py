@@ -68,10 +68,12 @@ def test_evaluate_command_writes_tables_and_plots(tmp_path, capsys):
     assert 'Baseline' in printed and 'position' in printed
     md = (out / 'eval_test1.md').read_text()
     assert '| EVS | Fusion 25 Hz | Baseline |' in md and '## Time error (ms)' in md
+    assert "## Mean errors, ball in the event camera's view" in md
     rows = list(csv.DictReader((out / 'eval_test1.csv').open()))
     assert {r['model'] for r in rows} == {'EVS', 'Fusion 25 Hz', 'Baseline'}
+    assert {r['subset'] for r in rows} == {'all', 'visible'}
     # every entry scored on the same windows (those with a previous window: 15 of 16)
-    n_all = {r['model']: r['n'] for r in rows if r['range_m'] == 'all'}
+    n_all = {r['model']: r['n'] for r in rows if r['range_m'] == 'all' and r['subset'] == 'all'}
     assert len(set(n_all.values())) == 1
     for png in ('error_vs_distance', 'pred_vs_true', 'framerate'):
         assert (out / f'eval_test1_{png}.png').stat().st_size > 1000
