@@ -313,6 +313,12 @@ class Engine:
         scratch.push_packet(2000, 1, 320, 320, 'evt3', 0, False, payload[half:])
         scratch.tick(10**10)
         scratch.flush()
+        # 'mono' packets go through another kernel (event arrays): the same 64 events
+        mono = (events['x'].astype(np.uint64) << np.uint64(32)) | (
+            events['y'].astype(np.uint64) << np.uint64(48)) | events['t'].astype(np.uint64) * 1000
+        scratch = EventInput(*self._input_args, log=None)
+        scratch.push_packet(1000, 0, 320, 320, 'mono', 0, False, mono.astype('<u8').tobytes())
+        scratch.flush()
         frame = np.zeros(self.model.config.input_shape(self.model.config.input_names[0]),
                          dtype=np.float32)
         rgb = (np.zeros(self.model.config.input_shape('rgb'), dtype=np.float32)
