@@ -104,7 +104,7 @@ def test_colcon_build_installs_the_ros2_run_executables(tmp_path):
     env = {'PATH': f'{venv_bin}:/usr/bin:/bin', 'PYTHONPATH': str(site)}
     located = subprocess.run(
         [sys.executable, '-c', 'import eva_ros; print(eva_ros.__file__)'],
-        env=env, capture_output=True, text=True, check=True,
+        env=env, capture_output=True, text=True, check=True, cwd=tmp_path,
     )
     assert located.stdout.strip().startswith(str(install))
     assert (install / 'share' / 'eva_ros' / 'package.xml').exists()
@@ -112,6 +112,6 @@ def test_colcon_build_installs_the_ros2_run_executables(tmp_path):
         script = install / 'lib' / 'eva_ros' / exe
         assert script.exists(), exe
         out = subprocess.run([str(script), '--help'], env=env, capture_output=True, text=True,
-                             timeout=60)
+                             timeout=60, cwd=tmp_path)
         assert out.returncode == 0, out.stderr
         assert 'usage' in out.stdout.lower()
