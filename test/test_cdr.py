@@ -24,7 +24,7 @@ def test_event_packet_fields_match_rosbags(little):
 
 
 def test_image_fields_match_rosbags_and_rclpy():
-    from rclpy.serialization import serialize_message
+    from rclpy.serialization import deserialize_message, serialize_message
     from sensor_msgs.msg import Image
 
     msg = image_msg(STAMP, width=5, height=3, value=7)
@@ -33,11 +33,14 @@ def test_image_fields_match_rosbags_and_rclpy():
                 data=bytes([7]) * 45)
     ros.header.frame_id = 'rgb_camera'
     ros.header.stamp.sec, ros.header.stamp.nanosec = divmod(STAMP, 10**9)
-    assert serialize_message(ros) == raw
-    f = read_image(raw)
-    assert (f.stamp_ns, f.frame_id, f.height, f.width, f.encoding, f.step) == (
-        STAMP, 'rgb_camera', 3, 5, 'rgb8', 15)
-    assert bytes(f.data) == bytes([7]) * 45
+    # Byte equality would compare CDR padding, which Fast CDR leaves uninitialised:
+    # compare the decoded messages both ways instead.
+    assert deserialize_message(raw, Image) == ros
+    for wire in (raw, serialize_message(ros)):
+        f = read_image(wire)
+        assert (f.stamp_ns, f.frame_id, f.height, f.width, f.encoding, f.step) == (
+            STAMP, 'rgb_camera', 3, 5, 'rgb8', 15)
+        assert bytes(f.data) == bytes([7]) * 45
 
 
 def test_truncated_and_garbage_bytes_raise_decode_error_only():
