@@ -35,7 +35,7 @@ def test_image_fields_match_rosbags_and_rclpy():
     ros.header.stamp.sec, ros.header.stamp.nanosec = divmod(STAMP, 10**9)
     # Byte equality would compare CDR padding, which Fast CDR leaves uninitialised:
     # compare the decoded messages both ways instead.
-    assert deserialize_message(raw, Image) == ros
+    assert deserialize_message(bytes(raw), Image) == ros
     for wire in (raw, serialize_message(ros)):
         f = read_image(wire)
         assert (f.stamp_ns, f.frame_id, f.height, f.width, f.encoding, f.step) == (
