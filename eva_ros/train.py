@@ -4,11 +4,12 @@ The paper's recipe: MSE on the collision point and on the time to collision (tar
 min-max normalised, ranges stored in the checkpoint), Adam (lr 1e-4, weight decay
 1e-5), batch 16, gradient-norm clipping, ReduceLROnPlateau (patience 5, factor 0.1)
 and early stopping (patience 10) on the validation loss, stochastic weight averaging
-(from ``--swa-start`` of the epochs or the first LR reduction, whichever comes
-first; the SWA model is kept when it validates better than the best single epoch),
-dropout 0.5 at every stage. Event augmentations of the reference code: uniform integer
-noise of +-5 counts per bin (in scaled units: 5 / full_scale) and dropping 20 % of the
-binned pixels, each applied to a sample with probability ``--aug-p``.
+(from ``--swa-start`` of the epochs or of the ``--max-minutes`` budget, or the first LR
+reduction, whichever comes first; the SWA model is kept when it validates better than
+the best single epoch), dropout 0.5 at every stage. Event augmentations of the
+reference code: uniform integer noise of +-5 counts per bin (in scaled units:
+5 / full_scale) and dropping 20 % of the binned pixels, each applied to a sample with
+probability ``--aug-p``.
 
 Speed on a small CPU: the cache is memory-mapped and batches are gathered on a
 background thread; the network runs channels-last; bf16 autocast is used when a short
@@ -70,7 +71,7 @@ class TrainConfig:
     plateau_patience: int = 5
     plateau_factor: float = 0.1
     early_stop_patience: int = 10
-    swa_start: float = 0.75  # fraction of the epochs after which SWA averages
+    swa_start: float = 0.75  # fraction of the epochs (or time budget) before SWA averages
     dropout: float = 0.5
     time_weight: float = 1.0  # loss = MSE(y, z) + time_weight * MSE(ttc), normalised units
     noise_counts: int = 5  # event noise amplitude, counts per bin
@@ -559,8 +560,10 @@ def train(tc: TrainConfig, resume: str | None = None, log=print) -> dict:
                               dist)
         lr = opt.param_groups[0]['lr']
         sched.step(val['val_loss'])
+        elapsed = elapsed0 + time.monotonic() - t_start
         if not swa_on and (epoch + 1 >= tc.swa_start * tc.epochs or
-                           opt.param_groups[0]['lr'] < lr):
+                           opt.param_groups[0]['lr'] < lr or
+                           (budget and elapsed >= tc.swa_start * budget)):
             swa_on = True
         if swa_on:
             swa.update_parameters(model)
