@@ -201,11 +201,13 @@ class ProcSampler:
         s = np.array(self.samples)
         s = s[s[:, 0] >= s[0, 0] + skip_s]  # start-up (model load, warm-up) left out
         t, cpu, rss = s[:, 0] - s[0, 0], s[:, 1], s[:, 2]
-        slope = np.polyfit(t, rss, 1)[0] * 60 if len(t) > 2 else float('nan')
+        half = t >= t[-1] / 2  # DDS history pools fill up first: judge the second half
+        slope = np.polyfit(t[half], rss[half], 1)[0] * 60 if half.sum() > 2 else float('nan')
         dcpu = np.diff(cpu) / np.diff(t)
         return {'cpu_mean': 100 * (cpu[-1] - cpu[0]) / (t[-1] - t[0]),
                 'cpu_max_1s': 100 * float(dcpu.max()), 'rss_start': rss[0], 'rss_end': rss[-1],
-                'rss_max': rss.max(), 'rss_slope_mb_min': slope, 'seconds': t[-1]}
+                'rss_mid': float(rss[half][0]), 'rss_max': rss.max(),
+                'rss_slope_mb_min': slope, 'seconds': t[-1]}
 
 
 # -- one run ------------------------------------------------------------------------------
@@ -232,6 +234,10 @@ class Bench:
                                                  self._on_ttc, reliable)
         self.node.create_subscription(PointStamped, '/predictor/collision_point',
                                       lambda _m: None, reliable)
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        self.diag: dict = {}
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, reliable)
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
         self._spin = threading.Thread(target=self._spin_loop, daemon=True)
@@ -249,6 +255,11 @@ class Bench:
     def _on_ttc(self, msg):
         now = time.monotonic_ns()
         self.received.append((msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec, now))
+
+    def _on_diag(self, msg):
+        for status in msg.status:
+            if status.name.startswith('predictor'):
+                self.diag = {kv.key: kv.value for kv in status.values}
 
     def wait_matched(self, pid_proc, timeout=60.0, images=False):
         end = time.monotonic() + timeout
@@ -340,9 +351,10 @@ def run_model(bench: Bench, name: str, path: Path, block, seconds: float, thread
             sampler.stop()
         received = list(bench.received)
         lat = latencies(received, sent, last_t)
+        inside = bench.diag.get('latency p50 ms', 'nan')
         windows = len(sent) * PACKET_US / 20_000
         return {'lat': lat, 'predictions': len(received), 'windows': windows,
-                'events_per_s': events / wall, 'wall': wall,
+                'events_per_s': events / wall, 'wall': wall, 'inside_p50': inside,
                 'proc': sampler.summary() if sampler else None}
     finally:
         if proc.poll() is None:
@@ -366,7 +378,8 @@ def report_latency(name: str, r: dict, threads: int, targets: dict):
     print(f'{name:7s} threads={threads}: latency p50 {p50:.2f} ms, p90 {p90:.2f} ms, p99 '
           f'{p99:.2f} ms, max {lat.max():.1f} ms over {lat.size} windows; '
           f'{r["predictions"]} predictions for {r["windows"]:.0f} windows, '
-          f'{r["events_per_s"] / 1e6:.2f} Mev/s sent. ' + '; '.join(verdict), flush=True)
+          f'{r["events_per_s"] / 1e6:.2f} Mev/s sent; inside the node (callback to prediction, '
+          f'its diagnostics) p50 {r["inside_p50"]} ms. ' + '; '.join(verdict), flush=True)
 
 
 def main(argv=None) -> int:
@@ -378,18 +391,27 @@ def main(argv=None) -> int:
                    help='evs, rgb, fusion, evs-int8 (int8 ONNX of the EVS model) or paths')
     p.add_argument('--seconds', type=float, default=15.0, help='latency run per model')
     p.add_argument('--long', type=float, default=60.0, help='CPU / RSS run (s), 0 = none')
+    p.add_argument('--rt', type=int, default=0, metavar='PRIO',
+                   help='run this process and the predictor with SCHED_FIFO priority PRIO '
+                   '(needs the right; shows what other work on the machine costs)')
     args = p.parse_args(argv)
     if args.quick:
         args.seconds, args.long = 5.0, 15.0
+    if args.rt:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt))  # children inherit
 
     os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 50))
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    from eva_ros.nodes.dds import use_large_shm_segments
+
+    use_large_shm_segments()
     env = dict(os.environ)
     logs = Path(tempfile.mkdtemp(prefix='eva_bench_'))
     names = list(dict.fromkeys(args.models + (['fusion'] if args.long else [])))
     paths, untrained = model_paths(names, logs)
     print(f'bench_latency: {args.rate_mev:g} Mev/s, packets of {PACKET_US} us, '
-          f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, {os.cpu_count()} CPUs, load average '
+          + (f'SCHED_FIFO {args.rt}, ' if args.rt else '')
+          + f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, {os.cpu_count()} CPUs, load average '
           f'{" ".join(f"{x:.1f}" for x in os.getloadavg())}; models: '
           + ', '.join(f'{k}={v.name}' for k, v in paths.items())
           + (' (untrained: no shipped model; same networks, same speed)' if untrained else ''),
@@ -415,9 +437,10 @@ def main(argv=None) -> int:
             print(f'long run, fusion, {r["wall"]:.0f} s at {r["events_per_s"] / 1e6:.2f} Mev/s: '
                   f'{r["predictions"]} predictions = {rate:.1f} per s of sensor time (50 '
                   f'expected); predictor CPU {s["cpu_mean"]:.0f} % of one core (max 1 s '
-                  f'{s["cpu_max_1s"]:.0f} %), RSS {s["rss_start"]:.0f} -> {s["rss_end"]:.0f} MB '
-                  f'(max {s["rss_max"]:.0f}, slope {s["rss_slope_mb_min"]:+.2f} MB/min over '
-                  f'{s["seconds"]:.0f} s after start-up)', flush=True)
+                  f'{s["cpu_max_1s"]:.0f} %), RSS {s["rss_start"]:.0f} -> {s["rss_mid"]:.0f} (half '
+                  f'way) -> {s["rss_end"]:.0f} MB (max {s["rss_max"]:.0f}; slope over the second '
+                  f'half {s["rss_slope_mb_min"]:+.2f} MB/min; {s["seconds"]:.0f} s sampled after '
+                  'start-up)', flush=True)
     finally:
         bench.close()
     print(f'load average at the end: {" ".join(f"{x:.1f}" for x in os.getloadavg())}; logs '

@@ -272,6 +272,9 @@ def run(args) -> int:
     domain = os.environ.get('EVA_DEMO_DOMAIN') or str(random.SystemRandom().randrange(100, 200))
     os.environ['ROS_DOMAIN_ID'] = domain
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    from eva_ros.nodes.dds import use_large_shm_segments
+
+    use_large_shm_segments()  # here and in the two nodes: camera frames fit in shared memory
     env = dict(os.environ)
     logs = Path(tempfile.mkdtemp(prefix='eva_demo_'))
     print(f'demo: ROS_DOMAIN_ID={domain}, logs in {logs}', flush=True)

@@ -22,6 +22,17 @@ ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
 
 
+def _dds_profile():
+    # as the nodes do for themselves: the probe in this process and every node
+    # started from it use shared-memory segments that hold a camera frame
+    from eva_ros.nodes.dds import use_large_shm_segments
+
+    use_large_shm_segments()
+
+
+_dds_profile()
+
+
 # -- bags -------------------------------------------------------------------------------
 def qos(reliability: str = 'reliable', depth: int = 10):
     """A rosbags offered-QoS profile (keep_last, volatile) with the given reliability."""

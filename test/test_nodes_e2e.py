@@ -21,7 +21,7 @@ from ros_helpers import (
     tiny_model,
     write_bag,
 )
-from test_predictor import diag_values, output_qos, subscribe_outputs
+from test_predictor import diag_values, fresh_diag_values, output_qos, subscribe_outputs
 
 __all__ = ['probe', 'spawn']
 
@@ -116,7 +116,7 @@ def test_node_gives_the_offline_numbers(tmp_path, spawn, probe, models):
         same += bool(np.allclose(got, [y, z, ttc], atol=2e-6))
     # a window may differ when the live stream lost a packet of it (host stalls);
     # the diagnostics count those losses
-    lost = int(diag_values(probe)['lost packets']) if probe.messages('/diagnostics') else 0
+    lost = int(fresh_diag_values(probe)['lost packets'])
     print(f'{same} of {len(pairs)} windows identical to the offline path ({len(offline)} '
           f'offline, {lost} packets lost live)')
     assert same >= len(pairs) - 3 * lost - 1
@@ -163,8 +163,7 @@ def test_bad_input_keeps_predictions_coming_and_diagnostics_say_why(tmp_path, sp
     points = probe.wait_for_count('/predictor/collision_point', 60, timeout=10)
     k = np.round((np.array([stamp_ns(m) for _, m in points]) - T0) / 20e6).astype(int)
     assert len(k) >= 0.9 * (k[-1] - k[0] + 1)  # (almost) every window predicted
-    probe.wait(lambda: len(probe.messages('/diagnostics')) >= 2, 5, 'diagnostics')
-    values = diag_values(probe)
+    values = fresh_diag_values(probe)
     msgs = [m.status[0].message for _, m in probe.messages('/diagnostics')]
     print(msgs)
     assert int(values['unknown encoding packets']) >= 10

@@ -179,6 +179,14 @@ def subscribe_outputs(probe, node='predictor'):
     probe.subscribe('/diagnostics', DiagnosticArray, output_qos())
 
 
+def fresh_diag_values(probe) -> dict:
+    """The diagnostics of a status published after this call (they come at 1 Hz: the
+    last one seen may predate the end of a replay)."""
+    n = len(probe.messages('/diagnostics'))
+    probe.wait(lambda: len(probe.messages('/diagnostics')) >= n + 2, 5, 'fresh diagnostics')
+    return diag_values(probe)
+
+
 def diag_values(probe) -> dict:
     msgs = probe.messages('/diagnostics')
     assert msgs, 'no diagnostics'
@@ -210,8 +218,7 @@ def test_node_predicts_50hz_over_a_replayed_bag(tmp_path, spawn, probe, models):
     missing = int(np.sum(np.diff(k) - 1))
     rate = len(k) / ((k[-1] - k[0] + 1) * 0.02)
     print(f'{len(k)} predictions, {missing} windows missing, {rate:.2f} Hz of sensor time')
-    probe.wait(lambda: len(probe.messages('/diagnostics')) >= 2, 5, 'diagnostics')
-    values = diag_values(probe)
+    values = fresh_diag_values(probe)
     assert missing <= int(values['dropped windows'])
     assert rate >= (49.0 if missing == 0 else 45.0)
     # the bag holds 2 s of events: 100 windows, + stream_timeout (50 ms) of quiet ones

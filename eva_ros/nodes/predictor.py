@@ -48,6 +48,7 @@ from sensor_msgs.msg import Image, TimeReference
 from visualization_msgs.msg import Marker
 
 from eva_ros.errors import EvaError
+from eva_ros.nodes.dds import use_large_shm_segments
 from eva_ros.serve import (
     BACKENDS,
     MISSING_POLICIES,
@@ -267,6 +268,7 @@ def main(argv: list[str] | None = None) -> int:
     """Console script ``predictor``; returns the exit code."""
     argv = sys.argv if argv is None else ['predictor', *argv]
     ns = build_parser().parse_args(remove_ros_args(argv)[1:])
+    use_large_shm_segments()  # camera frames through shared memory, not UDP fragments
     rclpy.init(args=argv)
     node = None
     code = 0

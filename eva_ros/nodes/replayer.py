@@ -35,6 +35,7 @@ from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
 from eva_ros.errors import BagError, ConfigError, EvaError
+from eva_ros.nodes.dds import use_large_shm_segments
 from eva_ros.replay import Bag, Player, Record, ReplayConfig, TopicQos, select_topics
 
 CLOCK_TOPIC = '/clock'
@@ -259,6 +260,7 @@ def main(argv: list[str] | None = None) -> int:
     ns = build_parser().parse_args(remove_ros_args(argv)[1:])
     overrides = overrides_from_args(ns)
 
+    use_large_shm_segments()  # camera frames through shared memory, not UDP fragments
     rclpy.init(args=argv)
     node = None
     thread = None
