@@ -57,6 +57,33 @@ notes:
   faster than the numba kernel alone: not enough to ship a compiled helper and its build.
 - evt3 (Rust) runs at 90-190 Mev/s on this machine depending on load, not the 55-62
   Mev/s quoted for the 640x480 recording; compare within one run only.
+- second round (per 1 ms packet through WindowBuilder.push_evt3, medians of 11-21
+  interleaved CPU-time runs on the loaded 2-core machine; 'before' is the kernel above):
+  - inner fast loop once time, row and base are valid (ADDR_Y, ADDR_X, VECT_BASE_X,
+    VECT_12/8, TIME_LOW with no readiness tests; anything else, or leaving the crop or
+    the window's time span, drops back to the general loop): 180 -> 197 Mev/s (+9%);
+  - kept: boundscheck off, ON count as (n + sum of signs) / 2 in the fast loop (no gain
+    measured, no loss);
+  - one int32 binning table (xlut, ylut, per-x shift (x - x0) % factor, geometry) instead
+    of three arrays: numba's dispatch 1.9 -> 0.9 us per kernel call (~0.15 us per array
+    argument; a call per 1 ms packet of ~30 us of work);
+  - payload_words on bytes without a memoryview: 1.4 -> 0.6 us per packet;
+  - scale_counts as one numba pass (same float32 arithmetic, same bits): 5.7 -> 2.5 us
+    per window; EventInput skips its window bookkeeping for packets that close none;
+  - together, node input path (EventInput.push_packet) 147-169 -> 188-199 Mev/s while
+    evt3 decoded 117-126 Mev/s in the same runs: 1.24-1.41x -> 1.53-1.63x;
+  - a C prototype of the fast loop alone (simplified edge handling, gcc 12 -O3
+    -march=native, whole stream in one call): switch 264, computed-goto dispatch 278 Mev/s
+    vs the full numba kernel 241 in the same run: +9-15%, again not enough for a
+    compiled helper, its build and a second implementation to keep equal;
+  - tried and dropped (slower with this numba's code generation): a branch-free fast
+    loop (selects for every word type, every word adding zeros to 4 bins) 91 Mev/s vs
+    180; a run loop that keeps consecutive VECT words in the vector branch 192 vs 223;
+    separate VECT_12 / VECT_8 branches 172 vs 199; a branch-free VECT_12/VECT_8 mask
+    (0xFFF >> 4 * (type & 1)) 195 vs 223 (LLVM lays the jump table out worse);
+  - the node path is bounded by one call per 1 ms packet (~2 us of Python per packet
+    on top of the kernel; batching a window's packets into one call would hold windows
+    back until the next packet, changing when they close).
 """
 
 WINDOW_US = 20_000
@@ -201,12 +228,19 @@ def timed(fn, repeats):
     CPU time of this process, pinned to one core: on a shared machine wall time also
     counts the other processes that run on that core meanwhile.
     """
-    times = []
+    return timed_all([fn], repeats)[0]
+
+
+def timed_all(fns, repeats):
+    """[(best, median) CPU seconds] of each of ``fns``, run in turn ``repeats`` times:
+    interleaved, so that a change of load on the shared machine hits them all alike."""
+    times = [[] for _ in fns]
     for _ in range(repeats):
-        t0 = time.process_time()
-        fn()
-        times.append(time.process_time() - t0)
-    return min(times), statistics.median(times)
+        for fn, ts in zip(fns, times, strict=True):
+            t0 = time.process_time()
+            fn()
+            ts.append(time.process_time() - t0)
+    return [(min(ts), statistics.median(ts)) for ts in times]
 
 
 def windows_of(packets):
@@ -291,12 +325,13 @@ def main(argv=None) -> int:
         for w in joined:  # (numpy has no state across calls: each window self-contained)
             numpy_bin(*numpy_decode(w, 320, 320), grid)
 
-    rows = []
+    node_name = ('EventInput.push_packet per 1 ms packet (the node input path: checks, offset, '
+                 'scaling)')  # fmt: skip
+    fused_name = 'numba fused decode->histogram, fast inner loop, per 1 ms packet'
     techniques = [
-        ('EventInput.push_packet per 1 ms packet (the node input path: checks, offset, '
-         'scaling)', event_input),
-        ('numba fused decode->histogram, popcount per bin, per 1 ms packet', fused_per_packet),
-        ('numba fused decode->histogram, popcount per bin, per 20 ms window', fused_per_window),
+        (node_name, event_input),
+        (fused_name, fused_per_packet),
+        ('numba fused decode->histogram, fast inner loop, per 20 ms window', fused_per_window),
         ('numba fused, one test + LUT lookup per mask bit (first version)', per_bit),
         ('numba decode -> structured event array, then numba binning', decode_then_bin),
         ('vectorised numpy decode + np.bincount binning', vectorised_numpy),
@@ -306,17 +341,12 @@ def main(argv=None) -> int:
         a = numpy_bin(*numpy_decode(w, 320, 320), grid)
         b = bin_events(Evt3Decoder(320, 320).decode(w)[0], grid).ravel()
         vectorised_ok = bool(np.array_equal(a, b))
-    for name, fn in techniques:
-        fn()  # JIT / cache load and warm-up
-        best, med = timed(fn, repeats)
-        rows.append((name, n / best / 1e6, n / med / 1e6))
 
     try:
         import evt3  # optional: only installed for a benchmark run
     except ImportError:
         evt3 = None
-        rows.append(('evt3 (PyPI, Rust): not installed, skipped (pip install evt3)', None, None))
-    evt3_best = None
+    rust = []  # (name, fn, decode only)
     agree = ''
     if evt3 is not None:
         def rust_decode_only():
@@ -335,19 +365,14 @@ def main(argv=None) -> int:
                 e = d.feed(w.tobytes())
                 numpy_bin(np.asarray(e.x), np.asarray(e.y), np.asarray(e.p), grid)
 
-        for name, fn, is_decode in (
+        rust = [
             (f'evt3 {evt3.__version__} (PyPI, Rust) streaming decode only, per 1 ms packet',
              rust_decode_only, True),
             (f'evt3 {evt3.__version__} (PyPI, Rust) streaming decode only, per 20 ms window',
              rust_decode_per_window, True),
             (f'evt3 {evt3.__version__} decode + np.bincount binning, per 20 ms window',
              rust_decode_bin, False),
-        ):  # fmt: skip
-            fn()
-            best, med = timed(fn, repeats)
-            rows.append((name, n / best / 1e6, n / med / 1e6))
-            if is_decode:
-                evt3_best = max(evt3_best or 0.0, n / best / 1e6)
+        ]  # fmt: skip
         e = evt3.Decoder(sensor_width=320, sensor_height=320).feed(data)
         ours, _ = Evt3Decoder(320, 320).decode(data)
         same = (
@@ -361,6 +386,23 @@ def main(argv=None) -> int:
         if not same:
             agree += f' (evt3 {len(e.x)} events, eva_ros {ours.size})'
 
+    # The fast ones (ours and evt3) are timed interleaved, 3x the repeats, so that the
+    # ratio compares runs under the same load; the slow alternatives one after another.
+    fast = techniques[:3] + [(name, fn) for name, fn, _ in rust]
+    slow = techniques[3:]
+    for _, fn in fast + slow:
+        fn()  # JIT / cache load and warm-up
+    rates = {}
+    for (name, _), (best, med) in zip(fast, timed_all([fn for _, fn in fast], 3 * repeats),
+                                      strict=True):  # fmt: skip
+        rates[name] = (n / best / 1e6, n / med / 1e6)
+    for name, fn in slow:
+        best, med = timed(fn, repeats)
+        rates[name] = (n / best / 1e6, n / med / 1e6)
+    rows = [(name, *rates[name]) for name, _ in techniques + [(r[0], r[1]) for r in rust]]
+    if evt3 is None:
+        rows.append(('evt3 (PyPI, Rust): not installed, skipped (pip install evt3)', None, None))
+
     print('\ntechniques tried (decode + binning of the same bytes, one 20 ms window at a time;'
           '\nMev/s from CPU time, best and median of the repeats):')  # fmt: skip
     print(f'  {"technique":<88} {"best":>8} {"median":>8}  Mev/s')
@@ -371,11 +413,17 @@ def main(argv=None) -> int:
             print(f'  {name:<88} {best:8.1f} {med:8.1f}')
     if not vectorised_ok:
         print('  (vectorised numpy result did not match: figure for speed only)')
-    node_rate = rows[0][1]
-    print(f'\nnode input path: {node_rate:.0f} Mev/s (target >= 100)')
-    if evt3_best:
-        print(f'node input path (decode + bin) vs the faster evt3 decode only: '
-              f'{node_rate / evt3_best:.2f}x (target >= 1.5x)')  # fmt: skip
+    node_best, node_med = rates[node_name]
+    print(f'\nnode input path: {node_best:.0f} Mev/s best, {node_med:.0f} median (target >= 100)')
+    if rust:
+        decoders = [rates[name] for name, _, decode_only in rust if decode_only]
+        rust_best = max(r[0] for r in decoders)
+        rust_med = max(r[1] for r in decoders)
+        for label, (best, med) in (('node input path (decode + bin)', rates[node_name]),
+                                   ('fused kernel per 1 ms packet', rates[fused_name])):
+            print(f'{label} vs the faster evt3 decode only, same run: '
+                  f'{best / rust_best:.2f}x best/best, {med / rust_med:.2f}x median/median '
+                  '(target >= 1.5x)')  # fmt: skip
         print(agree)
 
     # ---- worst case: background noise only (no vectors)
@@ -397,9 +445,10 @@ def main(argv=None) -> int:
                 d.feed(p)
 
         sparse_fns.append((f'evt3 {evt3.__version__} decode only, per 1 ms packet', sparse_rust))
-    for name, fn in sparse_fns:
+    for _, fn in sparse_fns:
         fn()
-        best, med = timed(fn, repeats)
+    for (name, _), (best, med) in zip(sparse_fns, timed_all([f for _, f in sparse_fns], repeats),
+                                      strict=True):  # fmt: skip
         print(f'  {name:<88} {ns / best / 1e6:8.1f} {ns / med / 1e6:8.1f}')
 
     # ---- a 200k-event window: close, fast ball

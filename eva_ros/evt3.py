@@ -250,6 +250,12 @@ def payload_words(payload, what: str = 'evt3 payload') -> np.ndarray:
     Raises:
         DecodeError: the byte count is odd (a truncated payload), naming the count.
     """
+    if type(payload) is bytes:  # the common case (a message's bytes): no memoryview
+        if len(payload) % 2:
+            raise DecodeError(
+                f'{what} has an odd byte count {len(payload)}; EVT3 words are 2 bytes'
+            )
+        return np.frombuffer(payload, dtype='<u2')
     if isinstance(payload, np.ndarray) and payload.dtype == np.uint16:
         return payload
     view = memoryview(payload)
@@ -343,16 +349,18 @@ class Evt3Decoder:
         )  # fmt: skip
         return events[:n], triggers[:m]
 
-    def bin_into(self, words, start, xlut, ylut, geom, hist, t_end, t_late, t_reset, info):
+    def bin_into(self, words, start, table, hist, t_end, t_late, t_reset, info):
         """Decode ``words[start:]`` straight into an ON-OFF histogram (fast path).
 
         Args:
             words: uint16 EVT3 words (see :func:`payload_words`).
             start: index of the first word to decode.
-            xlut, ylut: int32 of LUT_SIZE: bin column / bin row * size per sensor x / y,
-                LUT_OUT_CROP or LUT_OUT_SENSOR (y >= height, x >= width).
-            geom: int64 (factor, x0, x_lo, x_hi): column = (x - x0) // factor, binned
-                sensor columns [x_lo, x_hi); must agree with xlut.
+            table: int32 binning table of TABLE_SIZE (``Binning.table`` in
+                eva_ros.windows): xlut at 0 (bin column per sensor x), ylut at TABLE_Y
+                (bin row * size per sensor y), both LUT_OUT_CROP or LUT_OUT_SENSOR
+                outside; the shift (x - x0) % factor per x at TABLE_SHIFT; (factor, x0,
+                x_lo, x_hi) at TABLE_GEOM: column = (x - x0) // factor, binned sensor
+                columns [x_lo, x_hi).
             hist: flat int32 histogram, += 1 per ON and -= 1 per OFF event, with
                 HIST_PAD scratch elements after the size * size bins (vector words
                 add zeros there).
@@ -366,10 +374,7 @@ class Evt3Decoder:
             stopped before an event word at time >= t_end / < t_reset, leaving that word
             and its time in the state for the caller (:attr:`time_us`).
         """
-        state = self._state
-        return _bin_kernel(
-            words, start, state, xlut, ylut, geom, hist, t_end, t_late, t_reset, info
-        )
+        return _bin_kernel(words, start, self._state, table, hist, t_end, t_late, t_reset, info)
 
 
 def decode_evt3(payload, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
@@ -391,6 +396,14 @@ INFO_ON, INFO_OFF, INFO_LATE, INFO_FIRST_T, INFO_OUT_OF_RANGE = range(5)
 INFO_SIZE = 8
 LUT_SIZE = 2048 + 16
 """Lookup table length: any 11-bit x plus one vector word past it."""
+TABLE_Y = LUT_SIZE
+"""Offset of the row lookup (bin row * size per sensor y) in a binning table."""
+TABLE_SHIFT = 2 * LUT_SIZE
+"""Offset of the per-x shift ((x - x0) % factor) in a binning table."""
+TABLE_GEOM = 3 * LUT_SIZE
+"""Offset of (factor, x0, x_lo, x_hi) in a binning table."""
+TABLE_SIZE = 3 * LUT_SIZE + 4
+"""Length of a binning table (int32): column lookup, row lookup, shifts, geometry."""
 HIST_PAD = 16
 """Scratch elements a histogram given to the fused kernel has after its bins."""
 LUT_OUT_CROP = -1
@@ -399,28 +412,40 @@ LUT_OUT_SENSOR = -2
 """Lookup value: outside the sensor (dropped, counted as out of range)."""
 
 
-@numba.njit(cache=True, nogil=True, error_model='numpy')
-def _bin_kernel(words, start, state, xlut, ylut, geom, hist, t_end, t_late, t_reset, info):
+@numba.njit(cache=True, nogil=True, error_model='numpy', boundscheck=False)
+def _bin_kernel(words, start, state, table, hist, t_end, t_late, t_reset, info):
     """Decode EVT3 words[start:] straight into the int32 histogram ``hist`` (flat).
 
     Same state and decoding rules as ``_decode_kernel``; each CD event adds +1 (ON) or
-    -1 (OFF) to ``hist[ylut[y] + xlut[x]]`` if inside the binned region. ``geom`` is
-    (factor, x0, x_lo, x_hi): bin column = (x - x0) // factor, and [x_lo, x_hi) the
-    sensor columns that are binned. Stops, without consuming it, at the first event
-    word whose time is >= t_end (BIN_PAST_END) or < t_reset (BIN_BACKWARD); events in
-    [t_reset, t_late) are counted late and dropped.
+    -1 (OFF) to ``hist[ylut[y] + xlut[x]]`` if inside the binned region. ``table`` is a
+    binning table (int32 of TABLE_SIZE): xlut at 0, ylut at TABLE_Y, the per-x shift
+    (x - x0) % factor at TABLE_SHIFT, and (factor, x0, x_lo, x_hi) at TABLE_GEOM: bin
+    column = (x - x0) // factor, and [x_lo, x_hi) the sensor columns that are binned.
+    Stops, without consuming it, at the first event word whose time is >= t_end
+    (BIN_PAST_END) or < t_reset (BIN_BACKWARD); events in [t_reset, t_late) are
+    counted late and dropped.
 
     Speed (measured in bench/bench_decode.py): the state lives in locals (few enough
     to stay in registers); ``ready`` (time and row valid, first time seen, time in
-    [t_late, t_end)) is recomputed only by the words that change it, so an event word
-    costs one test before its lookups; the dispatch is a plain chain on the word type
-    (a jump table), the rare cases handled after it; a vector word adds one popcount
-    per bin over a fixed number of bins (4 for the 4x4 binning; zeros past the last
-    set bit land in the histogram's HIST_PAD tail), with no data-dependent loop.
+    [t_late, t_end)) is recomputed only by the words that change it; the dispatch is a
+    plain chain on the word type (a jump table), the rare cases handled after it; a
+    vector word adds one popcount per bin over a fixed number of bins (4 for the 4x4
+    binning; zeros past the last set bit land in the histogram's HIST_PAD tail), with
+    no data-dependent loop. Once everything is valid, an inner fast loop takes the
+    common words (ADDR_Y, ADDR_X, VECT_BASE_X, VECT_12, VECT_8, TIME_LOW) of rows and
+    columns inside the crop with no readiness tests at all; any other word, or one
+    that leaves the crop or the window's time span, drops back to the general loop,
+    which takes that word again.
 
     Returns (position of the next word to decode, status).
     """
-    factor = geom[0]
+    factor = np.int64(table[TABLE_GEOM])
+    x0 = np.int64(table[TABLE_GEOM + 1])
+    x_lo = np.int64(table[TABLE_GEOM + 2])
+    x_hi = np.int64(table[TABLE_GEOM + 3])
+    fmask = (1 << factor) - 1
+    # 4 bins cover a 12-bit vector at any shift s < factor iff 4 * factor >= 12 + s.
+    fast_ok = factor >= 4
     y = state[_Y]
     base = state[_BASE_X]
     vpol = state[_POL]
@@ -429,8 +454,10 @@ def _bin_kernel(words, start, state, xlut, ylut, geom, hist, t_end, t_late, t_re
     high = state[_HIGH12]
     low = state[_LOW]
     t = (epoch << 24) + (high << 12) + low
-    row = ylut[y]
+    row = table[TABLE_Y + y]
     n_on = 0
+    n_fast = 0  # events binned by the fast loop
+    n_net = 0  # their ON - OFF
     n_all = 0
     n_oor = 0
     have_first = info[INFO_FIRST_T] >= 0
@@ -441,19 +468,74 @@ def _bin_kernel(words, start, state, xlut, ylut, geom, hist, t_end, t_late, t_re
     status = BIN_DONE
     nw = words.size
     while i < nw:
+        if vready and fast_ok and row >= 0:
+            # The fast loop: time, row, base valid, t in [t_late, t_end), row in crop.
+            while i < nw:
+                w = np.int64(words[i])
+                typ = w >> 12
+                if typ == ADDR_Y:
+                    r2 = table[TABLE_Y + (w & 0x7FF)]
+                    if r2 < 0:
+                        break
+                    y = w & 0x7FF
+                    row = r2
+                elif typ == ADDR_X:
+                    c = table[w & 0x7FF]
+                    if c < 0:
+                        break
+                    s = ((w >> 10) & 2) - 1
+                    hist[np.uint64(row + c)] += s
+                    n_net += s
+                    n_fast += 1
+                elif typ == VECT_12 or typ == VECT_8:  # noqa: SIM109
+                    if base < x_lo or base + 12 > x_hi:
+                        break
+                    if typ == VECT_12:
+                        mask = w & 0xFFF
+                        nbits = 12
+                    else:
+                        mask = w & 0xFF
+                        nbits = 8
+                    s = 2 * vpol - 1
+                    n = _popcount(mask)
+                    n_fast += n
+                    n_net += s * n
+                    c = np.uint64(row + table[base])
+                    m = mask << table[TABLE_SHIFT + base]
+                    hist[c] += s * _popcount(m & fmask)
+                    hist[c + np.uint64(1)] += s * _popcount((m >> factor) & fmask)
+                    hist[c + np.uint64(2)] += s * _popcount((m >> (2 * factor)) & fmask)
+                    hist[c + np.uint64(3)] += s * _popcount((m >> (3 * factor)) & fmask)
+                    base += nbits
+                elif typ == VECT_BASE_X:
+                    base = w & 0x7FF
+                    vpol = (w >> 11) & 1
+                elif typ == TIME_LOW:
+                    low = w & 0xFFF
+                    t = (epoch << 24) + (high << 12) + low
+                    if t >= t_end or t < t_late:
+                        ready = False
+                        vready = False
+                        i += 1
+                        break
+                else:
+                    break
+                i += 1
+            if i >= nw:
+                break
         w = np.int64(words[i])
         typ = w >> 12
         slow = False  # an event word while not ready: decided after the chain
         if typ == ADDR_Y:
             y = w & 0x7FF
-            row = ylut[y]
+            row = table[TABLE_Y + y]
             if not flags & _HAVE_Y:
                 flags |= _HAVE_Y
                 ready = time_ok and have_first and t_late <= t < t_end
                 vready = ready and (flags & _HAVE_BASE) != 0
         elif typ == ADDR_X:
             if ready:
-                c = xlut[w & 0x7FF]
+                c = table[w & 0x7FF]
                 p = (w >> 11) & 1
                 if (c | row) >= 0:
                     hist[np.uint64(row + c)] += 2 * p - 1
@@ -480,18 +562,18 @@ def _bin_kernel(words, start, state, xlut, ylut, geom, hist, t_end, t_late, t_re
                     mask = w & 0xFF
                     nbits = 8
                 s = 2 * vpol - 1
-                if row >= 0 and base >= geom[2] and base + nbits <= geom[3]:
+                if row >= 0 and base >= x_lo and base + nbits <= x_hi:
                     # Every pixel of the word is binned: one popcount per bin.
                     n = _popcount(mask)
-                    c = np.uint64(row + xlut[base])
+                    c = np.uint64(row + table[base])
                     if factor == 4:
-                        m = mask << ((base - geom[1]) & 3)
+                        m = mask << ((base - x0) & 3)
                         hist[c] += s * _popcount(m & 15)
                         hist[c + np.uint64(1)] += s * _popcount((m >> 4) & 15)
                         hist[c + np.uint64(2)] += s * _popcount((m >> 8) & 15)
                         hist[c + np.uint64(3)] += s * _popcount((m >> 12) & 15)
                     else:
-                        m = mask << ((base - geom[1]) % factor)
+                        m = mask << ((base - x0) % factor)
                         fmask = (1 << factor) - 1
                         for k in range((nbits + factor - 1) // factor + 1):
                             hist[c + np.uint64(k)] += s * _popcount((m >> (k * factor)) & fmask)
@@ -503,7 +585,7 @@ def _bin_kernel(words, start, state, xlut, ylut, geom, hist, t_end, t_late, t_re
                     while mask:
                         b = _popcount((mask & -mask) - 1)  # lowest set bit
                         mask &= mask - 1
-                        c2 = xlut[base + b]
+                        c2 = table[base + b]
                         if c2 == LUT_OUT_SENSOR:
                             n_oor += 1
                         else:
@@ -583,8 +665,9 @@ def _bin_kernel(words, start, state, xlut, ylut, geom, hist, t_end, t_late, t_re
     state[_HIGH12] = high
     state[_LOW] = low
     state[_C_OUT_OF_RANGE] += n_oor
-    info[INFO_ON] += n_on
-    info[INFO_OFF] += n_all - n_on
+    on_fast = (n_fast + n_net) >> 1
+    info[INFO_ON] += n_on + on_fast
+    info[INFO_OFF] += n_all - n_on + n_fast - on_fast
     return i, status
 
 

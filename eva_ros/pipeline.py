@@ -423,6 +423,8 @@ class EventInput:
             self._log('time_reset', f'{self.topic}: sensor time went back to {b.restart_t_us} us')
         elif b.first_t_us is not None and self.offset.update(stamp_ns, b.first_t_us):
             self._log('offset', f'{self.topic}: {self.offset.last_reset_reason}')
+        if not raws:  # most packets close no window (one in 20 at 1 ms packets)
+            return out
         return out + self._finish(raws)
 
     # ------------------------------------------------------------------ windows

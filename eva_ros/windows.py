@@ -47,6 +47,10 @@ from eva_ros.evt3 import (
     LUT_OUT_CROP,
     LUT_OUT_SENSOR,
     LUT_SIZE,
+    TABLE_GEOM,
+    TABLE_SHIFT,
+    TABLE_SIZE,
+    TABLE_Y,
     Evt3Decoder,
 )
 
@@ -135,6 +139,19 @@ class Binning:
         x_hi = min(self.width, self.x0 + self.size * self.factor)
         return np.array([self.factor, self.x0, x_lo, x_hi], dtype=np.int64)
 
+    @functools.cached_property
+    def table(self) -> np.ndarray:
+        """The fused EVT3 kernel's int32 binning table (see Evt3Decoder.bin_into):
+        xlut, ylut, the shift (x - x0) % factor per sensor x, and :attr:`geom`, in one
+        array (one argument per call: numba's dispatch costs ~0.15 us per array)."""
+        xlut, ylut = self.luts
+        table = np.zeros(TABLE_SIZE, dtype=np.int32)
+        table[:LUT_SIZE] = xlut
+        table[TABLE_Y : TABLE_Y + LUT_SIZE] = ylut
+        table[TABLE_SHIFT : TABLE_SHIFT + LUT_SIZE] = (np.arange(LUT_SIZE) - self.x0) % self.factor
+        table[TABLE_GEOM:] = self.geom
+        return table
+
 
 @functools.cache
 def binning(width: int, height: int, size: int = 80) -> Binning:
@@ -197,10 +214,25 @@ def bin_events(events: np.ndarray, grid: Binning) -> np.ndarray:
     return hist.reshape(grid.size, grid.size)
 
 
+@numba.njit(cache=True, nogil=True)
+def _scale_int32(counts, scale, frame):
+    """frame = clip(float32(counts) * scale, -1, 1), flat, in one pass."""
+    for i in range(counts.size):
+        v = np.float32(counts[i]) * scale
+        frame[i] = min(max(v, np.float32(-1.0)), np.float32(1.0))
+
+
 def scale_counts(counts: np.ndarray, config: EventTensorConfig) -> np.ndarray:
     """Scale int32 net counts to float32 in [-1, 1]: clip(count / full_scale, -1, 1)."""
+    scale = np.float32(1.0 / config.full_scale)
+    if counts.dtype == np.int32 and counts.flags.c_contiguous:
+        # One pass instead of numpy's three (astype, multiply, clip): ~2.5 us, not
+        # ~5.7, per 80x80 window; the same float32 arithmetic, so the same bits.
+        frame = np.empty(counts.shape, dtype=np.float32)
+        _scale_int32(counts.reshape(-1), scale, frame.reshape(-1))
+        return frame
     frame = counts.astype(np.float32)
-    frame *= np.float32(1.0 / config.full_scale)
+    frame *= scale
     np.clip(frame, -1.0, 1.0, out=frame)
     return frame
 
@@ -317,6 +349,7 @@ class WindowBuilder:
         self._stats = WindowStats()
         self.reset_flag = False
         self._xlut, self._ylut = self.grid.luts
+        self._table = self.grid.table
         self._hist = np.zeros(config.size * config.size + HIST_PAD, dtype=np.int32)
         self._info = np.zeros(INFO_SIZE, dtype=np.int64)
         self._index: int | None = None
@@ -413,11 +446,13 @@ class WindowBuilder:
         out: list[RawWindow] = []
         info = self._info
         info[INFO_FIRST_T] = -1
-        args = (self._xlut, self._ylut, self.grid.geom, self._hist)
-        pos, status = decoder.bin_into(words, 0, *args, *self._bounds, info)
+        table, hist = self._table, self._hist
+        t_end, t_late, t_reset = self._bounds
+        pos, status = decoder.bin_into(words, 0, table, hist, t_end, t_late, t_reset, info)
         while status != BIN_DONE:
             self._stopped(status, decoder.time_us, out)
-            pos, status = decoder.bin_into(words, pos, *args, *self._bounds, info)
+            t_end, t_late, t_reset = self._bounds
+            pos, status = decoder.bin_into(words, pos, table, hist, t_end, t_late, t_reset, info)
         self._first()
         return out
 

@@ -91,6 +91,21 @@ def test_no_wraparound_and_scaling():
     assert frame[0, 0] == 0.0
 
 
+def test_scale_counts_one_pass_equals_numpy_formula(rng):
+    # The one-pass kernel (C-contiguous int32) and the numpy path (anything else) give
+    # the same float32 bits as clip(float32(count) * float32(1 / full_scale), -1, 1).
+    counts = rng.integers(-(1 << 31), (1 << 31) - 1, (80, 80)).astype(np.int32)
+    counts[:40] //= 1 << 24  # small counts too, zeros and exact +-1 among them
+    for full_scale in (16.0, 3.0, 0.7, 1e6):
+        cfg = EventTensorConfig(full_scale=full_scale)
+        expected = np.clip(counts.astype(np.float32) * np.float32(1 / full_scale), -1, 1)
+        for c in (counts, counts[:, ::2], counts.astype(np.int64)):
+            got = scale_counts(c, cfg)
+            assert got.dtype == np.float32 and got.shape == c.shape
+            want = expected if c.shape == counts.shape else expected[:, ::2]
+            np.testing.assert_array_equal(got.view(np.int32), want.view(np.int32))
+
+
 def test_config_validation_and_round_trip():
     cfg = EventTensorConfig(window_us=40_000, stack=2)
     assert EventTensorConfig.from_dict(cfg.to_dict()) == cfg
@@ -111,8 +126,9 @@ def test_config_validation_and_round_trip():
 # ------------------------------------------------------------------ fused EVT3 binning
 
 
-def random_words(rng, n):
-    """A word soup: every type, random payloads (x, y out of range too), padding."""
+def random_words(rng, n, high_step=37):
+    """A word soup: every type, random payloads (x, y out of range too), padding;
+    TIME_HIGH goes forward by ``high_step`` units of 4096 us, wraps, and steps back."""
     types = np.array([0x0, 0x2, 0x3, 0x4, 0x5, 0x6, 0x8, 0xA, 0xE, 0x9, 0x7, 0x1])
     prob = np.array([10, 10, 10, 20, 15, 8, 1, 1, 1, 1, 1, 1], dtype=float)
     typ = rng.choice(types, n, p=prob / prob.sum())
@@ -122,14 +138,13 @@ def random_words(rng, n):
     payload[small] = (payload[small] & 0x800) | rng.integers(0, 360, small.sum())
     high = typ == 0x8
     k = np.cumsum(high)[high]
-    payload[high] = (k * 37 - 40 * (k % 10 == 0)) % 0x1000  # forward, wraps, steps back
+    payload[high] = (k * high_step - 40 * (k % 10 == 0)) % 0x1000
     return ((typ << 12) | payload).astype('<u2')
 
 
 @pytest.mark.parametrize(('width', 'height'), [(320, 320), (640, 480), (346, 260), (64, 48)])
 def test_fused_binning_equals_decode_then_bin(rng, width, height):
     grid = binning(width, height)
-    xlut, ylut = grid.luts
     for trial in range(5):
         words = random_words(rng, 20_000)
         a, b = Evt3Decoder(width, height), Evt3Decoder(width, height)
@@ -139,7 +154,7 @@ def test_fused_binning_equals_decode_then_bin(rng, width, height):
         expected = bin_events(events, grid)
         hist = np.zeros(80 * 80 + HIST_PAD, dtype=np.int32)
         info = np.zeros(INFO_SIZE, dtype=np.int64)
-        pos, status = b.bin_into(words, 0, xlut, ylut, grid.geom, hist, BIG, -BIG, -BIG, info)
+        pos, status = b.bin_into(words, 0, grid.table, hist, BIG, -BIG, -BIG, info)
         assert (pos, status) == (words.size, 0)
         np.testing.assert_array_equal(hist[: 80 * 80].reshape(80, 80), expected)
         assert not hist[80 * 80 :].any()  # the scratch tail only ever gets zeros
@@ -147,6 +162,61 @@ def test_fused_binning_equals_decode_then_bin(rng, width, height):
         assert info[INFO_OFF] == np.count_nonzero(events['p'] == 0)
         assert a.counters == b.counters, trial
         assert a.time_us == b.time_us
+
+
+def on_sensor(words, width, height):
+    """``words`` with every address moved onto the sensor: y and x wrapped into it, and
+    a vector word that would reach past the right edge made a VECT_BASE_X at x 0."""
+    words = words.astype(np.int64)
+    typ, pay = words >> 12, words & 0xFFF
+    base = 0
+    for i in range(words.size):
+        if typ[i] == 0x0:
+            pay[i] = (pay[i] & 0x800) | (pay[i] & 0x7FF) % height
+        elif typ[i] == 0x2:
+            pay[i] = (pay[i] & 0x800) | (pay[i] & 0x7FF) % width
+        elif typ[i] == 0x3:
+            base = (pay[i] & 0x7FF) % width
+            pay[i] = (pay[i] & 0x800) | base
+        elif typ[i] in (0x4, 0x5):
+            if base + 12 > width:
+                typ[i], pay[i], base = 0x3, pay[i] & 0x800, 0
+            else:
+                base += 12 if typ[i] == 0x4 else 8
+    return ((typ << 12) | pay).astype('<u2')
+
+
+@pytest.mark.parametrize(('width', 'height'), [(320, 320), (640, 480), (346, 260), (64, 48)])
+@pytest.mark.parametrize('high_step', [1, 37])
+def test_fused_windows_equal_decode_then_array_windows(rng, width, height, high_step):
+    # The fused kernel's fast loop (entered once time, row and base are valid) must give
+    # exactly the windows of decoding to an event array and binning that, on a soup of
+    # every word type, padding, wraps and steps back, split into packets at random
+    # places (windows close, go late and restart mid-packet). Addresses stay on the
+    # sensor here: an out-of-sensor event word still closes a window (or counts late)
+    # in the fused path, where the decoder has already dropped it from the array; the
+    # binning of out-of-range words is checked by the test above.
+    cfg = EventTensorConfig()
+    for trial in range(3):
+        words = on_sensor(random_words(rng, 40_000, high_step), width, height)
+        ref = Evt3Decoder(width, height)
+        events, _ = ref.decode(words)
+        wb_arr = WindowBuilder(cfg, width, height)
+        expected = wb_arr.push_events(events)
+        dec, wb = Evt3Decoder(width, height), WindowBuilder(cfg, width, height)
+        got = []
+        cuts = np.sort(rng.integers(0, words.size, 30))
+        for part in np.split(words, cuts):
+            got += wb.push_evt3(dec, part)
+        assert len(expected) > 20, trial
+        assert [w.index for w in got] == [w.index for w in expected]
+        for a, b in zip(expected, got, strict=True):
+            np.testing.assert_array_equal(a.counts, b.counts)
+            assert (a.n_on, a.n_off) == (b.n_on, b.n_off)
+        assert not wb._hist[cfg.size * cfg.size :].any()  # the scratch tail stays zero
+        assert dataclasses.replace(wb.stats, out_of_range_events=0) == wb_arr.stats
+        assert dec.counters == ref.counters
+        assert dec.time_us == ref.time_us
 
 
 def encoded_packets(events, packet_us=1000):
