@@ -124,6 +124,9 @@ def _descriptor(name: str, default) -> ParameterDescriptor:
                                                      to_value=float(bounds[1]), step=0.0)]
     elif bounds is not None and isinstance(default, int) and not isinstance(default, bool):
         d.integer_range = [IntegerRange(from_value=bounds[0], to_value=bounds[1], step=1)]
+    choices = {'backend': BACKENDS, 'missing_image_policy': MISSING_POLICIES}.get(name)
+    if choices:
+        d.additional_constraints = 'one of: ' + ', '.join(choices)
     return d
 
 
