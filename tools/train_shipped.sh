@@ -5,7 +5,7 @@
 #
 #   tools/train_shipped.sh [simulate|dataset|train|export|evaluate|all]   (default: all)
 #
-# Sized for a 2-core CPU machine: ~25 min of simulation, ~5 min of caching, the training
+# Sized for a 2-core CPU machine: ~20 min of simulation, ~3 min of caching, the training
 # budgets below (minutes of wall time; early stopping may end a run sooner).
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
@@ -43,13 +43,16 @@ dataset() {
 }
 
 train() {
+  # Dropout 0.1 instead of the paper's 0.5: with the ~20 epochs this CPU budget allows,
+  # 0.5 kept the EVS model at the predict-the-median level for its first 6 epochs
+  # (val 449 mm / 188 ms, the median's 449 mm / 198 ms); 0.1 learnt from the start.
   mkdir -p "$DATA/runs"
-  $EVA train --data "$DATA/cache" --modality evs --out "$DATA/runs/evs.pt" --max-minutes 15
-  $EVA train --data "$DATA/cache" --modality rgb --out "$DATA/runs/rgb.pt" --max-minutes 14
-  $EVA train --data "$DATA/cache" --modality fusion --out "$DATA/runs/fusion.pt" \
-    --max-minutes 27
-  $EVA train --data "$DATA/cache" --modality evs --windows 2 --out "$DATA/runs/evs25.pt" \
-    --max-minutes ${EVS25_MINUTES:-8}
+  local common=(--data "$DATA/cache" --dropout 0.1)
+  $EVA train "${common[@]}" --modality evs --out "$DATA/runs/evs.pt" --max-minutes 12
+  $EVA train "${common[@]}" --modality rgb --out "$DATA/runs/rgb.pt" --max-minutes 11
+  $EVA train "${common[@]}" --modality fusion --out "$DATA/runs/fusion.pt" --max-minutes 20
+  $EVA train "${common[@]}" --modality evs --windows 2 --out "$DATA/runs/evs25.pt" \
+    --max-minutes "${EVS25_MINUTES:-6}"
 }
 
 export_models() {
