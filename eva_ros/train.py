@@ -609,7 +609,7 @@ def train(tc: TrainConfig, resume: str | None = None, log=print) -> dict:
     candidates = {'best': (best_model, best_val)}
     if swa_on and int(swa.n_averaged) > 0:
         bn_loader = BatchLoader(cache, train_s, 64, shuffle=True, seed=tc.seed + 1, norm=norm,
-                                limit=64 * 100, rank=rank, world=world)
+                                limit=64 * 40, rank=rank, world=world)
         update_bn(swa.module, bn_loader, cfg, device, bf16)
         swa_val = evaluate_loader(swa.module, val_loader, cfg, norm, device, bf16,
                                   tc.time_weight, dist)
