@@ -233,37 +233,49 @@ def _autocast(device: torch.device, bf16: bool):
     return torch.autocast(device.type, dtype=torch.bfloat16) if bf16 else nullcontext()
 
 
-def measure_bf16(cfg: ModelConfig, batch: int, device: torch.device, steps: int = 4,
-                 warmup: int = 2) -> tuple[float, float]:
+def measure_bf16(cfg: ModelConfig, batch: int, device: torch.device, steps: int = 3,
+                 rounds: int = 3) -> tuple[float, float]:
     """(fp32, bf16-autocast) seconds per training step of a fresh model on random inputs.
 
-    Runs under a forked RNG, on its own model and optimizer: the real run is unaffected.
+    The two modes alternate for ``rounds`` rounds of ``steps`` steps and the fastest
+    round of each counts, so that a burst of load from other processes does not decide.
+    Runs under a forked RNG, on its own models and optimizers: the real run is unaffected.
     """
     from eva_ros.models.nets import build_model, example_inputs
 
-    times = []
     with torch.random.fork_rng(devices=[]):
+        setups = []
         for bf16 in (False, True):
             model = build_model(cfg).to(device).to(memory_format=torch.channels_last).train()
             opt = torch.optim.Adam(model.parameters(), 1e-4)
             xs = [x.uniform_(-1, 1).to(device).contiguous(memory_format=torch.channels_last)
                   for x in example_inputs(cfg, batch)]
-            y = torch.zeros(batch, 3, device=device)
-            for i in range(warmup + steps):
-                if i == warmup:
-                    if device.type == 'cuda':
-                        torch.cuda.synchronize()
-                    t0 = time.perf_counter()
-                with _autocast(device, bf16):
-                    out = model(*xs)
-                loss = functional.mse_loss(out.float(), y)
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                opt.step()
-            if device.type == 'cuda':
-                torch.cuda.synchronize()
-            times.append((time.perf_counter() - t0) / steps)
-    return times[0], times[1]
+            setups.append((bf16, model, opt, xs))
+        y = torch.zeros(batch, 3, device=device)
+        best = [math.inf, math.inf]
+
+        def step(bf16, model, opt, xs):
+            with _autocast(device, bf16):
+                out = model(*xs)
+            loss = functional.mse_loss(out.float(), y)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+
+        for setup in setups:  # warm-up (oneDNN primitive creation)
+            step(*setup)
+            step(*setup)
+        for _ in range(rounds):
+            for i, setup in enumerate(setups):
+                if device.type == 'cuda':
+                    torch.cuda.synchronize()
+                t0 = time.perf_counter()
+                for _ in range(steps):
+                    step(*setup)
+                if device.type == 'cuda':
+                    torch.cuda.synchronize()
+                best[i] = min(best[i], (time.perf_counter() - t0) / steps)
+    return best[0], best[1]
 
 
 @torch.no_grad()
