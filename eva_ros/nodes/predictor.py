@@ -24,6 +24,7 @@ Command-line options set the ROS parameters of the same names and win over
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import threading
 from dataclasses import fields
@@ -272,6 +273,10 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv if argv is None else ['predictor', *argv]
     ns = build_parser().parse_args(remove_ros_args(argv)[1:])
     use_large_shm_segments()  # camera frames through shared memory, not UDP fragments
+    # The worker waits for the GIL while the executor thread runs Python (~0.3 ms per
+    # message); by default a waiting thread gets it only after 5 ms. 0.2 ms bounds that
+    # wait for the window that just closed.
+    sys.setswitchinterval(float(os.environ.get('EVA_GIL_SWITCH_S', '0.0002')))
     rclpy.init(args=argv)
     node = None
     code = 0
