@@ -77,6 +77,7 @@ _HAVE_LOW = 2
 _HAVE_TIME = _HAVE_HIGH | _HAVE_LOW
 _HAVE_Y = 4
 _HAVE_BASE = 8
+_HAD_HIGH = 16  # a TIME_HIGH was seen before a resync: wraps are still detected against it
 
 
 @dataclasses.dataclass(frozen=True)
@@ -120,7 +121,7 @@ def _popcount(typingctx, x):
 @numba.njit(cache=True)
 def _set_high(state, h12):
     """Apply a TIME_HIGH payload to ``state`` (wrap detection); return the high time."""
-    if state[_FLAGS] & _HAVE_HIGH:
+    if state[_FLAGS] & (_HAVE_HIGH | _HAD_HIGH):
         last = state[_HIGH12]
         if h12 < last:
             if last - h12 >= _HALF_RANGE_HIGH:
@@ -129,7 +130,7 @@ def _set_high(state, h12):
             else:
                 state[_C_BACKSTEPS] += 1
     state[_HIGH12] = h12
-    state[_FLAGS] |= _HAVE_HIGH
+    state[_FLAGS] |= _HAVE_HIGH | _HAD_HIGH
     return (state[_EPOCH] << 24) + (h12 << 12)
 
 
@@ -274,7 +275,7 @@ class Evt3Decoder:
         width, height: sensor size in pixels; events outside it are dropped.
 
     Use :meth:`decode` for each payload of the stream in order, :meth:`reset` when the
-    stream restarts (e.g. a bag loops), :meth:`resync_address` after lost packets.
+    stream restarts (e.g. a bag loops), :meth:`resync` after lost packets.
     """
 
     def __init__(self, width: int, height: int) -> None:
@@ -297,6 +298,19 @@ class Evt3Decoder:
         (at most 4.096 ms later, as the sensor writes one per 4096 us step).
         """
         self._state[_FLAGS] &= ~(_HAVE_Y | _HAVE_BASE)
+
+    def resync(self) -> None:
+        """After lost packets: forget y and base x, and drop events until the next
+        TIME_HIGH (at most 4.096 ms later, as the sensor writes one per 4096 us step).
+
+        A lost packet may have held TIME_HIGH steps; without this, the events that follow
+        would get the stale high time (off by 4096 us per missed step, up to the length of
+        the loss) and go back in time. Wrap-around is still detected against the last
+        TIME_HIGH seen. Dropped events are counted as having no time.
+        """
+        if self._state[_FLAGS] & _HAVE_HIGH:
+            self._state[_FLAGS] |= _HAD_HIGH
+        self._state[_FLAGS] &= ~(_HAVE_Y | _HAVE_BASE | _HAVE_HIGH)
 
     @property
     def has_time(self) -> bool:
@@ -606,14 +620,14 @@ def _bin_kernel(words, start, state, table, hist, t_end, t_late, t_reset, info):
             vready = ready and (flags & _HAVE_BASE) != 0
         elif typ == TIME_HIGH:
             h12 = w & 0xFFF
-            if flags & _HAVE_HIGH and h12 < high:
+            if flags & (_HAVE_HIGH | _HAD_HIGH) and h12 < high:
                 if high - h12 >= _HALF_RANGE_HIGH:
                     epoch += 1
                     state[_C_WRAPS] += 1
                 else:
                     state[_C_BACKSTEPS] += 1
             high = h12
-            flags |= _HAVE_HIGH
+            flags |= _HAVE_HIGH | _HAD_HIGH
             t = (epoch << 24) + (high << 12) + low
             time_ok = (flags & _HAVE_TIME) == _HAVE_TIME
             ready = time_ok and (flags & _HAVE_Y) != 0 and have_first and t_late <= t < t_end

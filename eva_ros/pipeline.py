@@ -370,7 +370,7 @@ class EventInput:
                 )
         if self._resync:
             if d.evt3 is not None:
-                d.evt3.resync_address()
+                d.evt3.resync()
             self._resync = False
         self.stats.packets += 1
         b = self.builder

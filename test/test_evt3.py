@@ -239,6 +239,30 @@ def test_resync_address_drops_until_next_addr_y():
     assert dec.counters.dropped_no_address == 1
 
 
+def test_resync_drops_until_next_time_high_after_lost_packets():
+    # Packet 1 sets high 1 (4096 us); the lost packet held TIME_HIGH 2 and 3; packet 3
+    # goes on with TIME_LOW 5 under the stale high: without resync that event would be
+    # stamped 4096 + 5 us, 8 ms in the past. With resync it is dropped, and events count
+    # again from the next TIME_HIGH (4 -> 16384 us).
+    dec = Evt3Decoder(320, 320)
+    events, _ = dec.decode(words(th(1), tl(0), ay(9), ax(1, 1)))
+    assert_events(events, ev((1, 9, 1, 4096)))
+    dec.resync()
+    events, _ = dec.decode(words(tl(5), ay(9), ax(2, 0), th(4), tl(6), ax(3, 1)))
+    assert_events(events, ev((3, 9, 1, 4 * 4096 + 6)))
+    assert dec.counters.dropped_no_time == 1
+
+
+def test_resync_still_detects_a_wrap():
+    # high 0xFF0 before the loss, 0x001 after: a wrap (a step back of more than half the
+    # range), so the time is 2^24 + 4096 + 2 us, not 4096 + 2.
+    dec = Evt3Decoder(320, 320)
+    dec.decode(words(th(0xFF0), tl(0), ay(0), ax(0, 1)))
+    dec.resync()
+    events, _ = dec.decode(words(th(0x001), tl(2), ay(0), ax(0, 1)))
+    assert_events(events, ev((0, 0, 1, (1 << 24) + 4096 + 2)))
+
+
 def test_accepts_buffer_types():
     payload = words(th(0), tl(1), ay(0), ax(1, 1))
     for obj in (payload, bytearray(payload), memoryview(payload), np.frombuffer(payload, 'u1')):

@@ -141,10 +141,12 @@ def test_seq_gap_counts_lost_and_resyncs(rng, log):
     assert inp.stats.lost_packets == 3
     assert any('3 packets lost before seq 23' in line for line in log)
     # Every event is in a window but those of the lost packets (20-22 ms) and those
-    # of packet 23 before its first ADDR_Y (dropped, not put on a stale row).
-    kept = np.count_nonzero((events['t'] < 20_000) | (events['t'] >= 23_000))
-    dropped = inp.decoder_counters.dropped_no_address
-    assert sum(w.n_events for w in windows) == kept - dropped
+    # after the gap until the next TIME_HIGH (6 * 4096 = 24576 us): the lost packets may
+    # have held TIME_HIGH steps, so their time is not trusted (dropped, not misplaced).
+    kept = np.count_nonzero((events['t'] < 20_000) | (events['t'] >= 6 * 4096))
+    assert sum(w.n_events for w in windows) == kept
+    assert inp.decoder_counters.dropped_no_time == np.count_nonzero(
+        (events['t'] >= 23_000) & (events['t'] < 6 * 4096))
     assert inp.stats.bad_packets == 0
 
 
