@@ -73,6 +73,8 @@ def test_save_is_atomic_and_leaves_no_temporary(tmp_path):
         atomic_torch_save({'a': Boom()}, path)
     assert _raw(path) == {'a': 1}  # the old file is untouched
     assert sorted(os.listdir(tmp_path)) == ['x.pt']
+    atomic_torch_save({'a': 2}, path)
+    assert path.stat().st_mode & 0o044 == 0o044  # readable by all, not mkstemp's 0600
 
 
 def test_missing_file(tmp_path):

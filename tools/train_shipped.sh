@@ -61,13 +61,14 @@ export_models() {
     cp "$DATA/runs/$m.pt" "$OUT/$m.pt"
     $EVA export "$OUT/$m.pt"
   done
+  cp "$DATA/runs/evs25.pt" "$OUT/evs25.pt"  # for the frame-rate comparison (no ONNX: size)
 }
 
 evaluate() {
   for split in test1 test2; do
     $EVA evaluate --data "$DATA/cache" --split "$split" --out-dir docs \
       --model "EVS=$OUT/evs.pt" --model "RGB=$OUT/rgb.pt" --model "Fusion=$OUT/fusion.pt" \
-      --model "EVS 25 Hz=$DATA/runs/evs25.pt" --baseline
+      --model "EVS 25 Hz=$OUT/evs25.pt" --baseline
   done
 }
 

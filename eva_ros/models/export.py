@@ -23,7 +23,13 @@ from pathlib import Path
 import numpy as np
 
 from eva_ros.errors import ConfigError, EvaError, ModelLoadError
-from eva_ros.models.checkpoint import FORMAT_VERSION, Checkpoint, Denormalised, load_checkpoint
+from eva_ros.models.checkpoint import (
+    FORMAT_VERSION,
+    Checkpoint,
+    Denormalised,
+    _umask,
+    load_checkpoint,
+)
 from eva_ros.models.config import ModelConfig, TargetNorm
 
 OUTPUT_NAME = 'prediction'
@@ -77,6 +83,7 @@ def export_onnx(ckpt: Checkpoint, path: str | os.PathLike, opset: int = OPSET) -
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

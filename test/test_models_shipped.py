@@ -1,0 +1,29 @@
+"""The shipped checkpoints: strict loading, matching ONNX siblings, same numbers."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from eva_ros.models.backend import load_backend
+from eva_ros.models.checkpoint import load_checkpoint
+
+SHIPPED = Path(__file__).resolve().parents[1] / 'eva_ros' / 'models' / 'shipped'
+
+
+@pytest.mark.parametrize('name', ['evs', 'rgb', 'fusion'])
+def test_shipped_model_loads_and_its_onnx_agrees(name, rng):
+    ckpt = load_checkpoint(SHIPPED / f'{name}.pt', expect={'modality': name, 'windows_stacked': 1})
+    assert ckpt.data_manifest and ckpt.metrics['epochs'] >= 1
+    onnx = load_backend(SHIPPED / f'{name}.pt')
+    assert onnx.backend == 'onnxruntime' and onnx.source.endswith(f'{name}.onnx')
+    torch_b = load_backend(SHIPPED / f'{name}.pt', backend='torch')
+    ev = rng.uniform(-1, 1, (1, 80, 80)).astype(np.float32)
+    rgb = rng.uniform(-1, 1, (3, 80, 80)).astype(np.float32)
+    a, b = onnx.predict(events=ev, rgb=rgb), torch_b.predict(events=ev, rgb=rgb)
+    assert np.all(np.isfinite(a)) and np.abs(np.subtract(a, b)).max() < 1e-4
+
+
+def test_shipped_25hz_model():
+    ckpt = load_checkpoint(SHIPPED / 'evs25.pt', expect={'modality': 'evs', 'windows_stacked': 2})
+    assert ckpt.config.name == 'evs-25Hz'
