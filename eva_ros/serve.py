@@ -32,7 +32,8 @@ import numpy as np
 
 from eva_ros.errors import ConfigError, DecodeError, ModelLoadError
 
-SHIPPED = ('evs', 'rgb', 'fusion')
+SHIPPED = ('evs', 'evs-int8', 'rgb', 'fusion')
+_SHIPPED_STEM = {'evs-int8': 'evs.int8'}  # the integer ONNX graph of the EVS model
 MISSING_POLICIES = ('zeros', 'skip')
 BACKENDS = ('auto', 'onnxruntime', 'torch')
 
@@ -98,19 +99,20 @@ class PredictorConfig:
 
 
 def resolve_model(model: str) -> Path:
-    """The file of ``model``: a shipped name (evs / rgb / fusion) or a path.
+    """The file of ``model``: a shipped name (evs / evs-int8 / rgb / fusion) or a path.
 
     Raises:
         ModelLoadError: the file does not exist (naming it, and the shipped names).
     """
     if model in SHIPPED:
         shipped = Path(__file__).resolve().parent / 'models' / 'shipped'
+        stem = _SHIPPED_STEM.get(model, model)
         for suffix in ('.pt', '.onnx'):
-            path = shipped / f'{model}{suffix}'
+            path = shipped / f'{stem}{suffix}'
             if path.is_file():
                 return path
-        raise ModelLoadError(f'shipped model {model!r} is not installed (no {model}.pt or '
-                             f'{model}.onnx in {str(shipped)!r})')
+        raise ModelLoadError(f'shipped model {model!r} is not installed (no {stem}.pt or '
+                             f'{stem}.onnx in {str(shipped)!r})')
     path = Path(model).expanduser()
     if not path.is_file():
         raise ModelLoadError(f'model {model!r} does not exist (give a .pt / .onnx path or one '

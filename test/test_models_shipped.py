@@ -27,3 +27,22 @@ def test_shipped_model_loads_and_its_onnx_agrees(name, rng):
 def test_shipped_25hz_model():
     ckpt = load_checkpoint(SHIPPED / 'evs25.pt', expect={'modality': 'evs', 'windows_stacked': 2})
     assert ckpt.config.name == 'evs-25Hz'
+
+
+def test_shipped_int8_evs_is_an_integer_graph_close_to_float():
+    import onnx
+
+    from eva_ros.serve import resolve_model
+
+    path = resolve_model('evs-int8')
+    assert path.name == 'evs.int8.onnx'
+    ops = {n.op_type for n in onnx.load(str(path)).graph.node}
+    assert 'QuantizeLinear' in ops or 'QLinearConv' in ops
+    int8 = load_backend(path)
+    float_b = load_backend(SHIPPED / 'evs.pt')
+    assert int8.name == float_b.name == 'evs-50Hz'
+    # Sparse frames like real windows: a blob of events on an empty background.
+    ev = np.zeros((1, 80, 80), np.float32)
+    ev[0, 30:40, 50:60] = 0.5
+    a, b = np.array(int8.predict(events=ev)), np.array(float_b.predict(events=ev))
+    assert np.abs(a[:2] - b[:2]).max() < 0.05 and abs(a[2] - b[2]) < 0.05  # m, s
