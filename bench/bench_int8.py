@@ -23,6 +23,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from eva_ros.compress import int8, xnor
+from eva_ros.models.export import write_atomic
 
 
 def _once(fn) -> float:
@@ -100,7 +101,7 @@ def bench_models(args):
     }
     for name, kw in tries.items():
         p = tmp / f'int8_{len(paths)}.onnx'
-        int8.write_atomic(int8.quantize_int8(ckpt, frames, description=calib, **kw), p)
+        write_atomic(int8.quantize_int8(ckpt, frames, description=calib, **kw), p)
         paths[name] = p
     preds = {name: load_backend(p, 'onnxruntime', threads=1) for name, p in paths.items()}
     frame = frames[len(frames) // 2]

@@ -10,7 +10,7 @@ from eva_ros.errors import ConfigError
 from eva_ros.models.backend import load_backend
 from eva_ros.models.checkpoint import load_checkpoint, save_checkpoint
 from eva_ros.models.config import ModelConfig, TargetNorm
-from eva_ros.models.export import export_bytes
+from eva_ros.models.export import export_bytes, write_atomic
 from eva_ros.models.nets import build_model
 
 SMALL = ModelConfig(channels=(8, 8, 8, 8, 8, 8), hidden=16, embed=4)
@@ -48,7 +48,7 @@ def test_int8_graph_loads_in_backend_and_matches_float(ckpt, frames, tmp_path):
     meta = {p.key: p.value for p in model.metadata_props}
     assert 'int8 static QDQ' in meta['eva_ros.quantization']
     assert meta['eva_ros.weights_sha256'] == ckpt.weights_sha256
-    path = int8.write_atomic(data, tmp_path / 'evs.int8.onnx')
+    path = write_atomic(data, tmp_path / 'evs.int8.onnx')
     with load_backend(path, 'onnxruntime') as pred:
         assert pred.config == SMALL
         got = pred.predict_batch(events=frames)

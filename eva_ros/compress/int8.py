@@ -267,24 +267,6 @@ def quantize_int8(ckpt, frames: np.ndarray, *, fmt: str = 'qdq', first_last_floa
     return qmodel.SerializeToString()
 
 
-def write_atomic(data: bytes, path: str | os.PathLike) -> Path:
-    """Write ``data`` to ``path`` via a temporary file in the same folder and a rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f'.{path.name}.', suffix='.tmp', dir=path.parent)
-    try:
-        with os.fdopen(fd, 'wb') as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp makes 0600; a model file is for everyone to read
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
 def compare_outputs(float_model: bytes | str, int8_model: bytes | str,
                     frames: np.ndarray) -> dict[str, float]:
     """Max and mean |int8 - float| of the outputs over ``frames`` (y, z m; ttc s)."""
@@ -314,7 +296,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         from eva_ros.models.checkpoint import load_checkpoint
-        from eva_ros.models.export import export_bytes
+        from eva_ros.models.export import export_bytes, write_atomic
 
         if args.frames < 1:
             raise ConfigError(f'--frames must be >= 1, got {args.frames}')

@@ -74,7 +74,12 @@ def export_bytes(ckpt: Checkpoint, opset: int = OPSET) -> bytes:
 
 def export_onnx(ckpt: Checkpoint, path: str | os.PathLike, opset: int = OPSET) -> Path:
     """Write ``ckpt`` as ONNX to ``path`` atomically; returns the path."""
-    data = export_bytes(ckpt, opset)
+    return write_atomic(export_bytes(ckpt, opset), path)
+
+
+def write_atomic(data: bytes, path: str | os.PathLike) -> Path:
+    """Write ``data`` to ``path`` via a temporary file in the same folder and a rename,
+    with the usual file mode (mkstemp's 0600 would hide a model from other users)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f'.{path.name}.', suffix='.tmp', dir=path.parent)
