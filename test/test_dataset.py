@@ -120,6 +120,6 @@ def test_bundled_bag_through_pipeline_and_labels(tmp_path):
     assert np.all(ttc > 0) and np.all(np.diff(ttc) < 0)  # counts down, window by window
     assert np.all(np.diff(np.asarray(cache.window)) == 1)
     assert np.all(np.abs(np.asarray(cache.events, np.float32)) <= 1)
-    assert np.asarray(cache.has_rgb).mean() > 0.9
+    assert np.asarray(cache.has_rgb)[1:].all()  # the first window may close before a frame
     assert cache.recordings[0]['meta']['event_width'] == 320
     assert 0.0 < np.asarray(cache.visible).mean() <= 1.0  # from the scenario's camera

@@ -21,16 +21,21 @@ def manifest():
 @pytest.mark.parametrize('name', NAMES)
 def test_bundled_bag(name, manifest):
     path = BAGS / name
-    assert (path / f'{name}.mcap').stat().st_size < 10_000_000
+    assert (path / f'{name}.mcap').stat().st_size < 4_000_000
     with Bag(path) as bag:
         assert bag.topics[bagio.TOPIC_EVENTS].qos.reliability == 'best_effort'
-        assert bag.topics[bagio.TOPIC_IMAGE].count in (29, 30)  # 0.6 s at 50 fps
+        assert bag.topics[bagio.TOPIC_IMAGE].count in (11, 12)  # 0.24 s at 50 fps
     poses = bagio.read_poses(path)
     col = find_collision(poses.t, poses.ball, poses.drone)
     entry = manifest[name]
     assert col.point[1] == pytest.approx(entry['collision']['y'], abs=1e-9)
     assert col.point[2] == pytest.approx(entry['collision']['z'], abs=1e-9)
     assert bagio.read_scenario_json(path)['seed'] == entry['seed']
+
+
+def test_a_few_megabytes_in_all():
+    total = sum(f.stat().st_size for f in BAGS.rglob('*') if f.is_file())
+    assert total < 10_000_000, total
 
 
 def test_one_of_each_kind(manifest):

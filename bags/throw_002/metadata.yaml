@@ -2,27 +2,27 @@ rosbag2_bagfile_information:
   compression_format: ''
   compression_mode: ''
   custom_data:
-    eva_ros.scenario: '{"derived":{"contact":null,"event_count":84306,"frames":29,"rgb_exposure_s":0.01582887502128435},"generator":"eva_ros.sim
-      0.1.0","scenario":{"ball":{"buoyancy":true,"diameter":0.15,"drag_coefficient":0.499185269645795,"mass":0.065},"ball_look":{"albedo_rgb":[0.6471041735517873,0.46257589116428227,0.37866771530077764],"emissive_ir":0.7188058780679838},"barrier":{"friction":0.8412566696508584,"half_height":0.75,"half_width":0.75,"restitution":0.4403321393431363,"x":0.3},"config":{"event_hfov_deg":70.0,"inside_share":0.34,"max_duration":0.6,"miss_share":0.33,"packet_us":1000,"post_collision":0.15,"rgb":true,"rgb_encoding":"bayer_rggb8","rgb_hfov_deg":62.2,"vicon_hz":200.0},"drone_position":[-0.033039691789294556,0.13382488467557263,1.0115514305772566],"event_camera":{"cx":159.5,"cy":159.5,"frame_id":"event_camera","fx":228.50368107873834,"fy":228.50368107873834,"height":320,"name":"event_camera","position":[0.06162188379597821,0.027022561237273,0.01710727732097879],"rpy":[0.005434688003410998,0.004138502028446449,0.007389992307699958],"width":320},"event_sensor":{"blur_px":1.7356458890385782,"clock_start_us":9559940,"cutoff_hz":993.0415589789762,"hot_pixels":1,"hot_rate_hz":34.0525347908511,"leak_rate_hz":0.017699218275051554,"log_eps":0.001,"packet_jitter_us":42.829993436085935,"packet_latency_us":575.6367996932447,"refractory_us":244.33779731477,"shot_on_fraction":0.35294719348850667,"shot_rate_hz":0.5738130875761803,"threshold_noise":0.00697568678754215,"threshold_off":0.292716865505913,"threshold_on":0.292792690850952,"threshold_sigma":0.04414481163927171},"host_start_ns":1725948660000000000,"reflections_event":[{"amplitude":0.03956339358090476,"cx":193.10957425321644,"cy":137.39413951028843,"half_h":37.02306321068563,"half_w":15.694279382936507,"softness":3.039878601297842},{"amplitude":0.019668871287337377,"cx":3.2158668035973292,"cy":13.510093534220857,"half_h":29.050126570527475,"half_w":10.797972403649815,"softness":3.5947937664096288}],"reflections_rgb":[{"amplitude":0.028913349748516864,"cx":4.975699010489123,"cy":427.2705597294003,"half_h":76.43297246445877,"half_w":64.66468706005149,"softness":4.95168311220488},{"amplitude":0.03075174956459694,"cx":612.3998724674723,"cy":262.51851961356397,"half_h":12.569092949899833,"half_w":16.709086370583552,"softness":5.272319943369865}],"rgb_camera":{"cx":319.5,"cy":239.5,"frame_id":"camera_optical_frame","fx":530.4700621609793,"fy":530.4700621609793,"height":480,"name":"camera","position":[0.06327413998769353,-0.025133583771233647,0.0184207396879952],"rpy":[-0.0012825504483072558,0.003175887600157435,-0.00020219048706286233],"width":640},"rgb_sensor":{"blur_px":1.8682292026682827,"fps":50.0,"full_well":19122.83775629272,"max_exposure":0.01582887502128435,"phase":0.01264524858166611,"read_noise":0.006569970090296838,"stamp_jitter":0.0002102764197909882,"target_level":0.4457646935876284},"room":{"ambient":0.43065457460384005,"back":-1.9640243374766995,"ceiling_rgb":[0.7694626947643967,0.7786804191364601,0.7780662264598257],"floor_rgb":[0.279291006227689,0.20687384998999755,0.20054430543177246],"front":4.103715825671553,"height":3.0229895225440915,"left":3.119020030349303,"lights":[{"position":[-0.11228508195041875,2.5570573841875532,2.9729895225440917],"power":3.8304121947721796}],"right":-2.7393467716705358,"texture_contrast":0.3174253388279342,"texture_seed":985289461,"tile":0.5850172173948405,"tint":[1.0049201710334779,1.0,1.031369502518403],"wall_rgb":[0.5248864598342283,0.5379736567028908,0.5061017460501439]},"seed":2527691789236781457,"t_end":0.7759890242845854,"t_start":0.1759890242845854,"throw":{"category":"miss","elevation":0.05162162640893624,"flight_length":2.0021549284661533,"flight_time":0.3361247263376298,"launch_velocity":[-5.79573983779858,-2.884226276550297,0.9842915697293634],"release":[1.7924664716401724,-0.1713966665571628,-0.2296078441960978],"speed":5.956583290617642,"t_hold":0.09540855882670442,"t_wind":0.1944557391202511,"target":[0.0,-1.0634102906835763,-0.4329865508907649]},"transmission":0.9095529199722516,"version":1,"vibration":{"amplitude":0.08947522416237627,"direction":2.948873257307806,"freq":12.99883342182758,"phase":1.687002139234376,"ring_decay":0.1254010625391092,"ring_freq":40.482693263007334,"ring_gain":0.3709742875584078},"vicon_noise":0.00014097895047653989},"seed":2527691789236781457}'
+    eva_ros.scenario: '{"derived":{"contact":null,"event_count":23472,"frames":11,"rgb_exposure_s":0.01582887502128435},"generator":"eva_ros.sim
+      0.1.0","scenario":{"ball":{"buoyancy":true,"diameter":0.15,"drag_coefficient":0.499185269645795,"mass":0.065},"ball_look":{"albedo_rgb":[0.6471041735517873,0.46257589116428227,0.37866771530077764],"emissive_ir":0.7188058780679838},"barrier":{"friction":0.8412566696508584,"half_height":0.75,"half_width":0.75,"restitution":0.4403321393431363,"x":0.3},"config":{"event_hfov_deg":70.0,"inside_share":0.34,"max_duration":0.24,"miss_share":0.33,"packet_us":1000,"post_collision":0.04,"rgb":true,"rgb_encoding":"bayer_rggb8","rgb_hfov_deg":62.2,"vicon_hz":200.0},"drone_position":[-0.033039691789294556,0.13382488467557263,1.0115514305772566],"event_camera":{"cx":159.5,"cy":159.5,"frame_id":"event_camera","fx":228.50368107873834,"fy":228.50368107873834,"height":320,"name":"event_camera","position":[0.06162188379597821,0.027022561237273,0.01710727732097879],"rpy":[0.005434688003410998,0.004138502028446449,0.007389992307699958],"width":320},"event_sensor":{"blur_px":1.7356458890385782,"clock_start_us":9559940,"cutoff_hz":993.0415589789762,"hot_pixels":1,"hot_rate_hz":34.0525347908511,"leak_rate_hz":0.017699218275051554,"log_eps":0.001,"packet_jitter_us":42.829993436085935,"packet_latency_us":575.6367996932447,"refractory_us":244.33779731477,"shot_on_fraction":0.35294719348850667,"shot_rate_hz":0.5738130875761803,"threshold_noise":0.00697568678754215,"threshold_off":0.292716865505913,"threshold_on":0.292792690850952,"threshold_sigma":0.04414481163927171},"host_start_ns":1725948660000000000,"reflections_event":[{"amplitude":0.03956339358090476,"cx":193.10957425321644,"cy":137.39413951028843,"half_h":37.02306321068563,"half_w":15.694279382936507,"softness":3.039878601297842},{"amplitude":0.019668871287337377,"cx":3.2158668035973292,"cy":13.510093534220857,"half_h":29.050126570527475,"half_w":10.797972403649815,"softness":3.5947937664096288}],"reflections_rgb":[{"amplitude":0.028913349748516864,"cx":4.975699010489123,"cy":427.2705597294003,"half_h":76.43297246445877,"half_w":64.66468706005149,"softness":4.95168311220488},{"amplitude":0.03075174956459694,"cx":612.3998724674723,"cy":262.51851961356397,"half_h":12.569092949899833,"half_w":16.709086370583552,"softness":5.272319943369865}],"rgb_camera":{"cx":319.5,"cy":239.5,"frame_id":"camera_optical_frame","fx":530.4700621609793,"fy":530.4700621609793,"height":480,"name":"camera","position":[0.06327413998769353,-0.025133583771233647,0.0184207396879952],"rpy":[-0.0012825504483072558,0.003175887600157435,-0.00020219048706286233],"width":640},"rgb_sensor":{"blur_px":1.8682292026682827,"fps":50.0,"full_well":19122.83775629272,"max_exposure":0.01582887502128435,"phase":0.01264524858166611,"read_noise":0.006569970090296838,"stamp_jitter":0.0002102764197909882,"target_level":0.4457646935876284},"room":{"ambient":0.43065457460384005,"back":-1.9640243374766995,"ceiling_rgb":[0.7694626947643967,0.7786804191364601,0.7780662264598257],"floor_rgb":[0.279291006227689,0.20687384998999755,0.20054430543177246],"front":4.103715825671553,"height":3.0229895225440915,"left":3.119020030349303,"lights":[{"position":[-0.11228508195041875,2.5570573841875532,2.9729895225440917],"power":3.8304121947721796}],"right":-2.7393467716705358,"texture_contrast":0.3174253388279342,"texture_seed":985289461,"tile":0.5850172173948405,"tint":[1.0049201710334779,1.0,1.031369502518403],"wall_rgb":[0.5248864598342283,0.5379736567028908,0.5061017460501439]},"seed":2527691789236781457,"t_end":0.6659890242845854,"t_start":0.4259890242845854,"throw":{"category":"miss","elevation":0.05162162640893624,"flight_length":2.0021549284661533,"flight_time":0.3361247263376298,"launch_velocity":[-5.79573983779858,-2.884226276550297,0.9842915697293634],"release":[1.7924664716401724,-0.1713966665571628,-0.2296078441960978],"speed":5.956583290617642,"t_hold":0.09540855882670442,"t_wind":0.1944557391202511,"target":[0.0,-1.0634102906835763,-0.4329865508907649]},"transmission":0.9095529199722516,"version":1,"vibration":{"amplitude":0.08947522416237627,"direction":2.948873257307806,"freq":12.99883342182758,"phase":1.687002139234376,"ring_decay":0.1254010625391092,"ring_freq":40.482693263007334,"ring_gain":0.3709742875584078},"vicon_noise":0.00014097895047653989},"seed":2527691789236781457}'
     eva_ros.seed: '2527691789236781457'
   duration:
-    nanoseconds: 601514522
+    nanoseconds: 240995547
   files:
   - duration:
-      nanoseconds: 601514522
-    message_count: 901
+      nanoseconds: 240995547
+    message_count: 360
     path: throw_002.mcap
     starting_time:
-      nanoseconds_since_epoch: 1725948660175989024
-  message_count: 901
+      nanoseconds_since_epoch: 1725948660425989024
+  message_count: 360
   relative_file_paths:
   - throw_002.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1725948660175989024
+    nanoseconds_since_epoch: 1725948660425989024
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 601
+  - message_count: 240
     topic_metadata:
       name: /event_camera/events
       offered_qos_profiles:
@@ -45,7 +45,7 @@ rosbag2_bagfile_information:
       type: event_camera_msgs/msg/EventPacket
       type_description_hash: 
         RIHS01_d6fa176260b1f37e5a40845305315e150a0f18191241eb64f407442aa29844aa
-  - message_count: 29
+  - message_count: 11
     topic_metadata:
       name: /camera/image_raw
       offered_qos_profiles:
@@ -68,7 +68,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Image
       type_description_hash: 
         RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47
-  - message_count: 29
+  - message_count: 11
     topic_metadata:
       name: /camera/camera_info
       offered_qos_profiles:
@@ -91,7 +91,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/CameraInfo
       type_description_hash: 
         RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275
-  - message_count: 120
+  - message_count: 48
     topic_metadata:
       name: /vicon/ball
       offered_qos_profiles:
@@ -114,7 +114,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/PoseStamped
       type_description_hash: 
         RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
-  - message_count: 120
+  - message_count: 48
     topic_metadata:
       name: /vicon/drone
       offered_qos_profiles:

@@ -88,6 +88,8 @@ class SimConfig:
                 f'miss_share {self.miss_share} is outside [0, 1 - inside_share '
                 f'= {1 - self.inside_share:g}]'
             )
+        if not 0 <= self.post_collision <= 1:
+            raise ConfigError(f'post_collision {self.post_collision} s is outside [0, 1] s')
         if self.max_duration is not None and self.max_duration <= self.post_collision:
             raise ConfigError(
                 f'max_duration {self.max_duration} s must exceed post_collision '
