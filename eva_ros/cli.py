@@ -5,6 +5,7 @@ Each subcommand lives in its own module and is imported only when used, so that
 """
 
 import importlib
+import os
 import sys
 
 # name -> (module, one-line help); each module has main(argv) -> int
@@ -41,7 +42,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f'eva_ros: unknown command {name!r}\n\n{_usage()}', file=sys.stderr)
         return 2
     module = importlib.import_module(COMMANDS[name][0])
-    return int(module.main(rest) or 0)
+    try:
+        return int(module.main(rest) or 0)
+    except BrokenPipeError:  # e.g. 'eva_ros inspect BAG | head': the reader left
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == '__main__':

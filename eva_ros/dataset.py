@@ -38,7 +38,6 @@ import hashlib
 import json
 import os
 import shutil
-import sys
 import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import asdict, dataclass, field
@@ -46,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from eva_ros.errors import ConfigError, EvaError
+from eva_ros.errors import ConfigError, EvaError, user_error
 
 CACHE_FORMAT = 'eva_ros.cache'
 CACHE_VERSION = 1
@@ -578,6 +577,5 @@ def main(argv: list[str] | None = None) -> int:
               f'({", ".join(f"{k} {v}" for k, v in m["splits"].items() if v)}); '
               f'hash {m["hash"][:12]}')
     except EvaError as exc:
-        print(f'eva_ros dataset: {exc}', file=sys.stderr)
-        return 1
+        return user_error('eva_ros dataset', exc)
     return 0

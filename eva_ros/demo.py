@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from eva_ros.errors import EvaError
+from eva_ros.errors import EvaError, user_error
 
 EVENTS = '/event_camera/events'
 IMAGES = '/camera/image_raw'
@@ -401,8 +401,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return run(args)
     except EvaError as exc:
-        print(f'demo: error: {exc}', file=sys.stderr)
-        return 1
+        return user_error('demo: error', exc)
     except KeyboardInterrupt:
         return 130
 

@@ -26,3 +26,16 @@ class ModelLoadError(EvaError):
 
 class ConfigError(EvaError):
     """A parameter or command-line value is out of range or inconsistent."""
+
+
+USER_ERROR = 2
+"""Exit code of every command for an EvaError (bad argument, missing or corrupt input),
+the code argparse uses for a bad command line; 1 is left for failures of the work."""
+
+
+def user_error(prog: str, exc: Exception) -> int:
+    """Print ``prog: message`` on stderr (one line) and return USER_ERROR."""
+    import sys
+
+    print(f'{prog}: {exc}', file=sys.stderr)
+    return USER_ERROR

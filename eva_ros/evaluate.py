@@ -28,13 +28,12 @@ from __future__ import annotations
 import argparse
 import csv
 import math
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from eva_ros.errors import ConfigError, EvaError
+from eva_ros.errors import ConfigError, EvaError, user_error
 
 RANGES: tuple[tuple[float, float], ...] = ((0.2, 0.5), (0.5, 1.0), (1.0, 1.5), (1.5, 2.0),
                                            (2.0, math.inf))
@@ -358,6 +357,5 @@ def main(argv: list[str] | None = None) -> int:
                 print(f'{r["model"]:>12} {r["range_m"]:>5}: n {r["n"]}, position '
                       f'{r["pos_mean_mm"]:.0f} mm, time {r["time_mean_ms"]:.0f} ms (mean)')
     except EvaError as exc:
-        print(f'eva_ros evaluate: {exc}', file=sys.stderr)
-        return 1
+        return user_error('eva_ros evaluate', exc)
     return 0

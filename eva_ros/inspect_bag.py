@@ -21,7 +21,7 @@ import numpy as np
 
 from eva_ros.bag import EVENT_PACKET, LEGACY_ARRAYS, check_bag_path, typestore
 from eva_ros.decode import StreamDecoder, decode_legacy_array
-from eva_ros.errors import BagError, DecodeError, EvaError
+from eva_ros.errors import BagError, DecodeError, EvaError, user_error
 
 IMAGE_TYPES = ('sensor_msgs/msg/Image',)
 POSE_TYPES = (
@@ -281,8 +281,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         summary = summarise(args.bag)
     except EvaError as e:
-        print(f'eva_ros inspect: {e}', file=sys.stderr)
-        return 2
+        return user_error('eva_ros inspect', e)
     if args.json:
         print(json.dumps(asdict(summary), indent=1))
     else:

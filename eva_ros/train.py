@@ -51,7 +51,7 @@ import torch
 from torch.nn import functional
 
 from eva_ros.compress.spec import CompressionSpec
-from eva_ros.errors import ConfigError, EvaError
+from eva_ros.errors import ConfigError, EvaError, user_error
 from eva_ros.models.config import MODALITIES, ModelConfig, TargetNorm
 
 
@@ -704,8 +704,7 @@ def main(argv: list[str] | None = None) -> int:
             tc = TrainConfig(**values)
         train(tc, resume=args.resume)
     except EvaError as exc:
-        print(f'eva_ros train: {exc}', file=sys.stderr)
-        return 1
+        return user_error('eva_ros train', exc)
     except KeyboardInterrupt:
         print('eva_ros train: interrupted', file=sys.stderr)
         return 130

@@ -94,16 +94,16 @@ def test_errors(cache, float_ckpt, tmp_path, capsys):
         TrainConfig(compression='binary:reactnet')
     with pytest.raises(ConfigError, match='--init starts a compressed model from a float one'):
         TrainConfig(init='evs.pt')
-    assert _run(cache, tmp_path / 'x.pt', '--quant', 'lsq+:4', '--binary', 'irnet') == 1
+    assert _run(cache, tmp_path / 'x.pt', '--quant', 'lsq+:4', '--binary', 'irnet') == 2
     assert 'give --quant or --binary, not both' in capsys.readouterr().err
-    assert _run(cache, tmp_path / 'x.pt', '--quant', 'lsq+:12') == 1
+    assert _run(cache, tmp_path / 'x.pt', '--quant', 'lsq+:12') == 2
     assert capsys.readouterr().err == 'eva_ros train: bits must be 1 or 2 to 8, got 12\n'
     q2 = tmp_path / 'q2.pt'
     assert _run(cache, q2, '--epochs', '1', '--quant', 'lsq+:2') == 0
-    assert _run(cache, tmp_path / 'x.pt', '--quant', 'lsq+:4', '--init', str(q2)) == 1
+    assert _run(cache, tmp_path / 'x.pt', '--quant', 'lsq+:4', '--init', str(q2)) == 2
     assert 'is a compressed model (lsq+:2); give a float one' in capsys.readouterr().err
     assert _run(cache, tmp_path / 'x.pt', '--quant', 'lsq+:4', '--init', str(float_ckpt),
-                '--modality', 'rgb') == 1
+                '--modality', 'rgb') == 2
     assert 'holds a evs-50Hz model, this run trains rgb-50Hz-lsq+:4' in capsys.readouterr().err
 
 
@@ -118,5 +118,5 @@ def test_report_table_and_plot(cache, float_ckpt, tmp_path, capsys):
     table = (out / 'c.md').read_text()
     assert '| float | float | float | ' in table and '| 8 bit | lsq+:8 | 8 bit | ' in table
     assert (out / 'c.png').stat().st_size > 1000 and (out / 'c.csv').is_file()
-    assert report(['--data', str(cache)]) == 1
+    assert report(['--data', str(cache)]) == 2
     assert 'nothing to report: give --model NAME=CHECKPOINT' in capsys.readouterr().err

@@ -95,5 +95,5 @@ def test_command_prints_table_and_json(capsys):
 
 
 def test_command_error_is_one_line(capsys):
-    assert main(['--spec', 'lsq+:9']) == 1
+    assert main(['--spec', 'lsq+:9']) == 2
     assert capsys.readouterr().err == 'eva_ros cost: bits must be 1 or 2 to 8, got 9\n'

@@ -82,9 +82,9 @@ def test_evaluate_command_writes_tables_and_plots(tmp_path, capsys):
 def test_evaluate_errors(tmp_path, capsys):
     cache = make_cache(tmp_path / 'cache', splits=('train', 'val'))[0]
     assert main(['--data', str(cache), '--split', 'test1', '--baseline', '--out-dir',
-                 str(tmp_path)]) == 1
+                 str(tmp_path)]) == 2
     assert "has no 'test1' windows" in capsys.readouterr().err
-    assert main(['--data', str(cache)]) == 1
+    assert main(['--data', str(cache)]) == 2
     assert 'nothing to evaluate' in capsys.readouterr().err
-    assert main(['--data', str(cache), '--model', f'X={tmp_path / "no.pt"}']) == 1
+    assert main(['--data', str(cache), '--model', f'X={tmp_path / "no.pt"}']) == 2
     assert 'does not exist' in capsys.readouterr().err

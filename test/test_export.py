@@ -154,5 +154,5 @@ def test_export_command(tmp_path, capsys):
     assert main([str(path)]) == 0
     assert 'max abs diff vs torch' in capsys.readouterr().out
     assert path.with_suffix('.onnx').exists()
-    assert main([str(tmp_path / 'nope.pt')]) == 1
+    assert main([str(tmp_path / 'nope.pt')]) == 2
     assert 'does not exist' in capsys.readouterr().err

@@ -127,3 +127,17 @@ def test_user_errors_exit_2_one_line(tmp_path, capsys):
     assert main([str(broken)]) == 2
     err = capsys.readouterr().err
     assert err.startswith('eva_ros inspect: cannot read bag') and err.count('\n') == 1
+
+
+def test_output_into_a_closed_pipe_is_not_an_error():
+    """`eva_ros inspect BAG | head -1`: the reader leaves early; no traceback, status 0."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.Popen([sys.executable, '-m', 'eva_ros.cli', 'inspect', 'bags/throw_000'],
+                            cwd=root, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()  # before it writes anything
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 0 and 'Traceback' not in err, err

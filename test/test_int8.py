@@ -102,5 +102,5 @@ def test_command(ckpt, tmp_path, capsys):
     assert int8.main([ckpt.path, '-o', str(out), '--frames', '8']) == 0
     assert out.is_file()
     assert 'calibrated on 8 synthetic ball frames' in capsys.readouterr().out
-    assert int8.main([ckpt.path, '--frames', '0']) == 1
+    assert int8.main([ckpt.path, '--frames', '0']) == 2
     assert capsys.readouterr().err == 'eva_ros int8: --frames must be >= 1, got 0\n'

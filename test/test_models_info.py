@@ -11,5 +11,5 @@ def test_model_info_prints_params_and_flops(capsys):
 
 
 def test_model_info_reports_a_bad_checkpoint(tmp_path, capsys):
-    assert info.main([str(tmp_path / 'nope.pt')]) == 1
+    assert info.main([str(tmp_path / 'nope.pt')]) == 2
     assert 'does not exist' in capsys.readouterr().err

@@ -152,15 +152,15 @@ def test_help_is_fast_and_needs_no_ros_graph():
     assert time.monotonic() - start < 5
 
 
-def test_bad_parameter_is_a_one_line_error_exit_1():
+def test_bad_parameter_is_a_one_line_error_exit_2():
     out = subprocess.run([PY, '-m', 'eva_ros.nodes.predictor', '--model', 'nope.pt'],
                          capture_output=True, text=True, timeout=60, cwd=ROOT)
-    assert out.returncode == 1, out.stderr
+    assert out.returncode == 2, out.stderr
     assert "predictor: error: model 'nope.pt' does not exist" in out.stderr
     assert 'Traceback' not in out.stderr
     out = subprocess.run([PY, '-m', 'eva_ros.nodes.predictor', '--ros-args', '-p',
                           'threads:=0'], capture_output=True, text=True, timeout=60, cwd=ROOT)
-    assert out.returncode == 1 and 'threads' in out.stderr and 'Traceback' not in out.stderr
+    assert out.returncode == 2 and 'threads' in out.stderr and 'Traceback' not in out.stderr
 
 
 def output_qos():

@@ -228,10 +228,10 @@ def test_help_is_fast_and_needs_no_ros_graph():
     assert time.monotonic() - start < 5
 
 
-def test_bad_bag_is_a_one_line_error_exit_1(tmp_path):
+def test_bad_bag_is_a_one_line_error_exit_2(tmp_path):
     out = subprocess.run([PY, '-m', 'eva_ros.nodes.replayer', str(tmp_path / 'nope')],
                          capture_output=True, text=True, timeout=30, cwd=ROOT)
-    assert out.returncode == 1
+    assert out.returncode == 2
     assert 'replayer: error: bag' in out.stderr and 'does not exist' in out.stderr
     assert 'Traceback' not in out.stderr
 

@@ -25,10 +25,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from dataclasses import asdict, dataclass, field
 
-from eva_ros.errors import ConfigError, EvaError
+from eva_ros.errors import ConfigError, EvaError, user_error
 
 DEFAULT_SPECS = ('', 'lsq+:8', 'lsq+:6', 'lsq+:4', 'lsq+:3', 'lsq+:2', 'binary:dorefa',
                  'binary:irnet', 'binary:irnet*', 'binary:reactnet')
@@ -218,6 +217,5 @@ def main(argv: list[str] | None = None) -> int:
         else:
             print(format_table(costs))
     except EvaError as exc:
-        print(f'eva_ros cost: {exc}', file=sys.stderr)
-        return 1
+        return user_error('eva_ros cost', exc)
     return 0

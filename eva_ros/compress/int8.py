@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from eva_ros.errors import ConfigError, EvaError, ModelLoadError
+from eva_ros.errors import ConfigError, EvaError, ModelLoadError, user_error
 
 FORMATS = ('qdq', 'qoperator')
 QUANT_META_KEY = 'eva_ros.quantization'
@@ -311,8 +311,7 @@ def main(argv: list[str] | None = None) -> int:
               f'vs float: max |dy,dz| {diff["max_yz_m"] * 1e3:.1f} mm, '
               f'max |dttc| {diff["max_ttc_s"] * 1e3:.1f} ms')
     except EvaError as exc:
-        print(f'eva_ros int8: {exc}', file=sys.stderr)
-        return 1
+        return user_error('eva_ros int8', exc)
     return 0
 
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from eva_ros.errors import ConfigError, EvaError
+from eva_ros.errors import ConfigError, EvaError, user_error
 
 COLUMNS = ('model', 'compression', 'first_last', 'params', 'memory_kb', 'mops', 'pos_mm',
            'ttc_ms', 'pos_mm_0.5+', 'ttc_ms_0.5+', 'n')
@@ -133,8 +133,7 @@ def main(argv: list[str] | None = None) -> int:
         plot(rows, out / f'{args.name}.png', args.split)
         print(f'wrote {out / args.name}.md, .csv, .png')
     except EvaError as exc:
-        print(f'eva_ros compress report: {exc}', file=sys.stderr)
-        return 1
+        return user_error('eva_ros compress report', exc)
     return 0
 
 

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from eva_ros.errors import ConfigError, EvaError, ModelLoadError
+from eva_ros.errors import ConfigError, EvaError, ModelLoadError, user_error
 from eva_ros.models.checkpoint import (
     FORMAT_VERSION,
     Checkpoint,
@@ -166,6 +166,5 @@ def main(argv: list[str] | None = None) -> int:
             msg += f'; max abs diff vs torch {diff:.1e}'
         print(msg)
     except EvaError as exc:
-        print(f'eva_ros export: {exc}', file=sys.stderr)
-        return 1
+        return user_error('eva_ros export', exc)
     return 0

@@ -7,9 +7,8 @@ checkpoint paths it prints the models those checkpoints describe.
 from __future__ import annotations
 
 import argparse
-import sys
 
-from eva_ros.errors import EvaError
+from eva_ros.errors import EvaError, user_error
 from eva_ros.models.config import MODALITIES, ModelConfig
 
 
@@ -57,6 +56,5 @@ def main(argv: list[str] | None = None) -> int:
             configs = [(cfg.name, cfg) for cfg in paper]
         print(format_rows(model_rows(configs)))
     except EvaError as exc:
-        print(f'eva_ros model-info: {exc}', file=sys.stderr)
-        return 1
+        return user_error('eva_ros model-info', exc)
     return 0

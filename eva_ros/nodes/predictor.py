@@ -48,7 +48,7 @@ from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import Image, TimeReference
 from visualization_msgs.msg import Marker
 
-from eva_ros.errors import EvaError
+from eva_ros.errors import EvaError, user_error
 from eva_ros.nodes.dds import use_large_shm_segments
 from eva_ros.serve import (
     BACKENDS,
@@ -293,8 +293,7 @@ def main(argv: list[str] | None = None) -> int:
         if rclpy.ok():
             raise
     except (EvaError, ParameterException) as exc:
-        print(f'predictor: error: {exc}', file=sys.stderr)
-        code = 1
+        code = user_error('predictor: error', exc)
     finally:
         if node is not None:
             node.destroy_node()

@@ -34,7 +34,7 @@ from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
-from eva_ros.errors import BagError, ConfigError, EvaError
+from eva_ros.errors import BagError, ConfigError, EvaError, user_error
 from eva_ros.nodes.dds import use_large_shm_segments
 from eva_ros.replay import Bag, Player, Record, ReplayConfig, TopicQos, select_topics
 
@@ -287,8 +287,7 @@ def main(argv: list[str] | None = None) -> int:
         if rclpy.ok():
             raise
     except (BagError, ConfigError, EvaError, ParameterException) as exc:
-        print(f'replayer: error: {exc}', file=sys.stderr)
-        code = 1
+        code = user_error('replayer: error', exc)
     finally:
         if node is not None:
             if hasattr(node, 'player'):

@@ -19,7 +19,7 @@ import os
 import sys
 from pathlib import Path
 
-from eva_ros.errors import ConfigError, EvaError
+from eva_ros.errors import ConfigError, EvaError, user_error
 
 SPLITS = ('train', 'val', 'test1', 'test2')
 SPLIT_SHARES = (0.7, 0.1, 0.1, 0.1)
@@ -115,6 +115,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--miss-share', type=float, default=0.1)
     p.add_argument('--max-duration', type=float, default=None,
                    help='trim each recording to its last S seconds')
+    p.add_argument('--post-collision', type=float, default=0.15,
+                   help='seconds recorded after the collision (default 0.15)')
     p.add_argument('--rgb-encoding', choices=('rgb8', 'bayer_rggb8'), default='rgb8')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
     return p
@@ -126,8 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return _run(args)
     except EvaError as exc:
-        print(f'eva_ros simulate: {exc}', file=sys.stderr)
-        return 2
+        return user_error('eva_ros simulate', exc)
 
 
 def _run(args) -> int:
@@ -146,6 +147,7 @@ def _run(args) -> int:
         inside_share=args.inside_share,
         miss_share=args.miss_share,
         max_duration=args.max_duration,
+        post_collision=args.post_collision,
         rgb_encoding=args.rgb_encoding,
     )
     config.validate()

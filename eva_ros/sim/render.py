@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from eva_ros.errors import ConfigError, EvaError
+from eva_ros.errors import ConfigError, EvaError, user_error
 
 WINDOW_S = 0.02
 
@@ -248,8 +248,7 @@ def main(argv: list[str] | None = None) -> int:
             raise ConfigError(f'--out {args.out!r} must end in .png')
         path = render(args.bag, args.out, args.columns, args.span)
     except EvaError as exc:
-        print(f'eva_ros render: {exc}', file=sys.stderr)
-        return 2
+        return user_error('eva_ros render', exc)
     print(f'wrote {path}')
     return 0
 
