@@ -219,6 +219,20 @@ class BatchLoader:
 # ----------------------------------------------------------------------------- training
 
 
+def _param_groups(model: torch.nn.Module, weight_decay: float) -> list[dict]:
+    """The weights with weight decay; quantizer scales and offsets (LSQ+ log_s, beta)
+    without it: decay would pull log_s towards 0, i.e. every scale towards 1."""
+    from eva_ros.compress.quantizers import LsqPlusQuantizer
+
+    quant = {id(p) for m in model.modules() if isinstance(m, LsqPlusQuantizer)
+             for p in m.parameters(recurse=False)}  # fmt: skip
+    params = [p for p in model.parameters()]
+    groups = [{'params': [p for p in params if id(p) not in quant], 'weight_decay': weight_decay}]
+    if quant:
+        groups.append({'params': [p for p in params if id(p) in quant], 'weight_decay': 0.0})
+    return groups
+
+
 def _inputs(batch: dict, cfg: ModelConfig, device) -> list[torch.Tensor]:
     return [batch[n].to(device, non_blocking=True).contiguous(memory_format=torch.channels_last)
             for n in cfg.input_names]
@@ -477,7 +491,7 @@ def train(tc: TrainConfig, resume: str | None = None, log=print) -> dict:
         if init is not None and CompressionSpec.parse(cfg.compression).method == 'reactnet':
             teacher = init.build().to(device).to(memory_format=torch.channels_last).eval()
             teacher.requires_grad_(False)
-    opt = torch.optim.Adam(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
+    opt = torch.optim.Adam(_param_groups(model, tc.weight_decay), lr=tc.lr)
     sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, mode='min', factor=tc.plateau_factor,
                                                        patience=tc.plateau_patience)
     swa = torch.optim.swa_utils.AveragedModel(model)

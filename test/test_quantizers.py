@@ -61,7 +61,8 @@ def test_lsq_plus_weight_init_and_gradient_scale():
     close(out, [-0.2457940, 0.0, 0.0, 0.4915880])
     out.sum().backward()
     # g = 1 / sqrt(N Q_P) = 1 / sqrt(4 * 3); sum(round(z) - z) = -0.627379
-    close(quant.s.grad, -0.627379 / math.sqrt(12), atol=1e-6)
+    # learnt as log_s: d/dlog_s = s d/ds
+    close(quant.log_s.grad, 0.2457940 * -0.627379 / math.sqrt(12), atol=1e-6)
     assert int(quant.init_count) == 1
     quant(w * 10)  # initialised once: a later forward keeps s
     close(quant.s.detach(), 0.2457940, atol=1e-6)
@@ -78,7 +79,7 @@ def test_lsq_plus_activation_init_from_first_batches():
     close(out, [[-1.0, 0.0, 0.0, 1.0, 2.0]])
     out.backward(t([[1.0, 2.0, 3.0, 4.0, 5.0]]))
     # all inside: d/ds = 0 + 0.2 * 2 - 0.3 * 3 + 0.1 * 4 + 0 = -0.1; g = 1 / sqrt(5 * 3)
-    close(quant.s.grad, -0.1 / math.sqrt(15), atol=1e-6)
+    close(quant.log_s.grad, 1.0 * -0.1 / math.sqrt(15), atol=1e-6)  # s = 1
     close(quant.beta.grad, 0.0)
     # second batch widens the running range to [-3, 2]: s = 5 / 3, beta = -3
     quant(t([[-3.0, 0.0, 0.0, 0.0, 0.0]]))

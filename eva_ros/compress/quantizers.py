@@ -120,6 +120,12 @@ class LsqPlusQuantizer(nn.Module):
     Gradients of ``s`` and ``beta`` are scaled by g = 1 / sqrt(N * Q_P), N = elements
     of the weight tensor, or of one sample for activations (LSQ's "features").
 
+    The learned parameter is ``log_s`` (``s = exp(log_s)``, so d/dlog_s = s * d/ds):
+    Adam's steps are about ``lr`` in size whatever the gradient's scale, so a scale
+    learnt directly moves by ~lr per step, which at 8 bits (weight scales ~1e-3) is a
+    large relative change; in log space each step is a relative change of ~lr, at every
+    bit width, and the scale can never reach zero or flip sign.
+
     Raises:
         ConfigError: bits outside 2..8 or an unknown kind.
     """
@@ -138,7 +144,7 @@ class LsqPlusQuantizer(nn.Module):
         else:
             self.n, self.p = 0, 2**bits - 1
             self.beta = nn.Parameter(torch.tensor(0.0))
-        self.s = nn.Parameter(torch.tensor(1.0))
+        self.log_s = nn.Parameter(torch.tensor(0.0))
         self.register_buffer('init_count', torch.tensor(0, dtype=torch.long))
         if kind == 'activation':
             self.register_buffer('seen_min', torch.tensor(0.0))
@@ -158,15 +164,20 @@ class LsqPlusQuantizer(nn.Module):
             self.seen_max.copy_(hi)
             s = (hi - lo) / (self.p - self.n)
             self.beta.copy_(lo - self.n * s)
-        self.s.copy_(s.clamp_min(1e-8))
+        self.log_s.copy_(s.clamp_min(1e-8).log())
         self.init_count += 1
+
+    @property
+    def s(self) -> torch.Tensor:
+        """The step size (scale), exp(log_s)."""
+        return self.log_s.exp()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if not _exporting():
             count = int(self.init_count)
             if count < self.init_batches and (self.training or count == 0):
                 self._initialise(x)
-        s = self.s.clamp_min(1e-8)  # a scale that went negative would flip the grid
+        s = self.s
         if _exporting():
             b = 0.0 if self.beta is None else self.beta
             return torch.round(torch.clamp((x - b) / s, self.n, self.p)) * s + b
