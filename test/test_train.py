@@ -92,7 +92,7 @@ def test_augmentations_known_values():
 
 
 def test_errors(cache, tmp_path, capsys):
-    assert main(['--out', str(tmp_path / 'x.pt')]) == 1
+    assert main(['--out', str(tmp_path / 'x.pt')]) == 2
     assert '--data CACHE is required' in capsys.readouterr().err
     with pytest.raises(ConfigError, match="has no 'dev' samples"):
         train(TrainConfig(data=str(cache), out=str(tmp_path / 'x.pt'), val_split='dev'))
@@ -101,7 +101,7 @@ def test_errors(cache, tmp_path, capsys):
     with pytest.raises(ConfigError, match="unknown modality 'ir'"):
         TrainConfig(modality='ir')
     assert _run(cache, tmp_path / 'm.pt', '--epochs', '1') == 0
-    assert main(['--resume', str(tmp_path / 'm.pt')]) == 1
+    assert main(['--resume', str(tmp_path / 'm.pt')]) == 2
     assert 'holds no training state to resume from' in capsys.readouterr().err
-    assert main(['--data', str(tmp_path), '--out', str(tmp_path / 'y.pt')]) == 1
+    assert main(['--data', str(tmp_path), '--out', str(tmp_path / 'y.pt')]) == 2
     assert 'is not a dataset cache' in capsys.readouterr().err
