@@ -1,13 +1,16 @@
-"""Benchmark: int8 vs float EVS inference (ONNX Runtime, batch 1, one thread), and a
-bit-packed XNOR-popcount convolution vs the float convolution of the same layer.
+"""Benchmark: int8 vs float inference (ONNX Runtime, batch 1, one thread) of the EVS or
+fusion model, and a bit-packed XNOR-popcount convolution vs the float convolution of the
+same layer.
 
-    .venv/bin/python bench/bench_int8.py [--checkpoint EVS.pt] [--calib CACHE] [--eval CACHE]
+    .venv/bin/python bench/bench_int8.py [--checkpoint EVS_OR_FUSION.pt] [--calib CACHE]
+                                         [--eval CACHE] [--no-xnor]
 
 Both models run through the predictor's own path (:func:`eva_ros.models.backend.
 load_backend` on an .onnx file, ``predict`` on one frame), interleaved in rounds in the
 same process so that load from other processes hits both alike. Without a checkpoint
 the float EVS network is randomly initialised (timings do not depend on the weights;
-errors do). ``--eval CACHE`` adds the test1 position and time errors of both models.
+errors do). ``--eval CACHE`` adds the test1 position and time errors of both models. A
+fusion checkpoint needs ``--calib CACHE`` (real camera frames for the RGB ranges).
 """
 
 from __future__ import annotations
@@ -73,7 +76,7 @@ def errors(pred, cache_dir: str, split: str = 'test1') -> tuple[float, float, in
     pos, ttc = [], []
     for start in range(0, len(idx), 256):
         batch = cache.gather(idx[start:start + 256])
-        out = pred.predict_batch(events=batch['events'])
+        out = pred.predict_batch(**{n: batch[n] for n in pred.config.input_names})
         err = out - batch['targets']
         pos.append(np.linalg.norm(err[:, :2], axis=1))
         ttc.append(np.abs(err[:, 2]))
@@ -87,7 +90,7 @@ def bench_models(args):
     from eva_ros.models.export import export_onnx
 
     ckpt, what = load_or_random(args.checkpoint)
-    frames, calib = int8.calibration_frames(args.calib, ckpt.config, args.frames)
+    frames, calib = int8.calibration_inputs(args.calib, ckpt.config, args.frames)
     print(f'model: {what}; calibration: {calib}')
     print(f'onnxruntime {ort.__version__}, one intra-op thread, batch 1, predictor path '
           '(load_backend + predict)')
@@ -104,18 +107,19 @@ def bench_models(args):
         write_atomic(int8.quantize_int8(ckpt, frames, description=calib, **kw), p)
         paths[name] = p
     preds = {name: load_backend(p, 'onnxruntime', threads=1) for name, p in paths.items()}
-    frame = frames[len(frames) // 2]
-    times = interleaved({name: (lambda p=p: p.predict(events=frame)) for name, p in preds.items()},
+    mid = len(next(iter(frames.values()))) // 2
+    one = {n: v[mid] for n, v in frames.items()}
+    times = interleaved({name: (lambda p=p: p.predict(**one)) for name, p in preds.items()},
                         rounds=args.rounds)
     base = np.median(times['float'])
     print(f'\n{"":<66} {"latency":<36} speed-up')
     for name, t in times.items():
         print(f'{name:<66} {fmt(t)}  x{base / np.median(t):.2f}')
-    ref = preds['float'].predict_batch(events=frames)
+    ref = preds['float'].predict_batch(**frames)
     print('\nint8 vs float on the calibration frames (max |diff|):')
     for name, p in preds.items():
         if name != 'float':
-            d = np.abs(p.predict_batch(events=frames) - ref)
+            d = np.abs(p.predict_batch(**frames) - ref)
             print(f'  {name:<64} y,z {d[:, :2].max() * 1e3:6.2f} mm  ttc {d[:, 2].max() * 1e3:6.2f}'
                   ' ms')
     if args.eval:
@@ -173,18 +177,21 @@ def bench_xnor(args):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    parser.add_argument('--checkpoint', help='float or LSQ+ EVS checkpoint (default: random)')
+    parser.add_argument('--checkpoint', help='float or LSQ+ EVS or fusion checkpoint '
+                        '(default: random EVS)')
     parser.add_argument('--calib', help='dataset cache for calibration (default: synthetic)')
     parser.add_argument('--eval', help='dataset cache: also report test1 errors')
     parser.add_argument('--frames', type=int, default=128, help='calibration frames')
     parser.add_argument('--rounds', type=int, default=20)
+    parser.add_argument('--no-xnor', action='store_true', help='skip the XNOR conv part')
     args = parser.parse_args()
     print('tried: ONNX Runtime static int8 (QDQ and QOperator, u8 activations x s8 '
           'per-channel weights, min-max calibration), with all layers int8, with '
           'AveragePool rewritten as depthwise conv, and with the first block and output '
           'layer in float; a numba XNOR-popcount kernel for the binary layers')
     bench_models(args)
-    bench_xnor(args)
+    if not args.no_xnor:
+        bench_xnor(args)
     return 0
 
 

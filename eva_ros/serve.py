@@ -32,8 +32,9 @@ import numpy as np
 
 from eva_ros.errors import ConfigError, DecodeError, ModelLoadError
 
-SHIPPED = ('evs', 'evs-int8', 'rgb', 'fusion')
-_SHIPPED_STEM = {'evs-int8': 'evs.int8'}  # the integer ONNX graph of the EVS model
+SHIPPED = ('evs', 'evs-int8', 'rgb', 'fusion', 'fusion-int8')
+# the integer ONNX graphs of the EVS and fusion models
+_SHIPPED_STEM = {'evs-int8': 'evs.int8', 'fusion-int8': 'fusion.int8'}
 MISSING_POLICIES = ('zeros', 'skip')
 BACKENDS = ('auto', 'onnxruntime', 'torch')
 
@@ -99,7 +100,8 @@ class PredictorConfig:
 
 
 def resolve_model(model: str) -> Path:
-    """The file of ``model``: a shipped name (evs / evs-int8 / rgb / fusion) or a path.
+    """The file of ``model``: a shipped name (evs / evs-int8 / rgb / fusion / fusion-int8)
+    or a path.
 
     Raises:
         ModelLoadError: the file does not exist (naming it, and the shipped names).

@@ -90,11 +90,32 @@ def test_errors(ckpt, frames):
         int8.quantize_int8(ckpt, frames[:0])
 
 
-def test_fusion_model_is_refused(tmp_path, frames):
+def test_fusion_model_int8_both_branches_attention_float(tmp_path, frames):
+    torch.manual_seed(1)
     cfg = ModelConfig(modality='fusion', channels=(4,) * 6, hidden=8, embed=4)
-    save_checkpoint(tmp_path / 'f.pt', build_model(cfg), cfg, TargetNorm())
-    with pytest.raises(ConfigError, match='int8 export is for the EVS model, got fusion-50Hz'):
-        int8.quantize_int8(load_checkpoint(tmp_path / 'f.pt'), frames)
+    save_checkpoint(tmp_path / 'f.pt', build_model(cfg).eval(), cfg, TargetNorm())
+    fusion = load_checkpoint(tmp_path / 'f.pt')
+    with pytest.raises(ConfigError, match=r"fusion-50Hz needs inputs \['events', 'rgb'\], "
+                                          r"got \['events'\]"):
+        int8.quantize_int8(fusion, frames)
+    with pytest.raises(ConfigError, match='has an RGB input: calibrate it on a dataset cache'):
+        int8.calibration_inputs(None, cfg)
+    rgb = np.random.default_rng(4).uniform(-1, 1, (len(frames), 3, 80, 80)).astype(np.float32)
+    inputs = {'events': frames, 'rgb': rgb}
+    data = int8.quantize_int8(fusion, inputs, description='test frames')
+    model = onnx.load_from_string(data)
+    quantized = {n.input[0] for n in model.graph.node if n.op_type == 'DequantizeLinear'}
+    for node in model.graph.node:
+        if node.op_type in ('MatMul', 'Softmax'):  # the attention stays float
+            assert not set(node.input) & quantized, node.name
+    first_convs = [n for n in model.graph.node if n.op_type == 'Conv' and
+                   n.input[0] in ('events', 'rgb')]
+    assert len(first_convs) == 2  # each branch's first conv reads its float input directly
+    convs_int8 = [n for n in model.graph.node if n.op_type == 'Conv' and
+                  any(i.endswith('_DequantizeLinear_Output') for i in n.input[:1])]
+    assert len(convs_int8) >= 8  # the rest of both branches in int8
+    diff = int8.compare_outputs(export_bytes(fusion), data, inputs)
+    assert diff['max_yz_m'] < 0.05 and diff['max_ttc_s'] < 0.05
 
 
 def test_command(ckpt, tmp_path, capsys):

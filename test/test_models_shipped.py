@@ -46,3 +46,24 @@ def test_shipped_int8_evs_is_an_integer_graph_close_to_float():
     ev[0, 30:40, 50:60] = 0.5
     a, b = np.array(int8.predict(events=ev)), np.array(float_b.predict(events=ev))
     assert np.abs(a[:2] - b[:2]).max() < 0.05 and abs(a[2] - b[2]) < 0.05  # m, s
+
+
+def test_shipped_int8_fusion_is_an_integer_graph_close_to_float():
+    import onnx
+
+    from eva_ros.serve import resolve_model
+
+    path = resolve_model('fusion-int8')
+    assert path.name == 'fusion.int8.onnx'
+    nodes = onnx.load(str(path)).graph.node
+    assert sum(n.op_type == 'QuantizeLinear' for n in nodes) >= 8  # both branches
+    int8 = load_backend(path)
+    float_b = load_backend(SHIPPED / 'fusion.pt')
+    assert int8.name == float_b.name == 'fusion-50Hz'
+    assert int8.config.input_names == ('events', 'rgb')
+    ev = np.zeros((1, 80, 80), np.float32)
+    ev[0, 30:40, 50:60] = 0.5
+    rgb = np.full((3, 80, 80), -0.2, np.float32)
+    rgb[:, 30:40, 50:60] = 0.6
+    a, b = np.array(int8.predict(events=ev, rgb=rgb)), np.array(float_b.predict(events=ev, rgb=rgb))
+    assert np.abs(a[:2] - b[:2]).max() < 0.05 and abs(a[2] - b[2]) < 0.05  # m, s

@@ -3,7 +3,8 @@
 # simulate 300 throws, cache the windows, train EVS, RGB and Fusion (and the 25 Hz EVS for
 # the frame-rate comparison), export ONNX, evaluate on test1 and test2.
 #
-#   tools/train_shipped.sh [simulate|dataset|train|export|evaluate|all]   (default: all)
+#   tools/train_shipped.sh [simulate|dataset|train|export|evaluate|compress|compress-report|all]
+#   (default: all = simulate, dataset, train, export, evaluate)
 #
 # Sized for a 2-core CPU machine: ~20 min of simulation, ~3 min of caching, the training
 # budgets below (minutes of wall time; early stopping may end a run sooner).
@@ -62,6 +63,10 @@ export_models() {
     $EVA export "$OUT/$m.pt"
   done
   cp "$DATA/runs/evs25.pt" "$OUT/evs25.pt"  # for the frame-rate comparison (no ONNX: size)
+  # the integer graphs (models evs-int8, fusion-int8), calibrated on 256 training windows
+  for m in evs fusion; do
+    $EVA int8 "$OUT/$m.pt" -o "$OUT/$m.int8.onnx" --calib "$DATA/cache"
+  done
 }
 
 evaluate() {
@@ -72,12 +77,41 @@ evaluate() {
   done
 }
 
+compress() {
+  # The compression study (README "Compressed event models"): every variant fine-tuned from
+  # the shipped float EVS model (ReActNet: also its distillation teacher) with the same
+  # budget, two at a time on one core each, then the test1 table and error-vs-OPs plot.
+  mkdir -p "$DATA/runs"
+  local minutes=${COMPRESS_MINUTES:-8}
+  printf '%s\n' lsq+:8 lsq+:6 lsq+:4 lsq+:3 lsq+:2 dorefa irnet 'irnet*' reactnet |
+    xargs -P "$JOBS" -I{} sh -c '
+      v="$1"; name=$(echo "$v" | tr -d "+*:" ); case "$v" in irnet\*) name=irnetstar ;; esac
+      case "$v" in lsq*) flag=--quant ;; *) flag=--binary ;; esac
+      '"$EVA"' train --data "'"$DATA"'/cache" --dropout 0.1 --threads 1 --no-progress \
+        --max-minutes '"$minutes"' --init "'"$OUT"'/evs.pt" $flag "$v" \
+        --out "'"$DATA"'/runs/evs_$name.pt" > "'"$DATA"'/runs/evs_$name.log" 2>&1 &&
+      echo "trained $v" || { echo "FAILED $v (see '"$DATA"'/runs/evs_$name.log)"; exit 255; }' _ {}
+  compress_report
+}
+
+compress_report() {
+  local r="$DATA/runs"
+  $EVA compress-report --data "$DATA/cache" --split test1 --out-dir docs --name compress_test1 \
+    --model "float=$OUT/evs.pt" --model "lsq+:8=$r/evs_lsq8.pt" --model "lsq+:6=$r/evs_lsq6.pt" \
+    --model "lsq+:4=$r/evs_lsq4.pt" --model "lsq+:3=$r/evs_lsq3.pt" \
+    --model "lsq+:2=$r/evs_lsq2.pt" --model "binary:dorefa=$r/evs_dorefa.pt" \
+    --model "binary:irnet=$r/evs_irnet.pt" --model "binary:irnet*=$r/evs_irnetstar.pt" \
+    --model "binary:reactnet=$r/evs_reactnet.pt"
+}
+
 case "$stage" in
   simulate) simulate ;;
   dataset) dataset ;;
   train) train ;;
   export) export_models ;;
   evaluate) evaluate ;;
+  compress) compress ;;
+  compress-report) compress_report ;;
   all) simulate; dataset; train; export_models; evaluate ;;
-  *) echo "usage: $0 [simulate|dataset|train|export|evaluate|all]" >&2; exit 2 ;;
+  *) echo "usage: $0 [simulate|dataset|train|export|evaluate|compress|compress-report|all]" >&2; exit 2 ;;
 esac

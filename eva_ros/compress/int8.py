@@ -1,4 +1,5 @@
-"""Integer (int8) ONNX graphs of the event model, run by ONNX Runtime's integer kernels.
+"""Integer (int8) ONNX graphs of the models (EVS, RGB, fusion), run by ONNX Runtime's
+integer kernels.
 
 ``python -m eva_ros.compress.int8 CKPT -o OUT.onnx [--calib CACHE_OR_NPY]`` writes an
 ONNX file that the predictor loads like any exported model
@@ -16,12 +17,14 @@ How (static post-training quantization, :func:`onnxruntime.quantization.quantize
    64x35x35 pool on this machine).
 3. Static QDQ quantization: int8 weights per output channel, uint8 activations
    (u8 x s8 is what VNNI's vpdpbusd and AMX take), ranges calibrated (min-max) on
-   event frames (a dataset cache's training split, an ``.npy`` file, or synthetic
-   frames of a moving ball).
-4. By default the first block (the 1-channel convolution, its LeakyReLU and pool) and
+   the model's inputs (a dataset cache's training split; for the EVS model also an
+   ``.npy`` file of event frames or synthetic frames of a moving ball).
+4. By default each branch's first block (the 1- or 3-channel convolution, its
+   LeakyReLU and pool), the fusion model's self-attention over its two 16-d tokens and
    the output layer with the de-normalisation stay in float: a 9-deep int8 GEMM is
-   slower than the float one (271 us vs 116 us here), and the output keeps full
-   resolution in metres and seconds. ``first_last_float=False`` quantizes them too.
+   slower than the float one (271 us vs 116 us here), the attention is a few hundred
+   multiply-adds, and the output keeps full resolution in metres and seconds.
+   ``first_last_float=False`` quantizes them too.
 """
 
 from __future__ import annotations
@@ -71,7 +74,7 @@ def synthetic_event_frames(n: int, channels: int = 1, size: int = 80, seed: int 
 
 def calibration_frames(source: str | os.PathLike | None, cfg, n: int = 256,
                        seed: int = 0) -> tuple[np.ndarray, str]:
-    """(frames (m, k, s, s) float32, description) for calibration, m <= n.
+    """(event frames (m, k, s, s) float32, description) for calibration, m <= n.
 
     ``source``: a dataset cache folder (its ``train`` split, ``n`` windows evenly
     spaced), an ``.npy`` file of frames (N, k, s, s) or (N, s, s), or None for
@@ -80,11 +83,25 @@ def calibration_frames(source: str | os.PathLike | None, cfg, n: int = 256,
     Raises:
         ConfigError: unreadable source, wrong shape, or an empty training split.
     """
+    inputs, what = calibration_inputs(source, cfg, n, seed, names=('events',))
+    return inputs['events'], what
+
+
+def calibration_inputs(source: str | os.PathLike | None, cfg, n: int = 256, seed: int = 0,
+                       names: tuple[str, ...] | None = None) -> tuple[dict, str]:
+    """({input name: (m, C, s, s) float32}, description) for calibration, m <= n: the
+    model's inputs (``cfg.input_names``, or ``names``). Sources as
+    :func:`calibration_frames`; a model with an RGB input needs a dataset cache (real
+    camera frames: synthetic ones would calibrate the RGB ranges wrongly).
+
+    Raises:
+        ConfigError: unreadable source, wrong shape, an empty training split, or an RGB
+            model without a cache.
+    """
+    names = tuple(cfg.input_names if names is None else names)
     k, s = cfg.windows_stacked, cfg.in_size
-    if source is None:
-        return synthetic_event_frames(n, k, s, seed), f'{n} synthetic ball frames'
-    path = Path(source)
-    if path.is_dir():
+    path = None if source is None else Path(source)
+    if path is not None and path.is_dir():
         from eva_ros.dataset import Cache
 
         cache = Cache(path)
@@ -92,8 +109,14 @@ def calibration_frames(source: str | os.PathLike | None, cfg, n: int = 256,
         if not len(idx):
             raise ConfigError(f'dataset cache {str(path)!r} has no train windows to calibrate on')
         pick = idx[np.linspace(0, len(idx) - 1, min(n, len(idx))).astype(np.int64)]
-        frames = cache.gather(pick)['events']
-        return frames.astype(np.float32), f'{len(frames)} train windows of {path.name}'
+        batch = cache.gather(pick)
+        return ({name: batch[name].astype(np.float32) for name in names},
+                f'{len(pick)} train windows of {path.name}')
+    if 'rgb' in names:
+        raise ConfigError(f'{cfg.name} has an RGB input: calibrate it on a dataset cache '
+                          f'(--calib CACHE), got {"no source" if path is None else str(path)!r}')
+    if path is None:
+        return {'events': synthetic_event_frames(n, k, s, seed)}, f'{n} synthetic ball frames'
     try:
         frames = np.load(path, mmap_mode='r')
     except (OSError, ValueError) as exc:
@@ -104,7 +127,7 @@ def calibration_frames(source: str | os.PathLike | None, cfg, n: int = 256,
         raise ConfigError(f'calibration frames {str(path)!r} have shape {tuple(frames.shape)}; '
                           f'expected (N, {k}, {s}, {s})')
     frames = np.asarray(frames[:n], np.float32)
-    return frames, f'{len(frames)} frames of {path.name}'
+    return {'events': frames}, f'{len(frames)} frames of {path.name}'
 
 
 # ------------------------------------------------------------------------------ graph
@@ -178,17 +201,33 @@ def pools_to_depthwise(model):
 
 
 def _float_nodes(model) -> list[str]:
-    """Names of the nodes kept in float: the first block and the output layer onwards."""
+    """Names of the nodes kept in float: each input's first block (its convolution, then
+    everything up to the next real convolution of that branch) and, from the output
+    layer (the last Gemm) or the attention (the first MatMul: 2 tokens of 16, no gain
+    in int8), whichever comes first, to the end."""
     nodes = list(model.graph.node)
-    keep = []
-    convs = [i for i, n in enumerate(nodes) if n.op_type == 'Conv']
-    if convs:  # first conv, then its activation and pool (up to the next real conv)
-        second = next((i for i in convs[1:] if not _is_pool(nodes[i])), len(nodes))
-        keep += [n.name for n in nodes[convs[0]:second]]
-    gemms = [i for i, n in enumerate(nodes) if n.op_type in ('Gemm', 'MatMul')]
-    if gemms:
-        keep += [n.name for n in nodes[gemms[-1]:]]
-    return keep
+    consumers: dict[str, list[int]] = {}
+    for i, n in enumerate(nodes):
+        for name in n.input:
+            consumers.setdefault(name, []).append(i)
+    keep: list[int] = []
+    for graph_input in model.graph.input:
+        first = [i for i in consumers.get(graph_input.name, []) if nodes[i].op_type == 'Conv']
+        if not first:
+            continue
+        i = first[0]
+        keep.append(i)
+        while True:  # follow the branch while it is a chain of non-conv (or pool) nodes
+            nxt = consumers.get(nodes[i].output[0], [])
+            if len(nxt) != 1 or (nodes[nxt[0]].op_type == 'Conv' and not _is_pool(nodes[nxt[0]])):
+                break
+            i = nxt[0]
+            keep.append(i)
+    gemms = [i for i, n in enumerate(nodes) if n.op_type == 'Gemm']
+    matmuls = [i for i, n in enumerate(nodes) if n.op_type == 'MatMul']
+    tail = min([*gemms[-1:], *matmuls[:1]], default=len(nodes))
+    keep += range(tail, len(nodes))
+    return [nodes[i].name for i in sorted(set(keep))]
 
 
 def _is_pool(node) -> bool:
@@ -196,22 +235,23 @@ def _is_pool(node) -> bool:
     return node.op_type == 'Conv' and node.input[1].endswith('_depthwise_weight')
 
 
-def quantize_int8(ckpt, frames: np.ndarray, *, fmt: str = 'qdq', first_last_float: bool = True,
+def quantize_int8(ckpt, frames, *, fmt: str = 'qdq', first_last_float: bool = True,
                   per_channel: bool = True, depthwise_pools: bool = True,
                   description: str = '') -> bytes:
-    """The int8 ONNX model of ``ckpt`` as bytes, calibrated on ``frames`` (N, k, s, s).
+    """The int8 ONNX model of ``ckpt`` as bytes, calibrated on ``frames``: event frames
+    (N, k, s, s) for an events-only model, or {input name: (N, C, s, s)} for any model
+    (EVS, RGB, fusion; see :func:`calibration_inputs`).
 
     ``first_last_float``, ``depthwise_pools``: steps 4 and 2 of the module docstring.
 
     Raises:
-        ConfigError: unknown format, fusion model, no frames, or a binary checkpoint.
+        ConfigError: unknown format, missing inputs, no frames, or a binary checkpoint.
         ModelLoadError: onnxruntime or onnx is missing.
     """
     if fmt not in FORMATS:
         raise ConfigError(f'unknown int8 format {fmt!r}; expected one of {FORMATS}')
-    if ckpt.config.input_names != ('events',):
-        raise ConfigError(f'int8 export is for the EVS model, got {ckpt.config.name}')
-    if len(frames) == 0:
+    inputs = _as_inputs(ckpt.config, frames)
+    if min(len(v) for v in inputs.values()) == 0:
         raise ConfigError('int8 calibration needs at least one frame, got none')
     try:
         import onnx
@@ -237,11 +277,13 @@ def quantize_int8(ckpt, frames: np.ndarray, *, fmt: str = 'qdq', first_last_floa
 
     class Reader(CalibrationDataReader):
         def __init__(self):
-            self._it = iter(np.asarray(frames, np.float32))
+            self._i = 0
 
         def get_next(self):
-            x = next(self._it, None)
-            return None if x is None else {'events': x[None]}
+            i, self._i = self._i, self._i + 1
+            if i >= len(inputs[ckpt.config.input_names[0]]):
+                return None
+            return {name: np.asarray(v[i:i + 1], np.float32) for name, v in inputs.items()}
 
     with tempfile.TemporaryDirectory(prefix='eva_int8_') as tmp:
         raw, src, dst = (Path(tmp, f'{n}.onnx') for n in ('float', 'shaped', 'int8'))
@@ -258,7 +300,7 @@ def quantize_int8(ckpt, frames: np.ndarray, *, fmt: str = 'qdq', first_last_floa
     meta[QUANT_META_KEY] = (
         f'int8 static {fmt.upper()} (onnxruntime), s8 weights per '
         f'{"channel" if per_channel else "tensor"}, u8 activations, min-max calibration on '
-        f'{description or f"{len(frames)} frames"}; '
+        f'{description or f"{len(next(iter(inputs.values())))} frames"}; '
         f'{"first block and output layer float" if first_last_float else "all layers int8"}'
         + (f'; from {ckpt.config.compression}' if base is not ckpt else ''))
     for key, value in meta.items():
@@ -267,15 +309,30 @@ def quantize_int8(ckpt, frames: np.ndarray, *, fmt: str = 'qdq', first_last_floa
     return qmodel.SerializeToString()
 
 
+def _as_inputs(cfg, frames) -> dict[str, np.ndarray]:
+    """{input name: array} from an events array or a dict; every model input present."""
+    inputs = frames if isinstance(frames, dict) else {'events': frames}
+    missing = [n for n in cfg.input_names if n not in inputs]
+    if missing:
+        raise ConfigError(f'int8 calibration of {cfg.name} needs inputs {list(cfg.input_names)}'
+                          f', got {sorted(inputs)}')
+    return {n: inputs[n] for n in cfg.input_names}
+
+
 def compare_outputs(float_model: bytes | str, int8_model: bytes | str,
-                    frames: np.ndarray) -> dict[str, float]:
-    """Max and mean |int8 - float| of the outputs over ``frames`` (y, z m; ttc s)."""
+                    frames) -> dict[str, float]:
+    """Max and mean |int8 - float| of the outputs over ``frames`` (y, z m; ttc s): event
+    frames, or {input name: array} as for :func:`quantize_int8`."""
     import onnxruntime as ort
+
+    feed = {n: np.asarray(v, np.float32)
+            for n, v in (frames if isinstance(frames, dict) else {'events': frames}).items()}
 
     def run(model):
         src = model if isinstance(model, bytes) else str(model)
         sess = ort.InferenceSession(src, providers=['CPUExecutionProvider'])
-        return sess.run(['prediction'], {'events': np.asarray(frames, np.float32)})[0]
+        names = {i.name for i in sess.get_inputs()}
+        return sess.run(['prediction'], {n: v for n, v in feed.items() if n in names})[0]
 
     diff = np.abs(run(float_model) - run(int8_model))
     return {'max_yz_m': float(diff[:, :2].max()), 'mean_yz_m': float(diff[:, :2].mean()),
@@ -285,10 +342,10 @@ def compare_outputs(float_model: bytes | str, int8_model: bytes | str,
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='python -m eva_ros.compress.int8',
                                      description=__doc__.split('\n')[0])
-    parser.add_argument('checkpoint', help='float or LSQ+ EVS checkpoint (.pt)')
+    parser.add_argument('checkpoint', help='float or LSQ+ checkpoint (.pt): EVS, RGB or fusion')
     parser.add_argument('-o', '--out', help='ONNX file to write (default: CHECKPOINT.int8.onnx)')
-    parser.add_argument('--calib', help='dataset cache folder or .npy frames (default: '
-                        'synthetic ball frames)')
+    parser.add_argument('--calib', help='dataset cache folder, or for an EVS model .npy '
+                        'frames (default: synthetic ball frames; RGB and fusion need a cache)')
     parser.add_argument('--frames', type=int, default=256, help='calibration frames')
     parser.add_argument('--format', default='qdq', choices=FORMATS)
     parser.add_argument('--all-int8', action='store_true',
@@ -301,7 +358,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.frames < 1:
             raise ConfigError(f'--frames must be >= 1, got {args.frames}')
         ckpt = load_checkpoint(args.checkpoint)
-        frames, what = calibration_frames(args.calib, ckpt.config, args.frames)
+        frames, what = calibration_inputs(args.calib, ckpt.config, args.frames)
         data = quantize_int8(ckpt, frames, fmt=args.format, first_last_float=not args.all_int8,
                              description=what)
         out = Path(args.out) if args.out else Path(args.checkpoint).with_suffix('.int8.onnx')
