@@ -132,6 +132,12 @@ def model_paths(names, folder: Path) -> tuple[dict, bool]:
 
     out, untrained = {}, False
     for name in names:
+        try:
+            out[name] = resolve_model(name)
+            continue
+        except ModelLoadError:
+            if name not in ('evs', 'rgb', 'fusion', 'evs-int8'):
+                raise
         if name == 'evs-int8':  # made from the EVS model (eva_ros.compress.int8)
             base, was_untrained = model_paths(['evs'], folder)
             untrained |= was_untrained
@@ -140,12 +146,6 @@ def model_paths(names, folder: Path) -> tuple[dict, bool]:
                             '-o', str(path)], check=True, cwd=ROOT, capture_output=True)
             out[name] = path
             continue
-        try:
-            out[name] = resolve_model(name)
-            continue
-        except ModelLoadError:
-            if name not in ('evs', 'rgb', 'fusion'):
-                raise
         import torch
 
         from eva_ros.models.checkpoint import load_checkpoint, save_checkpoint
@@ -230,31 +230,35 @@ class Bench:
             depth=5, reliability=ReliabilityPolicy.BEST_EFFORT))
         reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         self.received: list[tuple[int, int]] = []  # (stamp ns, receipt mono ns)
+        # raw: the receipt time is taken before any Python message is built (the stamp is
+        # read from the CDR bytes), so this process's deserialisation is not counted
         self.sub = self.node.create_subscription(TimeReference, '/predictor/time_to_collision',
-                                                 self._on_ttc, reliable)
+                                                 self._on_ttc, reliable, raw=True)
         self.node.create_subscription(PointStamped, '/predictor/collision_point',
-                                      lambda _m: None, reliable)
+                                      lambda _m: None, reliable, raw=True)
         from diagnostic_msgs.msg import DiagnosticArray
 
         self.diag: dict = {}
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, reliable)
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
+        self._running = True
         self._spin = threading.Thread(target=self._spin_loop, daemon=True)
         self._spin.start()
 
     def _spin_loop(self):
         import rclpy
 
-        while rclpy.ok():
+        while self._running and rclpy.ok():
             try:
                 self.executor.spin_once(timeout_sec=0.05)
             except Exception:  # shutdown race at the end of the run
                 return
 
-    def _on_ttc(self, msg):
+    def _on_ttc(self, raw: bytes):
         now = time.monotonic_ns()
-        self.received.append((msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec, now))
+        sec, nanosec = struct.unpack_from('<iI', raw, 4)  # header.stamp after the CDR header
+        self.received.append((sec * 10**9 + nanosec, now))
 
     def _on_diag(self, msg):
         for status in msg.status:
@@ -303,16 +307,23 @@ class Bench:
 
     @staticmethod
     def _sleep_until(due_ns: int):
+        # sleeps release the GIL, so the spin thread can take a prediction the moment it
+        # arrives (a busy wait here would hold it and add to the measured latency)
         while True:
             left = due_ns - time.monotonic_ns()
             if left <= 0:
                 return
-            if left > 300_000:
-                time.sleep((left - 200_000) / 1e9)
+            time.sleep(max(left - 60_000, 0) / 1e9)  # the kernel's timer slack: ~50 us
 
     def close(self):
         import rclpy
 
+        # the spin thread ends before the node and the context go: a C++ thread of the
+        # middleware still running at interpreter exit aborted with 'terminate called
+        # without an active exception'
+        self._running = False
+        self._spin.join(timeout=2.0)
+        self.executor.shutdown()
         self.node.destroy_node()
         rclpy.try_shutdown()
 
@@ -388,7 +399,7 @@ def main(argv=None) -> int:
     p.add_argument('--rate-mev', type=float, default=10.0, help='events per second, millions')
     p.add_argument('--threads', type=int, nargs='+', default=[1], help='inference threads')
     p.add_argument('--models', nargs='+', default=['evs', 'fusion'],
-                   help='evs, rgb, fusion, evs-int8 (int8 ONNX of the EVS model) or paths')
+                   help='evs, evs-int8, rgb, fusion, fusion-int8 (shipped names) or paths')
     p.add_argument('--seconds', type=float, default=15.0, help='latency run per model')
     p.add_argument('--long', type=float, default=60.0, help='CPU / RSS run (s), 0 = none')
     p.add_argument('--rt', type=int, default=0, metavar='PRIO',
@@ -400,6 +411,8 @@ def main(argv=None) -> int:
     if args.rt:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt))  # children inherit
 
+    # as in the predictor: a thread waiting for the GIL gets it within 0.2 ms, not 5 ms
+    sys.setswitchinterval(0.0002)
     os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 50))
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     from eva_ros.nodes.dds import use_large_shm_segments
@@ -421,7 +434,8 @@ def main(argv=None) -> int:
     mb = sum(w.nbytes for w in block[0]) / 1e6 / (BLOCK_PACKETS * PACKET_US / 1e6)
     print(f'stream encoded in {time.monotonic() - t:.1f} s: {mb:.1f} MB/s of EVT3, '
           f'{block[3].mean() / PACKET_US:.2f} Mev per ms', flush=True)
-    targets = {'evs': (2.1, 5.0), 'evs-int8': (2.1, 5.0), 'fusion': (4.0, None)}
+    targets = {'evs': (2.1, 5.0), 'evs-int8': (2.1, 5.0), 'fusion': (4.0, None),
+               'fusion-int8': (4.0, None)}
     bench = Bench()
     try:
         for name in args.models:

@@ -155,3 +155,45 @@ def read_image(buf) -> ImageFields:
     step = r.u32()
     data = r.octets()
     return ImageFields(stamp, frame_id, height, width, encoding, is_bigendian, step, data)
+
+
+# ------------------------------------------------------------------------------ writing
+def _cdr_string(s: str, pos: int) -> tuple[bytes, int]:
+    """A CDR string (aligned uint32 length with the NUL, bytes, NUL) written at body
+    offset ``pos``; returns (bytes incl. alignment padding, new offset)."""
+    raw = s.encode('utf-8') + b'\x00'
+    pad = -pos % 4
+    out = b'\x00' * pad + struct.pack('<I', len(raw)) + raw
+    return out, pos + len(out)
+
+
+class OutputWriter:
+    """The predictor's two outputs as little-endian CDR bytes, for ``publish(bytes)``:
+    the same bytes rclpy would serialize, without building a Python message and
+    converting it per prediction. The frame id and source are fixed at construction;
+    only the stamps and values change.
+
+    - ``geometry_msgs/PointStamped``: header (stamp, frame_id), point (x, y, z float64);
+    - ``sensor_msgs/TimeReference``: header, time_ref (builtin_interfaces/Time), source.
+    """
+
+    def __init__(self, frame_id: str, source: str):
+        head, pos = _cdr_string(frame_id, 8)  # after header.stamp (sec, nanosec)
+        self._frame = head
+        self._point_pad = b'\x00' * (-pos % 8)  # point's float64 x aligned to 8
+        self._ref_pad = b'\x00' * (-pos % 4)
+        source_bytes, _ = _cdr_string(source, pos + len(self._ref_pad) + 8)
+        self._source = source_bytes
+
+    @staticmethod
+    def _stamp(ns: int) -> bytes:
+        sec, nanosec = divmod(int(ns), 1_000_000_000)
+        return struct.pack('<iI', sec, nanosec)
+
+    def point_stamped(self, stamp_ns: int, x: float, y: float, z: float) -> bytes:
+        return (b'\x00\x01\x00\x00' + self._stamp(stamp_ns) + self._frame + self._point_pad
+                + struct.pack('<ddd', x, y, z))
+
+    def time_reference(self, stamp_ns: int, time_ref_ns: int) -> bytes:
+        return (b'\x00\x01\x00\x00' + self._stamp(stamp_ns) + self._frame + self._ref_pad
+                + self._stamp(time_ref_ns) + self._source)

@@ -62,3 +62,31 @@ def test_truncated_and_garbage_bytes_raise_decode_error_only():
             read_image(junk)
         except DecodeError:
             pass
+
+
+@pytest.mark.parametrize('frame_id, source', [('base_link', 'fusion-50Hz'), ('', ''),
+                                              ('a', 'x'), ('abc', 'evs-50Hz'),
+                                              ('drone1/base_link', 'modèle')])
+def test_output_writer_bytes_equal_the_serializer(frame_id, source):
+    """The predictor's hand-written outputs: byte for byte what a CDR serializer writes,
+    for frame ids and sources of every length mod 4 / 8 (padding)."""
+    from rosbags.typesys import Stores, get_typestore
+
+    from eva_ros.cdr import OutputWriter
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    t = ts.types
+    stamp = t['builtin_interfaces/msg/Time'](sec=1_700_000_123, nanosec=456_789_012)
+    header = t['std_msgs/msg/Header'](stamp=stamp, frame_id=frame_id)
+    w = OutputWriter(frame_id, source)
+    ns = 1_700_000_123_456_789_012
+    point = t['geometry_msgs/msg/PointStamped'](
+        header=header, point=t['geometry_msgs/msg/Point'](x=0.0, y=0.25, z=-1.5))
+    assert w.point_stamped(ns, 0.0, 0.25, -1.5) == bytes(
+        ts.serialize_cdr(point, 'geometry_msgs/msg/PointStamped'))
+    ref = t['sensor_msgs/msg/TimeReference'](
+        header=header, time_ref=t['builtin_interfaces/msg/Time'](sec=1_700_000_124,
+                                                                 nanosec=456_789_011),
+        source=source)
+    assert w.time_reference(ns, ns + 999_999_999) == bytes(
+        ts.serialize_cdr(ref, 'sensor_msgs/msg/TimeReference'))

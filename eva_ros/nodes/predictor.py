@@ -48,6 +48,7 @@ from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import Image, TimeReference
 from visualization_msgs.msg import Marker
 
+from eva_ros.cdr import OutputWriter
 from eva_ros.errors import EvaError, user_error
 from eva_ros.nodes.dds import use_large_shm_segments
 from eva_ros.serve import (
@@ -176,11 +177,9 @@ class PredictorNode(Node):
         self._marker_pub = (self.create_publisher(Marker, '~/marker', out)
                             if self.config.publish_marker else None)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self._point = PointStamped()
-        self._point.header.frame_id = self.config.drone_frame
-        self._ttc = TimeReference()
-        self._ttc.header.frame_id = self.config.drone_frame
-        self._ttc.source = self.model.name
+        # the outputs go out as CDR bytes written directly: building and converting two
+        # Python messages per prediction cost more than the int8 model's inference
+        self._out = OutputWriter(self.config.drone_frame, self.model.name)
         self._marker = self._marker_template()
         self._diag_name = f'{self.get_name()}: collision prediction'
         self._prev = None
@@ -214,16 +213,11 @@ class PredictorNode(Node):
     def _publish(self, pred: Prediction) -> None:
         if not self.context.ok():  # Ctrl-C: rclpy shut the context down before our finally
             return
-        stamp = _time_msg(pred.stamp_ns)
-        self._point.header.stamp = stamp
-        self._point.point.y = pred.y
-        self._point.point.z = pred.z
-        self._point_pub.publish(self._point)
-        self._ttc.header.stamp = stamp
-        self._ttc.time_ref = _time_msg(pred.stamp_ns + round(pred.ttc * 1e9))
-        self._ttc_pub.publish(self._ttc)
+        self._point_pub.publish(self._out.point_stamped(pred.stamp_ns, 0.0, pred.y, pred.z))
+        self._ttc_pub.publish(self._out.time_reference(
+            pred.stamp_ns, pred.stamp_ns + round(pred.ttc * 1e9)))
         if self._marker_pub is not None:
-            self._marker.header.stamp = stamp
+            self._marker.header.stamp = _time_msg(pred.stamp_ns)
             self._marker.pose.position.y = pred.y
             self._marker.pose.position.z = pred.z
             self._marker.text = f'TTC {pred.ttc * 1e3:.0f} ms'
