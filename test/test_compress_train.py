@@ -120,3 +120,30 @@ def test_report_table_and_plot(cache, float_ckpt, tmp_path, capsys):
     assert (out / 'c.png').stat().st_size > 1000 and (out / 'c.csv').is_file()
     assert report(['--data', str(cache)]) == 2
     assert 'nothing to report: give --model NAME=CHECKPOINT' in capsys.readouterr().err
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('variant', [(), ('--quant', 'lsq+:4'), ('--binary', 'irnet')])
+def test_torchrun_ddp_two_processes(cache, float_ckpt, tmp_path, variant):
+    """The documented DDP command, two CPU processes (gloo), float and compressed: one
+    checkpoint written by rank 0, loadable strictly, from all ranks' batches."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    out = tmp_path / 'ddp.pt'
+    init = ('--init', str(float_ckpt)) if variant else ()
+    cmd = [sys.executable, '-m', 'torch.distributed.run', '--standalone', '--nproc-per-node',
+           '2', '-m', 'eva_ros.train', '--data', str(cache), '--out', str(out),
+           '--no-progress', '--bf16', 'off', '--threads', '1', '--epochs', '1',
+           '--swa-start', '0.5', *init, *variant]
+    env = dict(os.environ, OMP_NUM_THREADS='1')
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.count('wrote ') == 1  # rank 0 only
+    ckpt = load_checkpoint(out)
+    expect = {(): '', ('--quant', 'lsq+:4'): 'lsq+:4',
+              ('--binary', 'irnet'): 'binary:irnet'}[tuple(variant)]
+    assert ckpt.config.compression == expect and ckpt.metrics['epochs'] == 1
