@@ -13,9 +13,9 @@ process receiving the prediction (``~/time_to_collision``, the later of the two
 outputs), on one monotonic clock: two DDS hops, decode, windowing, inference.
 
 Then a long run (``--long`` s, default 60) at the same event rate with the fusion
-model: the predictor's CPU (user + system, % of one core) and RSS sampled every second
-from /proc, to show it keeps up (predictions per second of sensor time) and that its
-memory stays flat (slope of RSS over the run).
+model (``--long-model``): the predictor's CPU (user + system, % of one core) and RSS
+sampled every second from /proc, to show it keeps up (predictions per second of sensor
+time) and that its memory stays flat (slope of RSS over the run).
 
 The stream: a ball-like disc (radius 20 px) crossing the sensor, its edge firing in
 dense rows (EVT3 vector words, as a real sensor reads rows out), plus uniform noise,
@@ -402,6 +402,7 @@ def main(argv=None) -> int:
                    help='evs, evs-int8, rgb, fusion, fusion-int8 (shipped names) or paths')
     p.add_argument('--seconds', type=float, default=15.0, help='latency run per model')
     p.add_argument('--long', type=float, default=60.0, help='CPU / RSS run (s), 0 = none')
+    p.add_argument('--long-model', default='fusion', help='model of the long run')
     p.add_argument('--rt', type=int, default=0, metavar='PRIO',
                    help='run this process and the predictor with SCHED_FIFO priority PRIO '
                    '(needs the right; shows what other work on the machine costs)')
@@ -420,7 +421,7 @@ def main(argv=None) -> int:
     use_large_shm_segments()
     env = dict(os.environ)
     logs = Path(tempfile.mkdtemp(prefix='eva_bench_'))
-    names = list(dict.fromkeys(args.models + (['fusion'] if args.long else [])))
+    names = list(dict.fromkeys(args.models + ([args.long_model] if args.long else [])))
     paths, untrained = model_paths(names, logs)
     print(f'bench_latency: {args.rate_mev:g} Mev/s, packets of {PACKET_US} us, '
           + (f'SCHED_FIFO {args.rt}, ' if args.rt else '')
@@ -443,12 +444,13 @@ def main(argv=None) -> int:
                 r = run_model(bench, name, paths[name], block, args.seconds, threads, env, logs)
                 report_latency(name, r, threads, targets)
         if args.long:
-            r = run_model(bench, 'fusion', paths['fusion'], block, args.long, args.threads[0],
-                          env, logs, sample=True)
-            report_latency('fusion', r, args.threads[0], targets)
+            r = run_model(bench, args.long_model, paths[args.long_model], block, args.long,
+                          args.threads[0], env, logs, sample=True)
+            report_latency(args.long_model, r, args.threads[0], targets)
             s = r['proc']
             rate = r['predictions'] / (r['windows'] * 0.02)
-            print(f'long run, fusion, {r["wall"]:.0f} s at {r["events_per_s"] / 1e6:.2f} Mev/s: '
+            print(f'long run, {args.long_model}, {r["wall"]:.0f} s at '
+                  f'{r["events_per_s"] / 1e6:.2f} Mev/s: '
                   f'{r["predictions"]} predictions = {rate:.1f} per s of sensor time (50 '
                   f'expected); predictor CPU {s["cpu_mean"]:.0f} % of one core (max 1 s '
                   f'{s["cpu_max_1s"]:.0f} %), RSS {s["rss_start"]:.0f} -> {s["rss_mid"]:.0f} (half '
