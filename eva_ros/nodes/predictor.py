@@ -51,6 +51,7 @@ from visualization_msgs.msg import Marker
 from eva_ros.cdr import OutputWriter
 from eva_ros.errors import EvaError, user_error
 from eva_ros.nodes.dds import use_large_shm_segments
+from eva_ros.nodes.intake import IntakeGroup, SensorIntake
 from eva_ros.serve import (
     BACKENDS,
     MISSING_POLICIES,
@@ -163,10 +164,15 @@ class PredictorNode(Node):
                             reliability=ReliabilityPolicy.BEST_EFFORT)
         frames = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
                             reliability=ReliabilityPolicy.BEST_EFFORT)
-        self.create_subscription(EventPacket, EVENTS_TOPIC, self._on_packet, sensor, raw=True,
-                                 qos_overriding_options=overridable)
-        self.create_subscription(Image, IMAGES_TOPIC, self._on_image, frames, raw=True,
-                                 qos_overriding_options=overridable)
+        # served by the intake thread, not the executor (eva_ros.nodes.intake)
+        group = IntakeGroup()
+        subs = [self.create_subscription(EventPacket, EVENTS_TOPIC, self._on_packet, sensor,
+                                         raw=True, qos_overriding_options=overridable,
+                                         callback_group=group),
+                self.create_subscription(Image, IMAGES_TOPIC, self._on_image, frames, raw=True,
+                                         qos_overriding_options=overridable,
+                                         callback_group=group)]
+        self._intake = SensorIntake(self, group, subs, self._warn)
         # predictions are few and matter: reliable, so a planner misses none
         out = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.RELIABLE)
@@ -189,6 +195,7 @@ class PredictorNode(Node):
         self._worker = threading.Thread(target=self.engine.run, name='predictor-worker',
                                         daemon=True)
         self._worker.start()
+        self._intake.start()
         self.get_logger().info(
             f'model {self.model.name} ({self.model.backend}, {self.config.threads} thread(s)) '
             f'from {self.model.source}; {EVENTS_TOPIC}'
@@ -196,7 +203,7 @@ class PredictorNode(Node):
             + f' -> {self._point_pub.topic_name}, {self._ttc_pub.topic_name} (warm-up '
             f'{warm * 1e3:.0f} ms)')
 
-    # -- callbacks: hand the bytes over, nothing else ----------------------------------
+    # -- callbacks (intake thread): hand the bytes over, nothing else ------------------
     def _on_packet(self, raw: bytes) -> None:
         self.engine.offer_packet(raw)
 
@@ -249,6 +256,9 @@ class PredictorNode(Node):
         self._diag_pub.publish(array)
 
     def destroy_node(self):
+        intake = getattr(self, '_intake', None)
+        if intake is not None:
+            intake.stop()
         engine = getattr(self, 'engine', None)
         if engine is not None:
             engine.stop()
