@@ -232,3 +232,34 @@ def test_node_predicts_50hz_over_a_replayed_bag(tmp_path, spawn, probe, models):
         assert t.time_ref.sec * 10**9 + t.time_ref.nanosec >= 0
     assert values['model'] == 'evs-50Hz' and float(values['latency p50 ms']) > 0
     assert node.stop() == 0 and 'Traceback' not in node.stderr()  # Ctrl-C: clean exit
+
+
+def test_intake_thread_serves_its_subscriptions_and_the_executor_does_not(probe):
+    """eva_ros.nodes.intake: the executor leaves the intake group's subscriptions alone
+    (not even in its wait set); the intake thread drains them in order and stops."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+
+    from eva_ros.nodes.intake import IntakeGroup, SensorIntake
+
+    node = probe.node
+    got, logs = [], []
+    group = IntakeGroup()
+    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    sub = node.create_subscription(String, '/eva_intake_test', got.append, qos, raw=True,
+                                   callback_group=group)
+    assert not probe.executor.can_execute(sub)
+    intake = SensorIntake(node, group, [sub], logs.append)
+    intake.start()
+    pub = node.create_publisher(String, '/eva_intake_test', qos)
+    deadline = time.monotonic() + 10
+    while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    for i in range(20):
+        pub.publish(String(data=f'm{i}'))
+    while len(got) < 20 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    intake.stop()
+    assert not intake._thread.is_alive() and not logs
+    assert all(isinstance(b, bytes) for b in got)
+    assert [b[8:-1].decode() for b in got] == [f'm{i}' for i in range(20)]  # CDR strings
