@@ -97,7 +97,7 @@ def shift_time(words: np.ndarray, steps: int) -> bytes:
     """The payload with every TIME_HIGH word moved on by ``steps`` 4096 us steps."""
     out = words.copy()
     high = (out >> 12) == 0x8
-    out[high] = 0x8000 | ((out[high] & 0xFFF) + steps) & 0xFFF
+    out[high] = 0x8000 | ((out[high] & 0xFFF) + steps % 4096) & 0xFFF  # 12 bits: wraps
     return out.tobytes()
 
 
