@@ -90,6 +90,8 @@ class TrainConfig:
     progress: bool = True
     compression: str = ''  # eva_ros.compress.spec string ('lsq+:4', 'binary:irnet'); '': float
     init: str = ''  # float checkpoint to start from (ReActNet: also the teacher)
+    init_events: str = ''  # fusion: EVS checkpoint whose encoder starts the event branch
+    init_rgb: str = ''  # fusion: RGB checkpoint whose encoder starts the RGB branch
 
     def __post_init__(self):
         if self.modality not in MODALITIES:
@@ -113,6 +115,9 @@ class TrainConfig:
         elif self.init:
             raise ConfigError('--init starts a compressed model from a float one; give '
                               '--quant or --binary too')
+        if (self.init_events or self.init_rgb) and self.modality != 'fusion':
+            raise ConfigError('--init-events / --init-rgb start the branches of a fusion '
+                              f'model; this run trains modality {self.modality!r}')
 
 
 # ----------------------------------------------------------------------------- data
@@ -217,6 +222,42 @@ class BatchLoader:
 
 
 # ----------------------------------------------------------------------------- training
+
+
+def load_branches(model: torch.nn.Module, cfg: ModelConfig, events: str = '',
+                  rgb: str = '') -> list[str]:
+    """Start a fusion model's event / RGB branch from the encoder of a trained EVS / RGB
+    checkpoint (its attention and output layer stay as initialised). The checkpoints must
+    have the fusion model's encoder architecture, window stacking and input contract.
+    Returns one line per branch loaded.
+
+    Raises:
+        ConfigError: a checkpoint of the wrong modality, architecture or input contract.
+        ModelLoadError: a missing or corrupt checkpoint.
+    """
+    from eva_ros.models.checkpoint import load_checkpoint
+
+    lines = []
+    for path, modality, branch, contract in ((events, 'evs', 'event_encoder', 'event_scaling'),
+                                             (rgb, 'rgb', 'rgb_encoder', 'rgb_scaling')):
+        if not path:
+            continue
+        ck = load_checkpoint(path)
+        c = ck.config
+        if c.modality != modality or c.compression:
+            raise ConfigError(f'{path!r} holds a {c.name} model; the {branch} starts from a '
+                              f'float {modality} one')
+        for field in ('windows_stacked', 'in_size', 'channels', 'pool_after', 'hidden',
+                      'embed', 'negative_slope', contract):
+            if getattr(c, field) != getattr(cfg, field):
+                raise ConfigError(f'{path!r} has {field} {getattr(c, field)!r}, the fusion '
+                                  f'model {getattr(cfg, field)!r}')
+        state = {k[len('encoder.'):]: v for k, v in ck.state_dict.items()
+                 if k.startswith('encoder.')}
+        getattr(model, branch).load_state_dict(state, strict=True)
+        lines.append(f'{branch} from {path} ({c.name}, val {ck.metrics.get("val_pos_mm", 0):.0f}'
+                     ' mm)')
+    return lines
 
 
 def _param_groups(model: torch.nn.Module, weight_decay: float) -> list[dict]:
@@ -478,6 +519,11 @@ def train(tc: TrainConfig, resume: str | None = None, log=print) -> dict:
         model = compress_model(init.build(), cfg.compression)  # float weights carried over
     else:
         model = build_model(cfg)
+        if not state and (tc.init_events or tc.init_rgb):
+            lines = load_branches(model, cfg, tc.init_events, tc.init_rgb)
+            if rank == 0:
+                for line in lines:
+                    log(line)
     model = model.to(device).to(memory_format=torch.channels_last)
     teacher = None
     if cfg.compression:
@@ -687,6 +733,10 @@ def _parser() -> argparse.ArgumentParser:
                    'reactnet')
     p.add_argument('--init', default='', help='float checkpoint to start from (ReActNet: '
                    'the teacher)')
+    p.add_argument('--init-events', default='', metavar='EVS.pt',
+                   help='fusion: start the event branch from this EVS model\'s encoder')
+    p.add_argument('--init-rgb', default='', metavar='RGB.pt',
+                   help='fusion: start the RGB branch from this RGB model\'s encoder')
     p.add_argument('--deterministic', action='store_true', help='deterministic algorithms')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
     return p

@@ -105,3 +105,31 @@ def test_errors(cache, tmp_path, capsys):
     assert 'holds no training state to resume from' in capsys.readouterr().err
     assert main(['--data', str(tmp_path), '--out', str(tmp_path / 'y.pt')]) == 2
     assert 'is not a dataset cache' in capsys.readouterr().err
+
+
+def test_fusion_branches_start_from_trained_evs_and_rgb(cache, tmp_path, capsys):
+    from eva_ros.models.nets import build_model
+    from eva_ros.train import load_branches
+
+    evs, rgb, fusion = tmp_path / 'evs.pt', tmp_path / 'rgb.pt', tmp_path / 'fusion.pt'
+    assert _run(cache, evs, '--epochs', '1') == 0
+    assert _run(cache, rgb, '--epochs', '1', '--modality', 'rgb') == 0
+    capsys.readouterr()
+    assert _run(cache, fusion, '--epochs', '1', '--modality', 'fusion', '--init-events',
+                str(evs), '--init-rgb', str(rgb)) == 0
+    log = capsys.readouterr().out
+    assert f'event_encoder from {evs}' in log and f'rgb_encoder from {rgb}' in log
+    cfg = load_checkpoint(fusion).config
+    model = build_model(cfg)
+    load_branches(model, cfg, str(evs), str(rgb))
+    for branch, src in (('event_encoder', evs), ('rgb_encoder', rgb)):
+        want = {k[len('encoder.'):]: v for k, v in load_checkpoint(src).state_dict.items()
+                if k.startswith('encoder.')}
+        got = getattr(model, branch).state_dict()
+        assert want.keys() == got.keys()
+        assert all(torch.equal(got[k], want[k]) for k in want)
+    with pytest.raises(ConfigError, match=r"holds a rgb-50Hz model; the event_encoder starts "
+                                          r"from a float evs one"):
+        load_branches(build_model(cfg), cfg, events=str(rgb))
+    assert _run(cache, tmp_path / 'x.pt', '--init-events', str(evs)) == 2
+    assert "this run trains modality 'evs'" in capsys.readouterr().err
