@@ -77,6 +77,7 @@ class TrainConfig:
     noise_counts: int = 5  # event noise amplitude, counts per bin
     drop_pixels: float = 0.2  # share of binned pixels dropped
     aug_p: float = 0.5  # probability per sample of each augmentation
+    rgb_jitter: float = 0.0  # RGB photometric jitter strength (0: none; e.g. 0.3)
     epoch_windows: int = 0  # training samples per epoch (random subset); 0: all
     val_windows: int = 0  # validation samples (fixed subset); 0: all
     train_split: str = 'train'
@@ -103,7 +104,7 @@ class TrainConfig:
         for name in ('epochs', 'batch_size'):
             if getattr(self, name) < 1:
                 raise ConfigError(f'{name} must be >= 1, got {getattr(self, name)!r}')
-        for name in ('drop_pixels', 'aug_p'):
+        for name in ('drop_pixels', 'aug_p', 'rgb_jitter'):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ConfigError(f'{name} must be in [0, 1], got {getattr(self, name)!r}')
         if self.compression:
@@ -145,6 +146,28 @@ def augment_events(ev: torch.Tensor, gen: torch.Generator, noise_units: float,
     return ev.clamp(-1.0, 1.0)
 
 
+def augment_rgb(rgb: torch.Tensor, gen: torch.Generator, jitter: float,
+                p: float) -> torch.Tensor:
+    """Photometric jitter of a batch of RGB inputs (B, 3k, H, W) in [-1, 1], so that a
+    room's colours and light stop identifying its recording: with probability ``p`` per
+    sample, contrast about the sample's mean x U(1 - j, 1 + j), a gain per colour channel
+    x U(1 - j, 1 + j) and a brightness offset U(-j, j), then clipped to [-1, 1]. Samples
+    without a frame (all zeros, the missing-image policy) are left alone."""
+    if jitter <= 0:
+        return rgb
+    b = rgb.shape[0]
+
+    def u(*shape):
+        return (torch.rand(shape, generator=gen) * 2 - 1) * jitter
+
+    on = (torch.rand(b, generator=gen) < p) & (rgb.reshape(b, -1).abs().amax(1) > 0)
+    mean = rgb.mean(dim=(1, 2, 3), keepdim=True)
+    contrast = 1 + u(b, 1, 1, 1)
+    gain = 1 + u(b, 3, 1, 1).repeat(1, rgb.shape[1] // 3, 1, 1)  # same cast per stacked frame
+    out = ((rgb - mean) * contrast + mean) * gain + u(b, 1, 1, 1)
+    return torch.where(on.view(b, 1, 1, 1), out.clamp(-1.0, 1.0), rgb)
+
+
 class BatchLoader:
     """Batches from a :class:`eva_ros.dataset.Cache`, gathered on a background thread.
 
@@ -180,7 +203,10 @@ class BatchLoader:
                'distance': torch.from_numpy(d['distance'])}
         out['norm_targets'] = self.norm.normalise(out['targets'])
         if gen is not None and self.augment:
-            out['events'] = augment_events(out['events'], gen, **self.augment)
+            if self.augment.get('events'):
+                out['events'] = augment_events(out['events'], gen, **self.augment['events'])
+            if self.augment.get('rgb'):
+                out['rgb'] = augment_rgb(out['rgb'], gen, **self.augment['rgb'])
         return out
 
     def epoch(self, epoch: int):
@@ -571,8 +597,10 @@ def train(tc: TrainConfig, resume: str | None = None, log=print) -> dict:
             model, device_ids=[device.index] if device.type == 'cuda' else None)
 
     unit = 1.0 / params.full_scale
-    aug = {'noise_units': unit, 'noise_counts': tc.noise_counts, 'drop': tc.drop_pixels,
-           'p': tc.aug_p} if cfg.uses_events else None
+    aug = {'events': {'noise_units': unit, 'noise_counts': tc.noise_counts,
+                      'drop': tc.drop_pixels, 'p': tc.aug_p} if cfg.uses_events else None,
+           'rgb': {'jitter': tc.rgb_jitter, 'p': tc.aug_p}
+           if cfg.uses_rgb and tc.rgb_jitter > 0 else None}
     loader = BatchLoader(cache, train_s, tc.batch_size, shuffle=True, seed=tc.seed, norm=norm,
                          augment=aug, drop_last=True, limit=tc.epoch_windows, rank=rank,
                          world=world)
@@ -721,8 +749,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--resume', help='STATE.pt written by an earlier run (continues it)')
     for name in ('epochs', 'batch_size', 'lr', 'weight_decay', 'grad_clip', 'plateau_patience',
                  'plateau_factor', 'early_stop_patience', 'swa_start', 'dropout', 'time_weight',
-                 'noise_counts', 'drop_pixels', 'aug_p', 'epoch_windows', 'val_windows',
-                 'train_split', 'val_split', 'seed', 'threads', 'bf16', 'device',
+                 'noise_counts', 'drop_pixels', 'aug_p', 'rgb_jitter', 'epoch_windows',
+                 'val_windows', 'train_split', 'val_split', 'seed', 'threads', 'bf16', 'device',
                  'max_minutes'):
         default = getattr(d, name)
         p.add_argument('--' + name.replace('_', '-'), type=type(default), default=default,

@@ -133,3 +133,23 @@ def test_fusion_branches_start_from_trained_evs_and_rgb(cache, tmp_path, capsys)
         load_branches(build_model(cfg), cfg, events=str(rgb))
     assert _run(cache, tmp_path / 'x.pt', '--init-events', str(evs)) == 2
     assert "this run trains modality 'evs'" in capsys.readouterr().err
+
+
+def test_rgb_jitter_changes_colours_within_range_and_leaves_missing_frames():
+    from eva_ros.train import augment_rgb
+
+    gen = torch.Generator().manual_seed(0)
+    rgb = torch.rand(8, 6, 5, 5) * 2 - 1  # two stacked frames
+    rgb[3] = 0.0  # a window without a frame
+    assert torch.equal(augment_rgb(rgb, gen, 0.0, 1.0), rgb)
+    assert torch.equal(augment_rgb(rgb, gen, 0.3, 0.0), rgb)
+    out = augment_rgb(rgb, gen, 0.3, 1.0)
+    assert out.abs().max() <= 1.0 and torch.equal(out[3], rgb[3])
+    changed = [i for i in range(8) if not torch.equal(out[i], rgb[i])]
+    assert changed == [0, 1, 2, 4, 5, 6, 7]
+    # one colour cast for both stacked frames: the per-channel ratio of the two frames'
+    # deviations from the sample mean agrees (where nothing was clipped)
+    x = torch.full((1, 6, 2, 2), 0.1)
+    x[:, :, 0, 0] = -0.1  # mean 0.05 in every channel
+    y = augment_rgb(x, torch.Generator().manual_seed(1), 0.3, 1.0)
+    assert torch.allclose(y[0, :3], y[0, 3:])
