@@ -107,3 +107,30 @@ def test_scenario_documents_every_random_quantity():
     assert doc['ball_look']['albedo_rgb'] and doc['event_camera']['rpy']
     fields = {f.name for f in dataclasses.fields(sim_scenario.Scenario)}
     assert set(doc) == fields
+
+
+def test_shared_rooms_keep_room_and_drone_place_and_vary_the_throw():
+    import dataclasses
+
+    from eva_ros.sim.scenario import (
+        SimConfig,
+        from_dict,
+        room_seed,
+        sample_scenario,
+        to_dict,
+    )
+
+    cfg = SimConfig(rooms=2)
+    a = sample_scenario(11, 'inside', cfg, room_seed(5, 0))
+    b = sample_scenario(12, 'outside', cfg, room_seed(5, 0))
+    c = sample_scenario(13, 'inside', cfg, room_seed(5, 1))
+    assert a.room == b.room and a.drone_position == b.drone_position
+    assert a.throw != b.throw and a.ball_look != b.ball_look
+    assert c.room != a.room and c.drone_position != a.drone_position
+    assert from_dict(to_dict(a)) == a and to_dict(a)['config']['rooms'] == 2
+    # without shared rooms the recording's own stream draws the room, as before
+    own = sample_scenario(11, 'inside', SimConfig())
+    assert own.room != a.room and 'rooms' not in to_dict(own)['config']
+    assert from_dict(to_dict(own)) == own
+    with pytest.raises(ConfigError, match='rooms -1 is negative'):
+        sample_scenario(11, 'inside', dataclasses.replace(cfg, rooms=-1))

@@ -34,14 +34,14 @@ def bag_name(index: int, width: int = 3) -> str:
 
 def _one(job):
     """Worker: simulate and write one recording (or read back an existing one)."""
-    index, seed, category, config, out, name, storage, compress = job
+    index, seed, category, config, out, name, storage, compress, room = job
     from eva_ros.sim.bagio import read_poses, write_bag
     from eva_ros.sim.recording import simulate
     from eva_ros.sim.scenario import sample_scenario
 
     path = Path(out) / name
     if not (path / 'metadata.yaml').is_file():
-        scenario = sample_scenario(seed, category, config)
+        scenario = sample_scenario(seed, category, config, room)
         rec = simulate(scenario)
         write_bag(rec, path, storage=storage, compress=compress)
     poses = read_poses(path)
@@ -115,6 +115,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--miss-share', type=float, default=0.1)
     p.add_argument('--max-duration', type=float, default=None,
                    help='trim each recording to its last S seconds')
+    p.add_argument('--rooms', type=int, default=0,
+                   help='recordings share this many rooms (recording i in room i mod N); '
+                        '0: a room of its own each (default)')
     p.add_argument('--post-collision', type=float, default=0.15,
                    help='seconds recorded after the collision (default 0.15)')
     p.add_argument('--rgb-encoding', choices=('rgb8', 'bayer_rggb8'), default='rgb8')
@@ -132,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(args) -> int:
-    from eva_ros.sim.scenario import SimConfig, categories, recording_seed
+    from eva_ros.sim.scenario import SimConfig, categories, recording_seed, room_seed
 
     if args.n < 1:
         raise ConfigError(f'-n {args.n} must be at least 1')
@@ -148,6 +151,7 @@ def _run(args) -> int:
         miss_share=args.miss_share,
         max_duration=args.max_duration,
         post_collision=args.post_collision,
+        rooms=args.rooms,
         rgb_encoding=args.rgb_encoding,
     )
     config.validate()
@@ -160,7 +164,8 @@ def _run(args) -> int:
     width = max(3, len(str(total - 1)))
     jobs = [
         (i, recording_seed(args.seed, i), cats[i], config, str(out), bag_name(i, width),
-         args.storage, not args.no_compress)
+         args.storage, not args.no_compress,
+         room_seed(args.seed, i % config.rooms) if config.rooms else None)
         for i in range(args.first, args.first + args.n)
     ]  # fmt: skip
     from tqdm import tqdm

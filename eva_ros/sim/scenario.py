@@ -78,6 +78,10 @@ class SimConfig:
     vicon_hz: float = 200.0
     packet_us: int = 1000
     """Events per EventPacket: one packet per ``packet_us`` of sensor time."""
+    rooms: int = 0
+    """0: every recording in a room of its own; N: the recordings share N rooms (the
+    room, its lights and the drone's place in it drawn from the room's seed, recording i
+    in room i mod N), like a dataset recorded in a few labs."""
 
     def validate(self) -> None:
         """Raise ConfigError naming the first value out of range."""
@@ -99,6 +103,8 @@ class SimConfig:
             raise ConfigError(f'unknown rgb encoding {self.rgb_encoding!r}')
         if self.packet_us <= 0:
             raise ConfigError(f'packet_us {self.packet_us} is not positive')
+        if self.rooms < 0:
+            raise ConfigError(f'rooms {self.rooms} is negative')
 
 
 @dataclasses.dataclass(frozen=True)
@@ -404,10 +410,18 @@ def _colour(rng, s_range, v_range):
     return _vec(colorsys.hsv_to_rgb(rng.uniform(), rng.uniform(*s_range), rng.uniform(*v_range)))
 
 
+def room_seed(seed: int, room: int) -> int:
+    """The seed of room ``room`` of a run with master seed ``seed``."""
+    return int(np.random.SeedSequence([int(seed), 0x500, int(room)]).generate_state(1)[0])
+
+
 def sample_scenario(
-    seed: int, category: str = 'inside', config: SimConfig | None = None
+    seed: int, category: str = 'inside', config: SimConfig | None = None,
+    room: int | None = None,
 ) -> Scenario:
-    """Draw one recording's parameters from ``seed`` (deterministic).
+    """Draw one recording's parameters from ``seed`` (deterministic); with ``room`` (a
+    :func:`room_seed`), the room, its lights and the drone's place come from that seed
+    instead, the same for every recording given it.
 
     Raises ConfigError for an unknown category or an invalid config.
     """
@@ -416,46 +430,48 @@ def sample_scenario(
     if category not in CATEGORIES:
         raise ConfigError(f'unknown throw category {category!r}; expected one of {CATEGORIES}')
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5CE]))
+    # r: what belongs to the room (the recording's own stream when rooms are not shared)
+    r = rng if room is None else np.random.default_rng(np.random.SeedSequence([room, 0x200]))
 
-    drone = np.array([rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), rng.uniform(1.0, 1.4)])
+    drone = np.array([r.uniform(-0.5, 0.5), r.uniform(-0.5, 0.5), r.uniform(1.0, 1.4)])
     ball = physics.Ball(drag_coefficient=float(rng.uniform(0.40, 0.55)))
     barrier = physics.Barrier(
         restitution=float(rng.uniform(0.3, 0.6)), friction=float(rng.uniform(0.6, 0.9))
     )
-    ceiling = max(rng.uniform(2.6, 3.5), drone[2] + 1.8)
+    ceiling = max(r.uniform(2.6, 3.5), drone[2] + 1.8)
     throw = _throw(rng, category, ball, barrier, drone[2], ceiling)
     t_end = throw.t_collision + config.post_collision
     t_start = 0.0 if config.max_duration is None else max(0.0, t_end - config.max_duration)
 
-    front = drone[0] + rng.uniform(4.0, 7.0)
-    left = drone[1] + rng.uniform(2.0, 4.0)
-    right = drone[1] - rng.uniform(2.0, 4.0)
+    front = drone[0] + r.uniform(4.0, 7.0)
+    left = drone[1] + r.uniform(2.0, 4.0)
+    right = drone[1] - r.uniform(2.0, 4.0)
     lights = tuple(
         Light(
             position=(
-                float(rng.uniform(drone[0] - 1.0, front - 0.5)),
-                float(rng.uniform(right + 0.5, left - 0.5)),
+                float(r.uniform(drone[0] - 1.0, front - 0.5)),
+                float(r.uniform(right + 0.5, left - 0.5)),
                 float(ceiling - 0.05),
             ),
-            power=float(rng.uniform(2.0, 7.0)),
+            power=float(r.uniform(2.0, 7.0)),
         )
-        for _ in range(int(rng.integers(1, 4)))
+        for _ in range(int(r.integers(1, 4)))
     )
     room = Room(
         front=float(front),
-        back=float(drone[0] - rng.uniform(1.5, 3.0)),
+        back=float(drone[0] - r.uniform(1.5, 3.0)),
         left=float(left),
         right=float(right),
         height=float(ceiling),
-        ambient=float(rng.uniform(0.1, 0.5)),
+        ambient=float(r.uniform(0.1, 0.5)),
         lights=lights,
-        tint=(float(rng.uniform(0.9, 1.1)), 1.0, float(rng.uniform(0.8, 1.15))),
-        texture_seed=int(rng.integers(0, 2**31)),
-        wall_rgb=_colour(rng, (0.0, 0.4), (0.3, 0.8)),
-        floor_rgb=_colour(rng, (0.1, 0.6), (0.15, 0.5)),
-        ceiling_rgb=_colour(rng, (0.0, 0.1), (0.6, 0.9)),
-        tile=float(rng.uniform(0.25, 0.6)),
-        texture_contrast=float(rng.uniform(0.2, 0.6)),
+        tint=(float(r.uniform(0.9, 1.1)), 1.0, float(r.uniform(0.8, 1.15))),
+        texture_seed=int(r.integers(0, 2**31)),
+        wall_rgb=_colour(r, (0.0, 0.4), (0.3, 0.8)),
+        floor_rgb=_colour(r, (0.1, 0.6), (0.15, 0.5)),
+        ceiling_rgb=_colour(r, (0.0, 0.1), (0.6, 0.9)),
+        tile=float(r.uniform(0.25, 0.6)),
+        texture_contrast=float(r.uniform(0.2, 0.6)),
     )
     ball_look = BallLook(
         albedo_rgb=_colour(rng, (0.2, 0.9), (0.6, 1.0)),
@@ -540,8 +556,12 @@ def sample_scenario(
 
 
 def to_dict(scenario: Scenario) -> dict:
-    """The scenario as plain JSON-compatible values."""
-    return dataclasses.asdict(scenario)
+    """The scenario as plain JSON-compatible values (``config.rooms`` only when set,
+    so that recordings made before it existed keep their bytes)."""
+    out = dataclasses.asdict(scenario)
+    if not out['config'].get('rooms'):
+        out['config'].pop('rooms', None)
+    return out
 
 
 def to_json(scenario: Scenario) -> str:
@@ -557,7 +577,9 @@ def _build(tp, value):
         unknown = set(value) - names
         if unknown:
             raise ConfigError(f'unknown {tp.__name__} field(s) {sorted(unknown)}')
-        missing = names - set(value)
+        missing = {f.name for f in dataclasses.fields(tp) if f.name not in value
+                   and f.default is dataclasses.MISSING
+                   and f.default_factory is dataclasses.MISSING}
         if missing:
             raise ConfigError(f'missing {tp.__name__} field(s) {sorted(missing)}')
         return tp(**{k: _build(hints[k], v) for k, v in value.items()})
