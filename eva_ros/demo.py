@@ -11,7 +11,7 @@ If the model is not available, it still replays the bag and shows what the senso
 publish (rates per topic), and says so.
 
 Exit codes: 0 predictions received (or replay-only mode completed), 1 failure
-(nothing received, a node died), 2 usage.
+(nothing received, a node died), 2 bad argument or input (a one-line message).
 """
 
 from __future__ import annotations

@@ -105,7 +105,7 @@ def build_parser() -> argparse.ArgumentParser:
         f'{EVENTS_TOPIC}, {IMAGES_TOPIC} (best_effort); out ~/collision_point, '
         '~/time_to_collision, ~/marker, /diagnostics. Options set the ROS parameters of the '
         'same names (--ros-args -p model:=evs works too; options given here win).',
-        epilog='Exit codes: 0 stopped, 1 bad parameter or model, 2 usage.')
+        epilog='Exit codes: 0 stopped, 2 bad parameter, model or usage.')
     for f in fields(PredictorConfig):
         text, _ = PARAMS[f.name]
         flag = '--' + f.name.replace('_', '-')

@@ -49,7 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
         'QoS, recorded timing scaled by --rate, /clock for use_sim_time. ROS parameters of the '
         'same names work too (--ros-args -p rate:=2.0); options given here win.',
         epilog='services: ~/pause, ~/resume (std_srvs/Trigger). Exit codes: 0 done or '
-        'interrupted, 1 bad bag or parameter, 2 usage.')
+        'interrupted, 2 bad bag, parameter or usage.')
     p.add_argument('bag', nargs='?', default=None, help='bag folder, or a .mcap/.db3 file '
                    '(parameter bag)')
     p.add_argument('--rate', type=float, default=None, help='playback speed factor, '
