@@ -91,10 +91,17 @@ def test_node_gives_the_offline_numbers(tmp_path, spawn, probe, models):
         bag = write_bag(tmp_path / 'bag', SENSOR_TOPICS, sensor_messages(1.5, 5e5, T0))
     offline = offline_predictions(bag, models['evs'])
     subscribe_outputs(probe)
-    spawn('eva_ros.nodes.predictor', '--model', str(models['evs']), name='predictor')
+    # windows close by their next packet only (as offline): a packet held up by a host
+    # stall must not find its window already closed by the clock (that path: test_pipeline's
+    # quiet-scene test and test_predictor's 50 Hz node test)
+    spawn('eva_ros.nodes.predictor', '--model', str(models['evs']), '--max-window-wait-ms',
+          '500', name='predictor')
     probe.wait_for_publisher('/predictor/collision_point', timeout=30)
     assert play(spawn, bag).wait(timeout=60) == 0
-    probe.wait_for_count('/predictor/time_to_collision', int(0.9 * len(offline)), timeout=10)
+    # the last window: offline, flush() closes it; live, the stream stops with the bag and
+    # the window may or may not close before the stream timeout ends the stream (by design)
+    comparable = len(offline) - 1
+    probe.wait_for_count('/predictor/time_to_collision', int(0.9 * comparable), timeout=10)
     points = {stamp_ns(m): m for _, m in probe.messages('/predictor/collision_point')}
     ttcs = {stamp_ns(m): m for _, m in probe.messages('/predictor/time_to_collision')}
     # Pair windows by stamp within 1 ms (they are 20 ms apart): a stamp is sensor time +
@@ -106,7 +113,7 @@ def test_node_gives_the_offline_numbers(tmp_path, spawn, probe, models):
         i = int(np.argmin(np.abs(live - s)))
         if abs(int(live[i]) - s) < 1_000_000:
             pairs.append((s, int(live[i])))
-    assert len(pairs) >= 0.9 * len(offline), (len(pairs), len(offline), len(points))
+    assert len(pairs) >= 0.9 * comparable, (len(pairs), len(offline), len(points))
     same = 0
     for s, n in pairs:
         y, z, ttc = offline[s]

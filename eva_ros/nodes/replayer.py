@@ -40,6 +40,9 @@ from eva_ros.replay import Bag, Player, Record, ReplayConfig, TopicQos, select_t
 
 CLOCK_TOPIC = '/clock'
 
+SETTLE_S = 0.3
+"""Seconds played late after ``--wait-for`` is satisfied (see main)."""
+
 
 def build_parser() -> argparse.ArgumentParser:
     """The command line; every option maps to the ROS parameter named in its help."""
@@ -70,7 +73,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help='count a message as late when published MS after its due time '
                    '(default 1)')
     p.add_argument('--wait-for', nargs='+', default=None, metavar='T',
-                   help='before playing, wait until each of these topics has a subscriber')
+                   help='before playing, wait until each of these topics has a subscriber '
+                   f'(then {SETTLE_S:g} s more, for the subscriber to match this publisher)')
     p.add_argument('--wait-timeout', type=float, default=None, metavar='S',
                    help='give up waiting for subscribers after S seconds and play (default 10)')
     p.add_argument('--spin-us', type=float, default=None, metavar='US',
@@ -275,6 +279,13 @@ def main(argv: list[str] | None = None) -> int:
         if missing:
             node.get_logger().warning(f'no subscriber on {missing} after '
                                       f'{node.config.wait_timeout:g} s; playing anyway')
+        elif node.config.wait_for:
+            # Discovery is two-sided: this writer seeing the reader does not mean the
+            # reader has matched this writer yet, and a best_effort reader drops what
+            # comes before that (the bag's first packets). Give it a moment.
+            settle = time.monotonic() + SETTLE_S
+            while time.monotonic() < settle:
+                executor.spin_once(timeout_sec=0.02)
         thread = threading.Thread(target=node.player.run, name='replayer-player', daemon=True)
         thread.start()
         while thread.is_alive():
