@@ -16,7 +16,6 @@ import io
 import json
 import os
 import sys
-import tempfile
 import warnings
 from pathlib import Path
 
@@ -27,7 +26,7 @@ from eva_ros.models.checkpoint import (
     FORMAT_VERSION,
     Checkpoint,
     Denormalised,
-    _umask,
+    atomic_write,
     load_checkpoint,
 )
 from eva_ros.models.config import ModelConfig, TargetNorm
@@ -78,22 +77,8 @@ def export_onnx(ckpt: Checkpoint, path: str | os.PathLike, opset: int = OPSET) -
 
 
 def write_atomic(data: bytes, path: str | os.PathLike) -> Path:
-    """Write ``data`` to ``path`` via a temporary file in the same folder and a rename,
-    with the usual file mode (mkstemp's 0600 would hide a model from other users)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f'.{path.name}.', suffix='.tmp', dir=path.parent)
-    try:
-        with os.fdopen(fd, 'wb') as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    """Write ``data`` to ``path`` atomically (:func:`eva_ros.models.checkpoint.atomic_write`)."""
+    return atomic_write(path, lambda f: f.write(data))
 
 
 def read_metadata(custom: dict[str, str], where: str) -> tuple[ModelConfig, TargetNorm, str]:
