@@ -293,7 +293,7 @@ def _param_groups(model: torch.nn.Module, weight_decay: float) -> list[dict]:
 
     quant = {id(p) for m in model.modules() if isinstance(m, LsqPlusQuantizer)
              for p in m.parameters(recurse=False)}  # fmt: skip
-    params = [p for p in model.parameters()]
+    params = list(model.parameters())
     groups = [{'params': [p for p in params if id(p) not in quant], 'weight_decay': weight_decay}]
     if quant:
         groups.append({'params': [p for p in params if id(p) in quant], 'weight_decay': 0.0})

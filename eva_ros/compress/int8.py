@@ -309,9 +309,14 @@ def quantize_int8(ckpt, frames, *, fmt: str = 'qdq', first_last_float: bool = Tr
     return qmodel.SerializeToString()
 
 
+def _input_dict(frames) -> dict:
+    """{input name: array} from an events array (an events-only model) or a dict."""
+    return frames if isinstance(frames, dict) else {'events': frames}
+
+
 def _as_inputs(cfg, frames) -> dict[str, np.ndarray]:
-    """{input name: array} from an events array or a dict; every model input present."""
-    inputs = frames if isinstance(frames, dict) else {'events': frames}
+    """:func:`_input_dict` of ``frames``, checked to hold every input of the model."""
+    inputs = _input_dict(frames)
     missing = [n for n in cfg.input_names if n not in inputs]
     if missing:
         raise ConfigError(f'int8 calibration of {cfg.name} needs inputs {list(cfg.input_names)}'
@@ -325,8 +330,7 @@ def compare_outputs(float_model: bytes | str, int8_model: bytes | str,
     frames, or {input name: array} as for :func:`quantize_int8`."""
     import onnxruntime as ort
 
-    feed = {n: np.asarray(v, np.float32)
-            for n, v in (frames if isinstance(frames, dict) else {'events': frames}).items()}
+    feed = {n: np.asarray(v, np.float32) for n, v in _input_dict(frames).items()}
 
     def run(model):
         src = model if isinstance(model, bytes) else str(model)

@@ -277,9 +277,9 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv if argv is None else ['predictor', *argv]
     ns = build_parser().parse_args(remove_ros_args(argv)[1:])
     use_large_shm_segments()  # camera frames through shared memory, not UDP fragments
-    # The worker waits for the GIL while the executor thread runs Python (~0.3 ms per
-    # message); by default a waiting thread gets it only after 5 ms. 0.2 ms bounds that
-    # wait for the window that just closed.
+    # The worker waits for the GIL while the intake and executor threads run Python; by
+    # default a waiting thread gets it only after 5 ms. 0.2 ms bounds that wait for the
+    # window that just closed.
     sys.setswitchinterval(float(os.environ.get('EVA_GIL_SWITCH_S', '0.0002')))
     rclpy.init(args=argv)
     node = None
