@@ -109,7 +109,7 @@ def test_scenario_documents_every_random_quantity():
     assert set(doc) == fields
 
 
-def test_shared_rooms_keep_room_and_drone_place_and_vary_the_throw():
+def test_shared_rooms_keep_room_drone_place_and_ball_and_vary_the_throw():
     import dataclasses
 
     from eva_ros.sim.scenario import (
@@ -125,8 +125,10 @@ def test_shared_rooms_keep_room_and_drone_place_and_vary_the_throw():
     b = sample_scenario(12, 'outside', cfg, room_seed(5, 0))
     c = sample_scenario(13, 'inside', cfg, room_seed(5, 1))
     assert a.room == b.room and a.drone_position == b.drone_position
-    assert a.throw != b.throw and a.ball_look != b.ball_look
+    assert a.ball_look == b.ball_look  # one lab, one ball
+    assert a.throw != b.throw and a.event_sensor != b.event_sensor
     assert c.room != a.room and c.drone_position != a.drone_position
+    assert c.ball_look != a.ball_look
     assert from_dict(to_dict(a)) == a and to_dict(a)['config']['rooms'] == 2
     # without shared rooms the recording's own stream draws the room, as before
     own = sample_scenario(11, 'inside', SimConfig())

@@ -21,10 +21,13 @@ EVA="$PY -m eva_ros.cli"
 simulate() {
   # Half the throws with raw Bayer frames (as the IMX219 on the drone and the bundled bags),
   # half with processed rgb8 (the simulator's default), so the RGB branch learns both.
-  $EVA simulate --out "$DATA/sim" --seed 0 --first 0 -n 150 --total 300 --split \
+  # Ten shared rooms (recording i in room i mod 10, each with its lamps, drone place and
+  # ball), like the paper's one-lab set: with a room of its own per recording the RGB
+  # branch recognised the recording by its background (docs/models.md).
+  $EVA simulate --out "$DATA/sim" --seed 0 --first 0 -n 150 --total 300 --split --rooms 10 \
     --jobs "$JOBS" --max-duration 1.3 --rgb-encoding bayer_rggb8 --no-progress
   cp "$DATA/sim/splits.json" "$DATA/splits_bayer.json"
-  $EVA simulate --out "$DATA/sim" --seed 0 --first 150 -n 150 --total 300 --split \
+  $EVA simulate --out "$DATA/sim" --seed 0 --first 150 -n 150 --total 300 --split --rooms 10 \
     --jobs "$JOBS" --max-duration 1.3 --rgb-encoding rgb8 --no-progress
   cp "$DATA/sim/splits.json" "$DATA/splits_rgb8.json"
   "$PY" - "$DATA" <<'EOF'

@@ -80,8 +80,8 @@ class SimConfig:
     """Events per EventPacket: one packet per ``packet_us`` of sensor time."""
     rooms: int = 0
     """0: every recording in a room of its own; N: the recordings share N rooms (the
-    room, its lights and the drone's place in it drawn from the room's seed, recording i
-    in room i mod N), like a dataset recorded in a few labs."""
+    room, its lights, the drone's place in it and the ball drawn from the room's seed,
+    recording i in room i mod N), like a dataset recorded in a few labs."""
 
     def validate(self) -> None:
         """Raise ConfigError naming the first value out of range."""
@@ -420,8 +420,8 @@ def sample_scenario(
     room: int | None = None,
 ) -> Scenario:
     """Draw one recording's parameters from ``seed`` (deterministic); with ``room`` (a
-    :func:`room_seed`), the room, its lights and the drone's place come from that seed
-    instead, the same for every recording given it.
+    :func:`room_seed`), the room, its lights, the drone's place and the ball's look come
+    from that seed instead, the same for every recording given it.
 
     Raises ConfigError for an unknown category or an invalid config.
     """
@@ -473,9 +473,11 @@ def sample_scenario(
         tile=float(r.uniform(0.25, 0.6)),
         texture_contrast=float(r.uniform(0.2, 0.6)),
     )
+    # one lab, one ball (the paper's set used a single foam ball): a shared room has its
+    # ball too, else a per-recording ball colour would name the recording to the RGB branch
     ball_look = BallLook(
-        albedo_rgb=_colour(rng, (0.2, 0.9), (0.6, 1.0)),
-        emissive_ir=float(rng.uniform(0.5, 3.0)),
+        albedo_rgb=_colour(r, (0.2, 0.9), (0.6, 1.0)),
+        emissive_ir=float(r.uniform(0.5, 3.0)),
     )
 
     def mount(y):
