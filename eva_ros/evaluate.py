@@ -62,6 +62,34 @@ def describe(x: np.ndarray) -> dict:
             'maxdev': float(np.abs(x - mean).max())}
 
 
+def geometric_median(p: np.ndarray, iterations: int = 200) -> np.ndarray:
+    """The point with the least summed distance to the rows of ``p`` (Weiszfeld)."""
+    p = np.asarray(p, np.float64)
+    m = np.median(p, axis=0)
+    for _ in range(iterations):
+        w = 1.0 / np.maximum(np.linalg.norm(p - m, axis=1), 1e-9)
+        m = (p * w[:, None]).sum(0) / w.sum()
+    return m
+
+
+def visibility_bound(true: np.ndarray, visible: np.ndarray) -> tuple[float, float]:
+    """A floor under the mean errors (m, s) of any one-window predictor on ``true`` (N, 3).
+
+    A window whose ball the event camera does not see tells nothing of the throw, so it
+    can only be answered with a constant. The predictor that is exact on every window
+    showing the ball and answers the others with the best constant there is (chosen with
+    these very labels: the geometric median of their collision points, the median of
+    their TTC) has these mean errors over all N windows; no model does better.
+    """
+    true, visible = np.asarray(true, np.float64), np.asarray(visible, bool)
+    hidden = true[~visible]
+    if not len(true) or not len(hidden):
+        return 0.0, 0.0
+    pos = np.linalg.norm(hidden[:, :2] - geometric_median(hidden[:, :2]), axis=1).sum()
+    ttc = np.abs(hidden[:, 2] - np.median(hidden[:, 2])).sum()
+    return float(pos / len(true)), float(ttc / len(true))
+
+
 @dataclass
 class Entry:
     """One column of the table: a model's (or the baseline's) predictions (N, 3)."""

@@ -8,7 +8,16 @@ import pytest
 import torch
 from cache_helpers import make_cache
 
-from eva_ros.evaluate import Entry, describe, errors, main, markdown, table_rows
+from eva_ros.evaluate import (
+    Entry,
+    describe,
+    errors,
+    geometric_median,
+    main,
+    markdown,
+    table_rows,
+    visibility_bound,
+)
 from eva_ros.models.checkpoint import save_checkpoint
 from eva_ros.models.config import ModelConfig, TargetNorm
 from eva_ros.models.nets import build_model
@@ -20,6 +29,25 @@ def test_describe_known_answer():
     assert d['sd'] == pytest.approx(math.sqrt((4 + 1 + 0 + 9) / 3))  # ddof 1
     assert d['maxdev'] == 3.0  # max |x - mean|
     assert math.isnan(describe([])['mean']) and describe([])['n'] == 0
+
+
+def test_visibility_bound_known_answer():
+    # four windows, two show the ball (exact there), two do not: the best constants are
+    # any point on the segment between their collision points and the median TTC
+    true = np.array([[0.0, 0.0, 0.5], [1.0, 1.0, 0.1], [0.0, 0.0, 0.2], [0.3, 0.4, 0.6]])
+    visible = np.array([True, True, False, False])
+    pos, ttc = visibility_bound(true, visible)
+    assert pos == pytest.approx(0.5 / 4, rel=1e-6)  # |(0,0)-(0.3,0.4)| = 0.5 over 4 windows
+    assert ttc == pytest.approx(0.4 / 4)  # |0.2 - 0.4| + |0.6 - 0.4| over 4
+    assert visibility_bound(true, np.ones(4, bool)) == (0.0, 0.0)
+    # the bound is a floor: no constant does better on the hidden windows
+    hidden = true[~visible, :2]
+    for c in ([0.0, 0.0], [0.15, 0.2], [1.0, 1.0]):
+        assert np.linalg.norm(hidden - c, axis=1).sum() / 4 >= pos - 1e-9
+    pts = np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 2.0], [0.1, 0.1]])
+    m = geometric_median(pts)
+    for c in ([0.0, 0.0], [0.5, 0.5], [0.1, 0.1], [0.6, 0.6]):
+        assert np.linalg.norm(pts - m, axis=1).sum() <= np.linalg.norm(pts - c, axis=1).sum() + 1e-9
 
 
 def test_errors_are_2d_norm_and_abs_time():
