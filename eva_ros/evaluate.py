@@ -344,6 +344,15 @@ def evaluate(cache_dir: str, split: str, models: list[tuple[str, str]], baseline
              'Models: ' + ', '.join(f'{lb} = `{Path(p).name}`' for lb, p in models) +
              ('; Baseline = eva_ros.baseline (ball detection, depth from size, ballistic '
               'fit, intersection with x = 0)' if baseline else '')]
+    floors = []
+    for label, lo, hi in SUMMARY_RANGES:
+        sel = (distance >= lo) & (distance < hi)
+        pos, ttc = visibility_bound(true[sel], visible[sel])
+        floors.append(f'{1e3 * pos:.0f} mm / {1e3 * ttc:.0f} ms ({label})')
+    notes.append(f'{(~visible).sum()} of {len(rows)} windows do not show the ball to the event '
+                 'camera; no one-window model can do better than exact where it is seen and '
+                 'the best constant elsewhere: mean ' + ', '.join(floors) +
+                 ' (`eva_ros.evaluate.visibility_bound`).')
     main_rows = [r for r in table if r['subset'] == 'all']
     (out / f'{name}.md').write_text(markdown(main_rows, f'Evaluation on {split}', notes, extra))
     write_csv(table, out / f'{name}.csv')

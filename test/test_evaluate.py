@@ -97,6 +97,7 @@ def test_evaluate_command_writes_tables_and_plots(tmp_path, capsys):
     md = (out / 'eval_test1.md').read_text()
     assert '| EVS | Fusion 25 Hz | Baseline |' in md and '## Time error (ms)' in md
     assert "## Mean errors, ball in the event camera's view" in md
+    assert 'no one-window model can do better than exact where it is seen' in md
     rows = list(csv.DictReader((out / 'eval_test1.csv').open()))
     assert {r['model'] for r in rows} == {'EVS', 'Fusion 25 Hz', 'Baseline'}
     assert {r['subset'] for r in rows} == {'all', 'visible'}
