@@ -93,6 +93,7 @@ class TrainConfig:
     init: str = ''  # float checkpoint to start from (ReActNet: also the teacher)
     init_events: str = ''  # fusion: EVS checkpoint whose encoder starts the event branch
     init_rgb: str = ''  # fusion: RGB checkpoint whose encoder starts the RGB branch
+    freeze_branches: bool = False  # fusion: keep the branches started from --init-* fixed
 
     def __post_init__(self):
         if self.modality not in MODALITIES:
@@ -119,6 +120,9 @@ class TrainConfig:
         if (self.init_events or self.init_rgb) and self.modality != 'fusion':
             raise ConfigError('--init-events / --init-rgb start the branches of a fusion '
                               f'model; this run trains modality {self.modality!r}')
+        if self.freeze_branches and not (self.init_events or self.init_rgb):
+            raise ConfigError('--freeze-branches keeps the branches started by --init-events '
+                              '/ --init-rgb fixed; give at least one of them')
 
 
 # ----------------------------------------------------------------------------- data
@@ -286,6 +290,18 @@ def load_branches(model: torch.nn.Module, cfg: ModelConfig, events: str = '',
     return lines
 
 
+def frozen_branches(model: torch.nn.Module, tc: TrainConfig) -> list[torch.nn.Module]:
+    """With ``tc.freeze_branches``, the fusion branches started from a trained model, their
+    parameters fixed (no gradient); the caller keeps them in eval mode while training."""
+    if not tc.freeze_branches:
+        return []
+    names = (['event_encoder'] if tc.init_events else []) + (['rgb_encoder'] if tc.init_rgb else [])
+    out = [getattr(model, n) for n in names]
+    for branch in out:
+        branch.requires_grad_(False)
+    return out
+
+
 def _param_groups(model: torch.nn.Module, weight_decay: float) -> list[dict]:
     """The weights with weight decay; quantizer scales and offsets (LSQ+ log_s, beta)
     without it: decay would pull log_s towards 0, i.e. every scale towards 1."""
@@ -293,7 +309,7 @@ def _param_groups(model: torch.nn.Module, weight_decay: float) -> list[dict]:
 
     quant = {id(p) for m in model.modules() if isinstance(m, LsqPlusQuantizer)
              for p in m.parameters(recurse=False)}  # fmt: skip
-    params = list(model.parameters())
+    params = [p for p in model.parameters() if p.requires_grad]
     groups = [{'params': [p for p in params if id(p) not in quant], 'weight_decay': weight_decay}]
     if quant:
         groups.append({'params': [p for p in params if id(p) in quant], 'weight_decay': 0.0})
@@ -387,8 +403,10 @@ def evaluate_loader(model, loader: BatchLoader, cfg: ModelConfig, norm: TargetNo
 
 def update_bn(model, loader: BatchLoader, cfg: ModelConfig, device, bf16: bool,
               max_batches: int = 200):
-    """Recompute batch-norm statistics of ``model`` (the SWA model) on training batches."""
-    bns = [m for m in model.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
+    """Recompute batch-norm statistics of ``model`` (the SWA model) on training batches;
+    a batch norm whose parameters are fixed (a frozen branch) keeps its statistics."""
+    bns = [m for m in model.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)
+           and (m.weight is None or m.weight.requires_grad)]
     if not bns:
         return
     momenta = {}
@@ -551,6 +569,7 @@ def train(tc: TrainConfig, resume: str | None = None, log=print) -> dict:
                 for line in lines:
                     log(line)
     model = model.to(device).to(memory_format=torch.channels_last)
+    frozen = frozen_branches(model, tc)
     teacher = None
     if cfg.compression:
         from eva_ros.compress.models import initialise_quantizers
@@ -607,7 +626,10 @@ def train(tc: TrainConfig, resume: str | None = None, log=print) -> dict:
     val_loader = BatchLoader(cache, val_s, 256, shuffle=False, seed=0, norm=norm, rank=rank,
                              world=world)
     out_p, state_p, csv_p = _paths(tc.out)
-    say(f'training {cfg.name} ({count_parameters(model):,} parameters) on {device}'
+    total = sum(p.numel() for p in model.parameters())
+    trained = count_parameters(model)
+    say(f'training {cfg.name} ({total:,} parameters'
+        f'{f", {trained:,} trained, the branches fixed" if trained < total else ""}) on {device}'
         f'{f" x {world} processes" if world > 1 else ""}, {torch.get_num_threads()} threads: '
         f'{len(train_s)} train samples ({len(loader)} batches of {tc.batch_size} per epoch'
         f'{" per process" if world > 1 else ""}), {len(val_s)} val samples; data '
@@ -622,6 +644,8 @@ def train(tc: TrainConfig, resume: str | None = None, log=print) -> dict:
     epoch = start_epoch
     for epoch in range(start_epoch, tc.epochs):
         ddp_model.train()
+        for branch in frozen:
+            branch.eval()  # fixed batch-norm statistics, no dropout
         if cfg.compression:
             set_epoch(model, epoch, tc.epochs)  # IR-Net's EDE schedule
         t_ep = time.monotonic()
@@ -765,6 +789,9 @@ def _parser() -> argparse.ArgumentParser:
                    help='fusion: start the event branch from this EVS model\'s encoder')
     p.add_argument('--init-rgb', default='', metavar='RGB.pt',
                    help='fusion: start the RGB branch from this RGB model\'s encoder')
+    p.add_argument('--freeze-branches', action='store_true',
+                   help='fusion: keep the branches started by --init-events / --init-rgb '
+                   'fixed (eval mode, no gradient); train attention and output layer')
     p.add_argument('--deterministic', action='store_true', help='deterministic algorithms')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
     return p

@@ -134,6 +134,22 @@ def test_fusion_branches_start_from_trained_evs_and_rgb(cache, tmp_path, capsys)
     assert _run(cache, tmp_path / 'x.pt', '--init-events', str(evs)) == 2
     assert "this run trains modality 'evs'" in capsys.readouterr().err
 
+    # --freeze-branches: the started branches stay exactly as loaded (weights and batch-norm
+    # statistics), attention and output layer train
+    frozen = tmp_path / 'frozen.pt'
+    assert _run(cache, frozen, '--modality', 'fusion', '--init-events',
+                str(evs), '--init-rgb', str(rgb), '--freeze-branches', '--epochs', '3') == 0
+    assert 'trained, the branches fixed' in capsys.readouterr().out
+    got, start = load_checkpoint(frozen).state_dict, build_model(cfg)
+    load_branches(start, cfg, str(evs), str(rgb))
+    for k, v in start.state_dict().items():
+        if k.startswith(('event_encoder.', 'rgb_encoder.')):
+            assert torch.equal(got[k], v), k
+    assert not all(torch.equal(got[k], v) for k, v in start.state_dict().items()
+                   if k.startswith(('attention.', 'out.')))
+    assert _run(cache, tmp_path / 'y.pt', '--modality', 'fusion', '--freeze-branches') == 2
+    assert '--freeze-branches keeps the branches started by' in capsys.readouterr().err
+
 
 def test_rgb_jitter_changes_colours_within_range_and_leaves_missing_frames():
     from eva_ros.train import augment_rgb

@@ -50,13 +50,25 @@ train() {
   # Dropout 0.1 instead of the paper's 0.5: with the ~20 epochs this CPU budget allows,
   # 0.5 kept the EVS model at the predict-the-median level for its first 6 epochs
   # (val 449 mm / 188 ms, the median's 449 mm / 198 ms); 0.1 learnt from the start.
+  # Two runs at a time, one core each (faster in all than one run on two cores); Fusion
+  # starts its branches from the trained EVS and RGB encoders (docs/models.md).
   mkdir -p "$DATA/runs"
-  local common=(--data "$DATA/cache" --dropout 0.1)
-  $EVA train "${common[@]}" --modality evs --out "$DATA/runs/evs.pt" --max-minutes 12
-  $EVA train "${common[@]}" --modality rgb --out "$DATA/runs/rgb.pt" --max-minutes 11
-  $EVA train "${common[@]}" --modality fusion --out "$DATA/runs/fusion.pt" --max-minutes 20
-  $EVA train "${common[@]}" --modality evs --windows 2 --out "$DATA/runs/evs25.pt" \
-    --max-minutes "${EVS25_MINUTES:-6}"
+  local common=(--data "$DATA/cache" --dropout 0.1 --threads 1 --no-progress)
+  local r="$DATA/runs"
+  $EVA train "${common[@]}" --modality evs --out "$r/evs.pt" --max-minutes 18 > "$r/evs.log" 2>&1 &
+  { $EVA train "${common[@]}" --modality rgb --out "$r/rgb.pt" --max-minutes 10 > "$r/rgb.log" 2>&1 &&
+    $EVA train "${common[@]}" --modality evs --windows 2 --out "$r/evs25.pt" \
+      --max-minutes "${EVS25_MINUTES:-8}" > "$r/evs25.log" 2>&1; } &
+  wait_all
+  $EVA train "${common[@]}" --modality fusion --init-events "$r/evs.pt" --init-rgb "$r/rgb.pt" \
+    --out "$r/fusion.pt" --max-minutes 20 > "$r/fusion.log" 2>&1
+  tail -n 1 "$r"/{evs,rgb,evs25,fusion}.log
+}
+
+wait_all() {  # wait for every background job; fail if one failed
+  local failed=0
+  for job in $(jobs -p); do wait "$job" || failed=1; done
+  return "$failed"
 }
 
 export_models() {
