@@ -1,4 +1,4 @@
-"""``python -m eva_ros.demo BAG``: replay a recording into the predictor and score it live.
+"""``python -m eva_ros.demo BAG``: replay a recording into the predictor and score it live
 
 Starts two processes, as on a robot: the ``predictor`` node and the ``replayer``
 playing BAG (with ``/clock``; the predictor uses sim time), on a ROS domain of their

@@ -6,8 +6,9 @@
 #   tools/train_shipped.sh [simulate|dataset|train|export|evaluate|compress|compress-report|all]
 #   (default: all = simulate, dataset, train, export, evaluate)
 #
-# Sized for a 2-core CPU machine: ~20 min of simulation, ~3 min of caching, the training
-# budgets below (minutes of wall time; early stopping may end a run sooner).
+# Sized for a 2-core CPU machine: ~9 min of simulation and caching, ~20 min of training
+# (the budgets below are minutes of wall time; early stopping ended every shipped run
+# sooner), ~6 min of export and evaluation; the compression study ~40 min more.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 cd "$root"
@@ -51,7 +52,8 @@ train() {
   # 0.5 kept the EVS model at the predict-the-median level for its first 6 epochs
   # (val 449 mm / 188 ms, the median's 449 mm / 198 ms); 0.1 learnt from the start.
   # Two runs at a time, one core each (faster in all than one run on two cores); Fusion
-  # starts its branches from the trained EVS and RGB encoders (docs/models.md).
+  # starts its branches from the trained EVS and RGB encoders and keeps them fixed, training
+  # attention and output layer: trained end to end it over-fits in 2-3 epochs (docs/models.md).
   mkdir -p "$DATA/runs"
   local common=(--data "$DATA/cache" --dropout 0.1 --threads 1 --no-progress)
   local r="$DATA/runs"
@@ -61,7 +63,7 @@ train() {
       --max-minutes "${EVS25_MINUTES:-8}" > "$r/evs25.log" 2>&1; } &
   wait_all
   $EVA train "${common[@]}" --modality fusion --init-events "$r/evs.pt" --init-rgb "$r/rgb.pt" \
-    --out "$r/fusion.pt" --max-minutes 20 > "$r/fusion.log" 2>&1
+    --freeze-branches --out "$r/fusion.pt" --max-minutes 20 > "$r/fusion.log" 2>&1
   tail -n 1 "$r"/{evs,rgb,evs25,fusion}.log
 }
 

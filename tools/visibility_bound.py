@@ -15,14 +15,11 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from eva_ros.dataset import Cache  # noqa: E402
-from eva_ros.evaluate import RANGES, SUMMARY_RANGES, range_label, visibility_bound  # noqa: E402
+from eva_ros.dataset import Cache
+from eva_ros.evaluate import RANGES, SUMMARY_RANGES, range_label, visibility_bound
 
 
 def main(argv=None) -> int:
@@ -35,7 +32,8 @@ def main(argv=None) -> int:
     dist = np.asarray(cache.distance)
     vis = np.asarray(cache.visible, bool)
     bins = [(range_label(lo, hi), lo, hi) for lo, hi in RANGES] + list(SUMMARY_RANGES)
-    print('| split | true distance (m) | windows | without the ball | floor: position mm / time ms |')
+    print('| split | true distance (m) | windows | without the ball '
+          '| floor: position mm / time ms |')
     print('|---|---|---:|---:|---|')
     for split in args.split:
         rows = cache.samples(split)[:, 0]
