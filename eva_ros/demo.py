@@ -297,10 +297,14 @@ def run(args) -> int:
                     return 1
                 time.sleep(0.05)
         # Paused until this process sees the replayer's sensor topics (so it counts them
-        # all), and playing only once the predictor subscribed too (--wait-for).
+        # all), and playing only once the predictor subscribed too (--wait-for; this
+        # process subscribes to the sensor topics as well, so a single subscriber could be
+        # this one, and the predictor would miss the start of the throw).
         replayer = _start('eva_ros.nodes.replayer',
                           [str(bag), '--rate', str(args.rate), '--start-paused',
-                           '--wait-for', EVENTS, IMAGES], env, logs / 'replayer.log')
+                           '--wait-for', EVENTS, IMAGES,
+                           '--wait-count', '2' if model is not None else '1'],
+                          env, logs / 'replayer.log')
         if not listener.resume_when_matched(replayer, deadline):
             print(f'demo: the replayer did not come up:\n{_tail(logs / "replayer.log")}',
                   file=sys.stderr)

@@ -309,6 +309,7 @@ class ReplayConfig:
     start_paused: bool = False
     late_ms: float = 1.0  # a message published more than this after its due time is late
     wait_for: tuple[str, ...] = ()  # topics that need a subscriber before playing
+    wait_count: int = 1  # subscribers each wait_for topic needs
     wait_timeout: float = 10.0  # s
     spin_us: float = 200.0  # busy-wait this long before a due time instead of sleeping
 
@@ -324,6 +325,8 @@ class ReplayConfig:
             raise ConfigError(f'clock_hz must be in [0, 10000] (0 = off), got {self.clock_hz!r}')
         if not (self.late_ms > 0.0):
             raise ConfigError(f'late_ms must be > 0, got {self.late_ms!r}')
+        if not (1 <= self.wait_count <= 1000):
+            raise ConfigError(f'wait_count must be in [1, 1000], got {self.wait_count!r}')
         if not (0.0 <= self.wait_timeout <= 3600.0):
             raise ConfigError(f'wait_timeout must be in [0, 3600] s, got {self.wait_timeout!r}')
         if not (0.0 <= self.spin_us <= 5000.0):

@@ -136,6 +136,8 @@ def test_config_validation_names_the_value():
         ReplayConfig(bag='b', start_offset=-1).validate()
     with pytest.raises(ConfigError, match='bag is empty'):
         ReplayConfig(bag='').validate()
+    with pytest.raises(ConfigError, match=r'wait_count must be in \[1, 1000\], got 0'):
+        ReplayConfig(bag='b', wait_count=0).validate()
 
 
 # -- pure: the schedule (fake clock) ----------------------------------------------------
@@ -303,6 +305,27 @@ def test_replays_recorded_bytes_with_recorded_timing_and_qos(tmp_path, spawn, pr
                     f'ms p99 meanwhile (interval error p99 per attempt: {figures} ms)')
     assert min(figures) < 2.0, (f'interval error p99 per attempt (ms): {figures}; machine sleep '
                                 f'jitter p99 {busy} ms')
+
+
+def test_wait_for_counts_subscribers(tmp_path, spawn, probe):
+    # One subscriber (this probe) on the events topic: --wait-count 2 keeps the replayer
+    # waiting (a monitor's subscription is not the node under test's), then it says so
+    # and plays anyway; --wait-count 1 plays at once.
+    from event_camera_msgs.msg import EventPacket
+
+    bag_path = sensor_bag(tmp_path / 'b', seconds=0.2)
+    probe.subscribe(EVENTS, EventPacket, _sensor_qos(), raw=True)
+    waited = {}
+    for count in (2, 1):
+        t0 = time.monotonic()
+        node = spawn('eva_ros.nodes.replayer', str(bag_path), '--wait-for', EVENTS,
+                     '--wait-count', str(count), '--wait-timeout', '2', name=f'replayer{count}')
+        assert node.wait(timeout=30) == 0
+        waited[count] = time.monotonic() - t0
+        warned = "fewer than 2 subscriber(s) on ['/event_camera/events'] after 2 s" in node.stderr()
+        assert warned == (count == 2), node.stderr()
+        probe.wait(lambda: probe.subs[EVENTS].get_publisher_count() == 0, 10, 'replayer gone')
+    assert waited[2] > 2.0 and waited[1] < waited[2]
 
 
 class JitterProbe:

@@ -23,7 +23,7 @@ import time
 from dataclasses import fields
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import ParameterException, ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -75,6 +75,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--wait-for', nargs='+', default=None, metavar='T',
                    help='before playing, wait until each of these topics has a subscriber '
                    f'(then {SETTLE_S:g} s more, for the subscriber to match this publisher)')
+    p.add_argument('--wait-count', type=int, default=None, metavar='N',
+                   help='subscribers each --wait-for topic needs (default 1; e.g. 2 when a '
+                   'monitor subscribes besides the node under test)')
     p.add_argument('--wait-timeout', type=float, default=None, metavar='S',
                    help='give up waiting for subscribers after S seconds and play (default 10)')
     p.add_argument('--spin-us', type=float, default=None, metavar='US',
@@ -154,6 +157,9 @@ class ReplayerNode(Node):
             read_only=True, floating_point_range=frange(0.001, 1e6)))
         self.declare_parameter('wait_for', Parameter.Type.STRING_ARRAY, d(
             description='topics that need a subscriber before playing', read_only=True))
+        self.declare_parameter('wait_count', 1, d(
+            description='subscribers each wait_for topic needs', read_only=True,
+            integer_range=[IntegerRange(from_value=1, to_value=1000, step=1)]))
         self.declare_parameter('wait_timeout', 10.0, d(
             description='seconds to wait for those subscribers', read_only=True,
             floating_point_range=frange(0, 3600)))
@@ -166,7 +172,8 @@ class ReplayerNode(Node):
             start_offset=value('start_offset'), topics=tuple(value('topics') or ()),
             exclude=tuple(value('exclude') or ()), clock_hz=value('clock_hz'),
             start_paused=value('start_paused'), late_ms=value('late_ms'),
-            wait_for=tuple(value('wait_for') or ()), wait_timeout=value('wait_timeout'),
+            wait_for=tuple(value('wait_for') or ()), wait_count=value('wait_count'),
+            wait_timeout=value('wait_timeout'),
             spin_us=value('spin_us'),
         ).validate()
 
@@ -242,11 +249,11 @@ class ReplayerNode(Node):
         return response
 
     def missing_subscribers(self) -> list[str]:
-        """The ``wait_for`` topics that have no subscriber yet."""
+        """The ``wait_for`` topics that have fewer than ``wait_count`` subscribers yet."""
         out = []
         for topic in self.config.wait_for:
             pub = self._pubs.get(topic) or (self._clock_pub if topic == CLOCK_TOPIC else None)
-            if pub is None or pub.get_subscription_count() == 0:
+            if pub is None or pub.get_subscription_count() < self.config.wait_count:
                 out.append(topic)
         return out
 
@@ -277,8 +284,9 @@ def main(argv: list[str] | None = None) -> int:
         while (missing := node.missing_subscribers()) and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.02)
         if missing:
-            node.get_logger().warning(f'no subscriber on {missing} after '
-                                      f'{node.config.wait_timeout:g} s; playing anyway')
+            node.get_logger().warning(f'fewer than {node.config.wait_count} subscriber(s) on '
+                                      f'{missing} after {node.config.wait_timeout:g} s; '
+                                      'playing anyway')
         elif node.config.wait_for:
             # Discovery is two-sided: this writer seeing the reader does not mean the
             # reader has matched this writer yet, and a best_effort reader drops what
