@@ -107,6 +107,16 @@ def test_errors(cache, float_ckpt, tmp_path, capsys):
     assert 'holds a evs-50Hz model, this run trains rgb-50Hz-lsq+:4' in capsys.readouterr().err
 
 
+def test_report_labels_of_one_column_are_spread_apart():
+    from eva_ros.compress.report import spread
+
+    assert spread([10.0, 50.0], gap=9) == [10.0, 50.0]  # far enough apart: untouched
+    out = spread([100.0, 101.0, 99.0], gap=9)
+    assert sorted(out) == pytest.approx([91.0, 100.0, 109.0])  # centred on the column
+    assert out[2] < out[0] < out[1]  # order kept
+    assert spread([], gap=9) == []
+
+
 def test_report_table_and_plot(cache, float_ckpt, tmp_path, capsys):
     from eva_ros.compress.report import main as report
 

@@ -85,8 +85,24 @@ def markdown(rows: list[dict], split: str) -> str:
     return '\n'.join(lines) + '\n'
 
 
+def spread(values, gap: float) -> list[float]:
+    """Label heights for points at ``values`` (one column), each at least ``gap`` from the
+    next, moved as little as the gap allows: pushed apart from the lowest up, then the
+    column shifted back by its mean displacement. Same order as ``values``."""
+    order = sorted(range(len(values)), key=lambda i: values[i])
+    placed: list[float] = []
+    for i in order:
+        placed.append(values[i] if not placed else max(values[i], placed[-1] + gap))
+    shift = sum(p - values[i] for p, i in zip(placed, order)) / max(len(order), 1)
+    out = [0.0] * len(values)
+    for p, i in zip(placed, order):
+        out[i] = p - shift
+    return out
+
+
 def plot(rows: list[dict], path: Path, split: str):
-    """Position and time error vs OPs (log x), one labelled point per model."""
+    """Position and time error vs OPs (log x), one labelled point per model; labels of
+    models with the same OPs are spread so that they do not overlap."""
     import matplotlib
 
     matplotlib.use('Agg')
@@ -97,12 +113,22 @@ def plot(rows: list[dict], path: Path, split: str):
                           (axes[1], 'ttc_ms', 'time error (ms)')):
         for r in rows:
             ax.scatter(r['mops'], r[key], color='C1' if r['compression'] == 'float' else 'C0')
-            ax.annotate(r['model'], (r['mops'], r[key]), fontsize=8, xytext=(3, 3),
-                        textcoords='offset points')
         ax.set_xscale('log')
         ax.set_xlabel('OPs (M)')
         ax.set_ylabel(f'mean {unit}')
         ax.grid(True, which='both', alpha=0.3)
+        ax.autoscale_view()
+        to_pt = 72.0 / fig.dpi  # display pixels -> points
+        columns: dict[float, list[dict]] = {}
+        for r in rows:
+            columns.setdefault(round(r['mops'], 6), []).append(r)
+        for column in columns.values():
+            y = [ax.transData.transform((r['mops'], r[key]))[1] * to_pt for r in column]
+            for r, y0, y1 in zip(column, y, spread(y, gap=9.0)):
+                ax.annotate(r['model'], (r['mops'], r[key]), fontsize=8,
+                            xytext=(6, y1 - y0 - 3), textcoords='offset points',
+                            arrowprops={'arrowstyle': '-', 'lw': 0.4, 'color': '0.5'}
+                            if abs(y1 - y0) > 4 else None)
     fig.suptitle(f'EVS model: error vs cost on {split}')
     fig.tight_layout()
     fig.savefig(path, dpi=120)
