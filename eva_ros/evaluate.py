@@ -83,7 +83,7 @@ def visibility_bound(true: np.ndarray, visible: np.ndarray) -> tuple[float, floa
     """
     true, visible = np.asarray(true, np.float64), np.asarray(visible, bool)
     hidden = true[~visible]
-    if not len(true) or not len(hidden):
+    if not len(hidden):  # every window shows the ball (or there are none)
         return 0.0, 0.0
     pos = np.linalg.norm(hidden[:, :2] - geometric_median(hidden[:, :2]), axis=1).sum()
     ttc = np.abs(hidden[:, 2] - np.median(hidden[:, 2])).sum()

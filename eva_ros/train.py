@@ -254,6 +254,12 @@ class BatchLoader:
 # ----------------------------------------------------------------------------- training
 
 
+# a fusion model's branches: the TrainConfig field naming the trained model that starts it,
+# that model's modality, the branch attribute and the input contract it must share
+BRANCHES = (('init_events', 'evs', 'event_encoder', 'event_scaling'),
+            ('init_rgb', 'rgb', 'rgb_encoder', 'rgb_scaling'))
+
+
 def load_branches(model: torch.nn.Module, cfg: ModelConfig, events: str = '',
                   rgb: str = '') -> list[str]:
     """Start a fusion model's event / RGB branch from the encoder of a trained EVS / RGB
@@ -268,8 +274,7 @@ def load_branches(model: torch.nn.Module, cfg: ModelConfig, events: str = '',
     from eva_ros.models.checkpoint import load_checkpoint
 
     lines = []
-    for path, modality, branch, contract in ((events, 'evs', 'event_encoder', 'event_scaling'),
-                                             (rgb, 'rgb', 'rgb_encoder', 'rgb_scaling')):
+    for path, (_, modality, branch, contract) in zip((events, rgb), BRANCHES):
         if not path:
             continue
         ck = load_checkpoint(path)
@@ -295,8 +300,7 @@ def frozen_branches(model: torch.nn.Module, tc: TrainConfig) -> list[torch.nn.Mo
     parameters fixed (no gradient); the caller keeps them in eval mode while training."""
     if not tc.freeze_branches:
         return []
-    names = (['event_encoder'] if tc.init_events else []) + (['rgb_encoder'] if tc.init_rgb else [])
-    out = [getattr(model, n) for n in names]
+    out = [getattr(model, branch) for field, _, branch, _ in BRANCHES if getattr(tc, field)]
     for branch in out:
         branch.requires_grad_(False)
     return out
