@@ -10,7 +10,7 @@ venv:
 	@tools/setup_venv.sh
 
 demo: venv
-	@$(PY) -m eva_ros.demo $(BAG)
+	@$(VENV)/bin/eva_ros demo $(BAG)
 
 test: venv
 	@$(VENV)/bin/ruff check .

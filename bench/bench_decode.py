@@ -34,9 +34,9 @@ import numba
 import numpy as np
 
 from eva_ros.events import EVENT_DTYPE
-from eva_ros.evt3 import Evt3Decoder, Evt3Encoder, payload_words
-from eva_ros.pipeline import EventInput
-from eva_ros.windows import (
+from eva_ros.stream.evt3 import Evt3Decoder, Evt3Encoder, payload_words
+from eva_ros.stream.input import EventInput
+from eva_ros.stream.windows import (
     EventTensorConfig,
     WindowBuilder,
     bin_events,

@@ -25,7 +25,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from eva_ros.compress import int8, xnor
+from eva_ros.models.compress import int8, xnor
 from eva_ros.models.export import write_atomic
 
 
@@ -69,7 +69,7 @@ def load_or_random(path: str | None):
 
 def errors(pred, cache_dir: str, split: str = 'test1') -> tuple[float, float, int]:
     """Mean position error (m) and mean |TTC error| (s) of ``pred`` on ``split``."""
-    from eva_ros.dataset import Cache
+    from eva_ros.learn.dataset import Cache
 
     cache = Cache(cache_dir)
     idx = cache.samples(split, pred.config.windows_stacked)

@@ -55,7 +55,7 @@ def encode_block(rate_mev: float, seed: int = 0, width: int = 320, height: int =
     """BLOCK_PACKETS EVT3 payloads (uint16 words) with sensor times from 0, and per packet
     the first and last event time (us) and the event count."""
     from eva_ros.events import EVENT_DTYPE
-    from eva_ros.evt3 import Evt3Encoder
+    from eva_ros.stream.evt3 import Evt3Encoder
 
     rng = np.random.default_rng(seed)
     enc = Evt3Encoder()
@@ -128,7 +128,7 @@ def image_cdr(stamp_ns: int, data: bytes, width=640, height=480) -> bytes:
 def model_paths(names, folder: Path) -> tuple[dict, bool]:
     """{name: path}; shipped models when installed, else untrained ones (same nets)."""
     from eva_ros.errors import ModelLoadError
-    from eva_ros.serve import resolve_model
+    from eva_ros.runtime.engine import resolve_model
 
     out, untrained = {}, False
     for name in names:
@@ -138,21 +138,21 @@ def model_paths(names, folder: Path) -> tuple[dict, bool]:
         except ModelLoadError:
             if name not in ('evs', 'rgb', 'fusion', 'evs-int8'):
                 raise
-        if name == 'evs-int8':  # made from the EVS model (eva_ros.compress.int8)
+        if name == 'evs-int8':  # made from the EVS model (eva_ros.models.compress.int8)
             base, was_untrained = model_paths(['evs'], folder)
             untrained |= was_untrained
             path = folder / 'evs.int8.onnx'
-            subprocess.run([sys.executable, '-m', 'eva_ros.compress.int8', str(base['evs']),
+            subprocess.run([sys.executable, '-m', 'eva_ros.models.compress.int8', str(base['evs']),
                             '-o', str(path)], check=True, cwd=ROOT, capture_output=True)
             out[name] = path
             continue
         import torch
 
+        from eva_ros.learn.train import event_scaling, rgb_scaling
         from eva_ros.models.checkpoint import load_checkpoint, save_checkpoint
         from eva_ros.models.config import ModelConfig, TargetNorm
         from eva_ros.models.export import export_onnx
         from eva_ros.models.nets import build_model
-        from eva_ros.train import event_scaling, rgb_scaling
 
         torch.manual_seed(0)
         cfg = ModelConfig(modality=name, event_scaling=event_scaling(16.0, 20_000, 1),

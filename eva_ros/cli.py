@@ -10,17 +10,19 @@ import sys
 
 # name -> (module, one-line help); each module has main(argv) -> int
 COMMANDS = {
-    'inspect': ('eva_ros.inspect_bag', 'summarise the content of a bag (like ros2 bag info)'),
+    'inspect': ('eva_ros.bag.inspect', 'summarise the content of a bag (like ros2 bag info)'),
     'simulate': ('eva_ros.sim.cli', 'write synthetic ball-throw recordings as ROS 2 bags'),
     'render': ('eva_ros.sim.render', 'render one recording as a PNG contact sheet'),
-    'dataset': ('eva_ros.dataset', 'build the cached training tensors from bags'),
-    'train': ('eva_ros.train', 'train an EVS, RGB or fusion model'),
-    'evaluate': ('eva_ros.evaluate', 'evaluate models by distance range (the paper table)'),
+    'dataset': ('eva_ros.learn.dataset', 'build the cached training tensors from bags'),
+    'train': ('eva_ros.learn.train', 'train an EVS, RGB or fusion model'),
+    'evaluate': ('eva_ros.learn.evaluate', 'evaluate models by distance range (the paper table)'),
     'model-info': ('eva_ros.models.info', 'print parameters and FLOPs of the models'),
     'export': ('eva_ros.models.export', 'export a checkpoint to ONNX'),
-    'cost': ('eva_ros.compress.cost', 'print memory, BOPs and OPs of (compressed) models'),
-    'int8': ('eva_ros.compress.int8', 'export an EVS checkpoint to an integer (int8) ONNX graph'),
-    'compress-report': ('eva_ros.compress.report', 'errors vs OPs of compressed models'),
+    'cost': ('eva_ros.models.compress.cost', 'print memory, BOPs and OPs of (compressed) models'),
+    'int8': ('eva_ros.models.compress.int8',
+             'export an EVS checkpoint to an integer (int8) ONNX graph'),
+    'compress-report': ('eva_ros.learn.reports', 'errors vs OPs of compressed models'),
+    'demo': ('eva_ros.nodes.demo', 'replay a bag into the predictor and score it live'),
 }
 
 

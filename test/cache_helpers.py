@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from eva_ros.dataset import BuildParams, Recording, Window, build_cache
+from eva_ros.learn.dataset import BuildParams, Recording, Window, build_cache
 
 
 def synthetic_windows(seed: int, n: int = 12):

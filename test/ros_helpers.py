@@ -56,7 +56,7 @@ def write_bag(path: Path, topics: dict, messages, storage: str = 'mcap', version
               store=None):
     """Write a bag: ``topics`` = {name: (msgtype, reliability)}, ``messages`` =
     iterable of (topic, receive time ns, message object of ``store``, default
-    eva_ros.bag.typestore())."""
+    eva_ros.bag.types.typestore())."""
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     store = store or _store()
@@ -79,7 +79,7 @@ def header(stamp_ns: int, frame_id: str = 'camera'):
 
 
 def _store():
-    from eva_ros.bag import typestore
+    from eva_ros.bag.types import typestore
 
     return typestore()
 
@@ -259,7 +259,7 @@ def evt3_packets(seconds: float, events_per_s: float, t0_ns: int, seed: int = 0,
     import numpy as np
 
     from eva_ros.events import EVENT_DTYPE
-    from eva_ros.evt3 import Evt3Encoder
+    from eva_ros.stream.evt3 import Evt3Encoder
 
     rng = np.random.default_rng(seed)
     enc = Evt3Encoder()

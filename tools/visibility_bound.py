@@ -5,7 +5,7 @@ A window whose ball the event camera does not see (the cache's ``visible`` flag)
 nothing of the throw and can only be answered with a constant. The predictor that is
 exact on every window showing the ball and answers the others with the best constant
 (chosen with the split's own labels) sets a floor no single-window model goes below
-(``eva_ros.evaluate.visibility_bound``). Printed per split and distance range, the
+(``eva_ros.learn.evaluate.visibility_bound``). Printed per split and distance range, the
 ranges of ``eva_ros evaluate``:
 
     .venv/bin/python tools/visibility_bound.py --data data/cache --split test1 test2
@@ -18,8 +18,8 @@ import sys
 
 import numpy as np
 
-from eva_ros.dataset import Cache
-from eva_ros.evaluate import RANGES, SUMMARY_RANGES, range_label, visibility_bound
+from eva_ros.learn.dataset import Cache
+from eva_ros.learn.evaluate import RANGES, SUMMARY_RANGES, range_label, visibility_bound
 
 
 def main(argv=None) -> int:

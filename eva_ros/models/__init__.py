@@ -1,1 +1,10 @@
-"""The paper's networks, their checkpoints, ONNX export and inference backends."""
+"""The paper's networks: configs, building, checkpoints, ONNX export, inference backends."""
+
+from eva_ros._exports import lazy_exports
+
+__all__, __getattr__ = lazy_exports(__name__, {
+    'ModelConfig': 'config', 'build_model': 'nets',
+    'Checkpoint': 'checkpoint', 'load_checkpoint': 'checkpoint', 'save_checkpoint': 'checkpoint',
+    'export_onnx': 'export', 'read_metadata': 'export',
+    'Predictor': 'backend', 'load_backend': 'backend',
+})

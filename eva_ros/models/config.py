@@ -39,8 +39,8 @@ class ModelConfig:
     rgb_width: int = 640  # RGB camera geometry (px) the model was trained on
     rgb_height: int = 480
     # How the input side made the tensors, as JSON: event_scaling holds the fields of
-    # eva_ros.windows.EventTensorConfig (window_us, size, full_scale, stack), rgb_scaling
-    # those of eva_ros.image.ImageConfig; '' when unknown. Consumers rebuild their input
+    # eva_ros.stream.windows.EventTensorConfig (window_us, size, full_scale, stack), rgb_scaling
+    # those of eva_ros.stream.image.ImageConfig; '' when unknown. Consumers rebuild their input
     # side from these, so that a model always sees tensors made as in training.
     event_scaling: str = ''
     rgb_scaling: str = ''
@@ -50,7 +50,7 @@ class ModelConfig:
     embed: int = 16  # embedding per branch (= attention token width)
     dropout: float = 0.5  # after every block and the hidden layer
     negative_slope: float = 0.1015625  # LeakyReLU slope of the FPGA DPU (13/128)
-    # '' (a float model) or a compression of eva_ros.compress.spec, e.g. 'lsq+:4',
+    # '' (a float model) or a compression of eva_ros.models.compress.spec, e.g. 'lsq+:4',
     # 'binary:irnet' (stored canonical; absent from float models' dicts)
     compression: str = ''
 
@@ -70,7 +70,7 @@ class ModelConfig:
         if self.hidden <= 0 or self.embed <= 0:
             raise ConfigError(f'hidden and embed must be positive, got {self.hidden}, {self.embed}')
         if self.compression:
-            from eva_ros.compress.spec import CompressionSpec
+            from eva_ros.models.compress.spec import CompressionSpec
 
             if self.modality == 'fusion':
                 raise ConfigError('compression is implemented for the single-branch models '

@@ -123,10 +123,10 @@ class FusionNet(nn.Module):
 def build_model(cfg: ModelConfig) -> nn.Module:
     """The network for ``cfg``; call it as ``model(*inputs)`` in ``cfg.input_names`` order.
 
-    With ``cfg.compression`` set, its quantized or binary variant (eva_ros.compress).
+    With ``cfg.compression`` set, its quantized or binary variant (eva_ros.models.compress).
     """
     if cfg.compression:
-        from eva_ros.compress.models import build_compressed
+        from eva_ros.models.compress.models import build_compressed
 
         return build_compressed(cfg)
     return FusionNet(cfg) if cfg.modality == 'fusion' else SingleNet(cfg)

@@ -1,1 +1,1 @@
-"""The ROS 2 nodes of eva_ros: the only modules that import rclpy."""
+"""The ROS 2 nodes, the only rclpy code: predictor, replayer, their DDS set-up, the demo."""

@@ -11,7 +11,7 @@ metavision_driver; rename by remapping), and publishes, one per closed 20 ms win
 - ``~/marker`` visualization_msgs/Marker (``publish_marker``, off by default);
 - ``/diagnostics`` diagnostic_msgs/DiagnosticArray at 1 Hz (wall time).
 
-All the work is in :mod:`eva_ros.serve` (queues, worker, statistics); callbacks here
+All the work is in :mod:`eva_ros.runtime.engine` (queues, worker, statistics); callbacks here
 only hand the serialized bytes over. Contract: msg_docs/README.md.
 
     predictor [--model evs|rgb|fusion|PATH] [--backend auto|onnxruntime|torch] [...]
@@ -48,11 +48,10 @@ from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import Image, TimeReference
 from visualization_msgs.msg import Marker
 
-from eva_ros.cdr import OutputWriter
 from eva_ros.errors import EvaError, user_error
 from eva_ros.nodes.dds import use_large_shm_segments
 from eva_ros.nodes.intake import IntakeGroup, SensorIntake
-from eva_ros.serve import (
+from eva_ros.runtime.engine import (
     BACKENDS,
     MISSING_POLICIES,
     SHIPPED,
@@ -62,6 +61,7 @@ from eva_ros.serve import (
     diagnostics,
     load_model,
 )
+from eva_ros.stream.cdr import OutputWriter
 
 EVENTS_TOPIC = '/event_camera/events'
 IMAGES_TOPIC = '/camera/image_raw'
@@ -139,7 +139,7 @@ def _time_msg(ns: int) -> TimeMsg:
 
 
 class PredictorNode(Node):
-    """Wires topics, parameters, clock and diagnostics around :class:`eva_ros.serve.Engine`."""
+    """Wires topics, parameters, clock and diagnostics around :class:`~eva_ros.runtime.Engine`."""
 
     def __init__(self, overrides: dict):
         super().__init__('predictor', parameter_overrides=[

@@ -3,7 +3,7 @@
 Each recorded message goes out as its recorded serialized bytes, on its recorded
 topic, with the recorded QoS (best_effort stays best_effort), at its recorded receive
 time divided by ``rate``; ``/clock`` is ticked at ``clock_hz`` for ``use_sim_time``
-nodes. The schedule itself lives in :mod:`eva_ros.replay` (no rclpy there).
+nodes. The schedule itself lives in :mod:`eva_ros.runtime.player` (no rclpy there).
 
     replayer BAG [--rate R] [--loop] [--start-offset S] [--topics T ...] [--exclude T ...]
                  [--clock-hz HZ] [--start-paused] [--wait-for T ...] [--ros-args ...]
@@ -34,9 +34,10 @@ from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
+from eva_ros.bag.reader import Bag, Record, TopicQos, select_topics
 from eva_ros.errors import BagError, ConfigError, EvaError, user_error
 from eva_ros.nodes.dds import use_large_shm_segments
-from eva_ros.replay import Bag, Player, Record, ReplayConfig, TopicQos, select_topics
+from eva_ros.runtime.player import Player, ReplayConfig
 
 CLOCK_TOPIC = '/clock'
 

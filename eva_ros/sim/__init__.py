@@ -1,6 +1,11 @@
-"""Synthetic ball-throw recordings: physics, scene, event and RGB sensors, bag writer.
+"""Synthetic ball throws written as the drone's drivers record them: physics, scene, sensors, bags.
 
-Pure core (numpy, numba, opencv); no rclpy. Geometry and conventions:
-``docs/simulator.md``. Entry points: :func:`eva_ros.sim.scenario.sample_scenario`,
-:func:`eva_ros.sim.recording.simulate`, :func:`eva_ros.sim.bagio.write_bag`.
+Geometry and conventions: ``docs/simulator.md``.
 """
+
+from eva_ros._exports import lazy_exports
+
+__all__, __getattr__ = lazy_exports(__name__, {
+    'SimConfig': 'scenario', 'Scenario': 'scenario', 'sample_scenario': 'scenario',
+    'simulate': 'recording', 'write_bag': 'bagio', 'read_poses': 'bagio',
+})

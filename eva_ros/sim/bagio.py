@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 import eva_ros
-from eva_ros.bag import typestore
+from eva_ros.bag.types import typestore
 from eva_ros.errors import BagError, ConfigError
 from eva_ros.sim.geometry import quaternion_from_matrix
 from eva_ros.sim.recording import Recording
@@ -113,7 +113,7 @@ def _header(types, ns: int, frame: str):
 
 def event_packets(rec: Recording):
     """(receive ns, stamp ns, seq, payload bytes) of the EventPackets, in order."""
-    from eva_ros.evt3 import Evt3Encoder
+    from eva_ros.stream.evt3 import Evt3Encoder
 
     sc = rec.scenario
     es = sc.event_sensor
@@ -314,7 +314,7 @@ def iter_messages(path: str | Path, topics: tuple[str, ...]):
     from rosbags.rosbag2 import Reader
     from rosbags.rosbag2.errors import ReaderError
 
-    from eva_ros.bag import check_bag_path
+    from eva_ros.bag.reader import check_bag_path
 
     path = check_bag_path(path)
     store = typestore()

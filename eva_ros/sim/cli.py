@@ -50,7 +50,7 @@ def _one(job):
 
 def summary(index, name, seed, category, poses) -> dict:
     """Manifest entry of a recording, its label computed from its Vicon poses."""
-    from eva_ros.labels import find_collision
+    from eva_ros.learn.labels import find_collision
 
     col = find_collision(poses.t, poses.ball, poses.drone)
     return {

@@ -9,7 +9,7 @@ the drone's plane with the central 0.6 x 0.6 m square.
 
 Everything comes from the bag: events are decoded from the EVT3 packets, sensor time is
 mapped to ROS time by the smallest packet offset (header stamp minus the first event's
-sensor time), the label from the poses (:mod:`eva_ros.labels`); the camera models come
+sensor time), the label from the poses (:mod:`eva_ros.learn.labels`); the camera models come
 from the ``/eva/scenario`` message of a simulated bag (without it, no overlays).
 """
 
@@ -45,9 +45,9 @@ def _cameras(doc: dict | None):
 def load(bag: str | Path) -> dict:
     """Everything the sheet shows, read from ``bag``: events (EVENT_DTYPE, sensor us),
     the sensor->ROS offset (ns), images (stamp ns, RGB array), poses, scenario doc."""
-    from eva_ros.evt3 import Evt3Decoder
-    from eva_ros.image import image_array
     from eva_ros.sim import bagio
+    from eva_ros.stream.evt3 import Evt3Decoder
+    from eva_ros.stream.image import image_array
 
     chunks = []
     offsets = []
@@ -112,7 +112,7 @@ def render(bag: str | Path, out: str | Path, columns: int = 5, span: float = 0.5
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    from eva_ros.labels import find_collision
+    from eva_ros.learn.labels import find_collision
 
     data = load(bag)
     poses = data['poses']

@@ -15,7 +15,7 @@ Throw sampling (documented ranges, ABCD's in brackets):
   +-0.7 m square; ``miss`` beside (|y| 0.95-1.6 m) or above (z 0.95-1.4 m) the barrier,
   never touching it. Hits are aimed at the point where the ball touches the barrier
   (x = barrier.x + ball radius = 0.375 m), misses at x = 0. The category is then checked
-  on the throw's *label* (its closest approach to the drone, :mod:`eva_ros.labels`,
+  on the throw's *label* (its closest approach to the drone, :mod:`eva_ros.learn.labels`,
   which for a steep throw lies above where it hits): throws whose label falls in
   another category are redrawn, so the shares hold for the labels.
 - flight length (horizontal distance release -> collision point) 0.50-2.47 m [0.50-2.47];
@@ -40,7 +40,7 @@ import typing
 import numpy as np
 
 from eva_ros.errors import ConfigError
-from eva_ros.labels import LabelConfig, find_collision
+from eva_ros.learn.labels import LabelConfig, find_collision
 from eva_ros.sim import physics
 from eva_ros.sim.geometry import Camera
 
@@ -324,7 +324,7 @@ def _target(rng, category: str, barrier: physics.Barrier, ball: physics.Ball):
 
 
 def _label_category(release, v0, flight_time, ball, barrier, floor_z) -> str:
-    """Category of a throw by its label (the closest approach, :mod:`eva_ros.labels`),
+    """Category of a throw by its label (the closest approach, :mod:`eva_ros.learn.labels`),
     computed as from Vicon samples of the noise-free flight."""
     duration = flight_time + 0.15
     traj = physics.fly(release, v0, 0.0, duration, ball, barrier, floor_z)

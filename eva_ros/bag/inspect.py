@@ -1,0 +1,294 @@
+"""``eva_ros inspect BAG``: what is inside a bag, by content (like ``ros2 bag info``).
+
+Per event topic (``event_camera_msgs/msg/EventPacket``, legacy ``dvs_msgs`` /
+``prophesee_event_msgs`` EventArray): message type, encodings, sensor size, packets,
+lost packets (seq gaps), bad packets, ON and OFF CD events, rising and falling
+trigger events, sensor-time span and event rate. Per image topic: frames, encodings,
+sizes and rate (header stamps). Per pose topic: samples and rate. Other topics: type
+and message count. Plain text by default, ``--json`` for scripts.
+
+Exit codes: 0 done, 2 user error (a one-line message, no traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from eva_ros.bag.reader import check_bag_path
+from eva_ros.bag.types import EVENT_PACKET, LEGACY_ARRAYS, typestore
+from eva_ros.errors import BagError, DecodeError, EvaError, user_error
+from eva_ros.stream.decode import StreamDecoder, decode_legacy_array
+
+IMAGE_TYPES = ('sensor_msgs/msg/Image',)
+POSE_TYPES = (
+    'geometry_msgs/msg/PoseStamped',
+    'geometry_msgs/msg/PoseWithCovarianceStamped',
+    'geometry_msgs/msg/TransformStamped',
+    'nav_msgs/msg/Odometry',
+)
+
+
+@dataclass
+class EventTopic:
+    """Summary of one event topic. Times in s of sensor time; rate in events/s."""
+
+    topic: str
+    type: str
+    encodings: list[str] = field(default_factory=list)
+    sensor: list[int] | None = None
+    packets: int = 0
+    lost_packets: int = 0
+    bad_packets: int = 0
+    on_events: int = 0
+    off_events: int = 0
+    rising_triggers: int = 0
+    falling_triggers: int = 0
+    dropped_events: int = 0
+    t_first_s: float | None = None
+    t_last_s: float | None = None
+    span_s: float = 0.0
+    event_rate: float = 0.0
+    first_error: str = ''
+
+
+@dataclass
+class ImageTopic:
+    """Summary of one image topic; rate in frames/s from header stamps."""
+
+    topic: str
+    type: str
+    frames: int = 0
+    encodings: list[str] = field(default_factory=list)
+    sizes: list[list[int]] = field(default_factory=list)
+    rate: float = 0.0
+    bad_frames: int = 0
+
+
+@dataclass
+class PoseTopic:
+    """Summary of one pose topic; rate in samples/s from header stamps."""
+
+    topic: str
+    type: str
+    samples: int = 0
+    rate: float = 0.0
+
+
+@dataclass
+class BagSummary:
+    """Everything ``eva_ros inspect`` reports about one bag."""
+
+    path: str
+    duration_s: float
+    messages: int
+    events: list[EventTopic] = field(default_factory=list)
+    images: list[ImageTopic] = field(default_factory=list)
+    poses: list[PoseTopic] = field(default_factory=list)
+    other: list[dict] = field(default_factory=list)
+
+
+def _rate(stamps: list[int]) -> float:
+    """Messages per second from sorted-or-not ns stamps (0 with fewer than 2)."""
+    if len(stamps) < 2:
+        return 0.0
+    span = (max(stamps) - min(stamps)) / 1e9
+    return (len(stamps) - 1) / span if span > 0 else 0.0
+
+
+def _stamp_ns(header) -> int:
+    return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
+
+
+class _EventAccumulator:
+    def __init__(self, topic: str, msgtype: str):
+        self.s = EventTopic(topic, msgtype)
+        self.decoder = StreamDecoder()
+        self.last_seq: int | None = None
+        self.t_min: int | None = None
+        self.t_max: int | None = None
+
+    def _events(self, events, triggers=None) -> None:
+        s = self.s
+        if events.size:
+            on = int(np.count_nonzero(events['p']))
+            s.on_events += on
+            s.off_events += events.size - on
+            t0, t1 = int(events['t'].min()), int(events['t'].max())
+            self.t_min = t0 if self.t_min is None else min(self.t_min, t0)
+            self.t_max = t1 if self.t_max is None else max(self.t_max, t1)
+        if triggers is not None and triggers.size:
+            rising = int(np.count_nonzero(triggers['edge']))
+            s.rising_triggers += rising
+            s.falling_triggers += triggers.size - rising
+
+    def packet(self, f) -> None:
+        s = self.s
+        if f.encoding not in s.encodings:
+            s.encodings.append(f.encoding)
+        if s.sensor is None:
+            s.sensor = [f.width, f.height]
+        if self.last_seq is not None and f.seq > self.last_seq + 1:
+            s.lost_packets += f.seq - self.last_seq - 1
+        self.last_seq = f.seq
+        try:
+            events, triggers = self.decoder.decode(
+                f.encoding, f.width, f.height, f.time_base, f.events
+            )
+        except DecodeError as e:
+            s.bad_packets += 1
+            s.first_error = s.first_error or str(e)
+            return
+        s.packets += 1
+        self._events(events, triggers)
+
+    def legacy(self, msg) -> None:
+        s = self.s
+        if s.sensor is None:
+            s.sensor = [msg.width, msg.height]
+            s.encodings = ['event array']
+        s.packets += 1
+        self._events(decode_legacy_array(msg))
+
+    def finish(self) -> EventTopic:
+        s = self.s
+        if self.decoder.encoding is not None:
+            s.dropped_events = self.decoder.counters.dropped_events
+        if self.t_min is not None:
+            s.t_first_s = self.t_min / 1e6
+            s.t_last_s = self.t_max / 1e6
+            s.span_s = (self.t_max - self.t_min) / 1e6
+            n = s.on_events + s.off_events
+            s.event_rate = n / s.span_s if s.span_s > 0 else 0.0
+        return s
+
+
+def summarise(path: str) -> BagSummary:
+    """Read the bag at ``path`` once and summarise it.
+
+    Raises:
+        BagError: the bag is missing or cannot be read.
+    """
+    from rosbags.rosbag2 import Reader
+
+    from eva_ros.stream.cdr import read_event_packet, read_image
+
+    bag = check_bag_path(path)
+    store = typestore()
+    try:
+        with Reader(bag) as reader:
+            summary = BagSummary(str(bag), reader.duration / 1e9, reader.message_count)
+            events: dict[str, _EventAccumulator] = {}
+            images: dict[str, tuple[ImageTopic, list[int]]] = {}
+            poses: dict[str, tuple[PoseTopic, list[int]]] = {}
+            other: dict[str, dict] = {}
+            for conn, _timestamp, raw in reader.messages():
+                topic, msgtype = conn.topic, conn.msgtype
+                if msgtype == EVENT_PACKET:
+                    acc = events.setdefault(topic, _EventAccumulator(topic, msgtype))
+                    try:
+                        acc.packet(read_event_packet(raw))
+                    except DecodeError as e:
+                        acc.s.bad_packets += 1
+                        acc.s.first_error = acc.s.first_error or str(e)
+                elif msgtype in LEGACY_ARRAYS:
+                    acc = events.setdefault(topic, _EventAccumulator(topic, msgtype))
+                    acc.legacy(store.deserialize_cdr(raw, msgtype))
+                elif msgtype in IMAGE_TYPES:
+                    s, stamps = images.setdefault(topic, (ImageTopic(topic, msgtype), []))
+                    try:
+                        f = read_image(raw)
+                    except DecodeError:
+                        s.bad_frames += 1
+                        continue
+                    s.frames += 1
+                    stamps.append(f.stamp_ns)
+                    if f.encoding not in s.encodings:
+                        s.encodings.append(f.encoding)
+                    if [f.width, f.height] not in s.sizes:
+                        s.sizes.append([f.width, f.height])
+                elif msgtype in POSE_TYPES:
+                    s, stamps = poses.setdefault(topic, (PoseTopic(topic, msgtype), []))
+                    s.samples += 1
+                    stamps.append(_stamp_ns(store.deserialize_cdr(raw, msgtype).header))
+                else:
+                    entry = other.setdefault(topic, {'topic': topic, 'type': msgtype,
+                                                     'messages': 0})  # fmt: skip
+                    entry['messages'] += 1
+    except EvaError:
+        raise
+    except Exception as e:  # rosbags' errors (ReaderError, bad CDR...) at the boundary
+        raise BagError(f'cannot read bag {str(bag)!r}: {type(e).__name__}: {e}') from e
+    summary.events = [acc.finish() for acc in events.values()]
+    for s, stamps in images.values():
+        s.rate = _rate(stamps)
+        summary.images.append(s)
+    for s, stamps in poses.values():
+        s.rate = _rate(stamps)
+        summary.poses.append(s)
+    summary.other = list(other.values())
+    return summary
+
+
+def format_text(s: BagSummary) -> str:
+    """The plain-text report."""
+    lines = [f'bag: {s.path}', f'duration: {s.duration_s:.3f} s, messages: {s.messages}']
+    for e in s.events:
+        n = e.on_events + e.off_events
+        size = f'{e.sensor[0]}x{e.sensor[1]}' if e.sensor else '?'
+        lines += [
+            f'event topic {e.topic} ({e.type})',
+            f'  encoding: {", ".join(e.encodings) or "-"}, sensor: {size}',
+            f'  packets: {e.packets}, lost: {e.lost_packets}, bad: {e.bad_packets}',
+            f'  CD events: {n} (ON {e.on_events}, OFF {e.off_events}), '
+            f'dropped by decoder: {e.dropped_events}',
+            f'  triggers: rising {e.rising_triggers}, falling {e.falling_triggers}',
+        ]
+        if e.t_first_s is not None:
+            lines.append(
+                f'  sensor time: {e.t_first_s:.6f} .. {e.t_last_s:.6f} s '
+                f'(span {e.span_s:.3f} s), rate: {e.event_rate / 1e6:.3f} Mev/s'
+            )
+        if e.first_error:
+            lines.append(f'  first bad packet: {e.first_error}')
+    for i in s.images:
+        sizes = ', '.join(f'{w}x{h}' for w, h in i.sizes) or '-'
+        lines += [
+            f'image topic {i.topic} ({i.type})',
+            f'  frames: {i.frames}, encodings: {", ".join(i.encodings) or "-"}, '
+            f'size: {sizes}, rate: {i.rate:.2f} Hz'
+            + (f', bad: {i.bad_frames}' if i.bad_frames else ''),
+        ]
+    for p in s.poses:
+        lines += [
+            f'pose topic {p.topic} ({p.type})',
+            f'  samples: {p.samples}, rate: {p.rate:.2f} Hz',
+        ]
+    for o in s.other:
+        lines.append(f'other topic {o["topic"]} ({o["type"]}): {o["messages"]} messages')
+    return '\n'.join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``eva_ros inspect``; returns the exit code."""
+    parser = argparse.ArgumentParser(prog='eva_ros inspect', description=__doc__.split('\n')[0])
+    parser.add_argument('bag', help='ROS 2 bag folder')
+    parser.add_argument('--json', action='store_true', help='print JSON instead of text')
+    args = parser.parse_args(argv)
+    try:
+        summary = summarise(args.bag)
+    except EvaError as e:
+        return user_error('eva_ros inspect', e)
+    if args.json:
+        print(json.dumps(asdict(summary), indent=1))
+    else:
+        print(format_text(summary))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,258 @@
+"""The one way eva_ros opens a ROS 2 bag: :class:`Bag`, over rosbags.
+
+:class:`Bag` opens a bag folder (mcap or sqlite3, any metadata version rosbags reads; a
+bag whose metadata lacks ``storage_identifier`` gets it inferred from its file
+extensions) or a single ``.mcap`` / ``.db3`` file, and yields :class:`Record` tuples:
+topic, type, playback QoS (from the recorded offers), receive time (ns) and the
+serialized CDR bytes, untouched. Every command (inspect, dataset, demo, evaluate, the
+replayer) opens bags through it, so each opens what the replayer plays and reports
+what none can open in the same one-line :class:`~eva_ros.errors.BagError`.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import os
+import tempfile
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import NamedTuple
+
+from eva_ros.errors import BagError, ConfigError
+
+STORAGE_BY_SUFFIX = {'.mcap': 'mcap', '.db3': 'sqlite3'}
+
+
+@dataclass(frozen=True)
+class TopicQos:
+    """The QoS a topic was offered with when recorded (strings as rclpy names them)."""
+
+    reliability: str = 'reliable'  # 'reliable' | 'best_effort'
+    durability: str = 'volatile'  # 'volatile' | 'transient_local'
+    depth: int = 10
+    note: str = ''  # why the recorded offers were not used as they are, if so
+
+    @property
+    def best_effort(self) -> bool:
+        return self.reliability == 'best_effort'
+
+
+DEFAULT_QOS = TopicQos()
+
+
+def playback_qos(offers: Sequence) -> TopicQos:
+    """Return the QoS to publish with, from a topic's recorded offered profiles.
+
+    Follows ``ros2 bag play``: when every recorded publisher offered the same
+    reliability and durability, play with them (best_effort stays best_effort);
+    with no record or conflicting offers, fall back to reliable + volatile and say so.
+    History is always keep_last (a player must not queue without bound), depth the
+    recorded one if it was keep_last, else 10.
+    """
+    if not offers:
+        return TopicQos(note='no recorded QoS; using reliable, volatile')
+    rel = {_enum_name(o.reliability) for o in offers}
+    dur = {_enum_name(o.durability) for o in offers}
+    depth = 10
+    first = offers[0]
+    if _enum_name(first.history) == 'keep_last' and first.depth > 0:
+        depth = int(first.depth)
+    if len(rel) != 1 or len(dur) != 1:
+        return TopicQos(depth=depth, note=f'publishers offered different QoS ({sorted(rel)}, '
+                        f'{sorted(dur)}); using reliable, volatile')
+    reliability, durability = rel.pop(), dur.pop()
+    note = ''
+    if reliability not in ('reliable', 'best_effort'):
+        note = f'recorded reliability {reliability!r}; using reliable'
+        reliability = 'reliable'
+    if durability not in ('volatile', 'transient_local'):
+        note = (note + '; ' if note else '') + f'recorded durability {durability!r}; using volatile'
+        durability = 'volatile'
+    return TopicQos(reliability, durability, depth, note)
+
+
+def _enum_name(value) -> str:
+    return getattr(value, 'name', str(value)).lower()
+
+
+class TopicInfo(NamedTuple):
+    """A topic of the bag: name, type (``pkg/msg/Name``), message count, playback QoS."""
+
+    name: str
+    msgtype: str
+    count: int
+    qos: TopicQos
+
+
+class Record(NamedTuple):
+    """One recorded message: topic, type, playback QoS, receive time (ns), CDR bytes."""
+
+    topic: str
+    msgtype: str
+    qos: TopicQos
+    timestamp: int
+    data: bytes
+
+
+def select_topics(names: Sequence[str], include: Sequence[str] = (),
+                  exclude: Sequence[str] = ()) -> list[str]:
+    """Return the topics of ``names`` to play, in order.
+
+    ``include`` and ``exclude`` hold exact names or shell-style patterns
+    (``/vicon/*``); an empty ``include`` means every topic. Raises ConfigError for an
+    include entry that matches no topic of the bag (a typo must not play nothing).
+    """
+    chosen = list(names)
+    if include:
+        unmatched = [p for p in include if not any(fnmatch.fnmatchcase(n, p) for n in names)]
+        if unmatched:
+            raise ConfigError(f'topics {unmatched!r} are not in the bag (it has {list(names)!r})')
+        chosen = [n for n in names if any(fnmatch.fnmatchcase(n, p) for p in include)]
+    return [n for n in chosen if not any(fnmatch.fnmatchcase(n, p) for p in exclude)]
+
+
+class Bag:
+    """A ROS 2 bag opened for playback (a context manager).
+
+    Accepts a bag folder (metadata.yaml + storage files) or a single ``.mcap`` /
+    ``.db3`` file. Raises BagError, naming the path, for anything rosbags cannot read.
+    """
+
+    def __init__(self, path: str | Path):
+        from rosbags.rosbag2 import Reader, ReaderError
+
+        self.path = Path(path)
+        self._tmp: tempfile.TemporaryDirectory | None = None
+        self.storage = ''
+        if not self.path.exists():
+            raise BagError(f'bag {str(self.path)!r} does not exist')
+        target = self.path
+        if self.path.is_dir():
+            if not (self.path / 'metadata.yaml').exists():
+                raise BagError(f'bag {str(self.path)!r} has no metadata.yaml')
+            target = self._with_storage_identifier(self.path)
+        elif self.path.suffix in STORAGE_BY_SUFFIX:
+            self.storage = STORAGE_BY_SUFFIX[self.path.suffix]
+        else:
+            raise BagError(f'bag {str(self.path)!r} is neither a bag folder nor a .mcap/.db3 file')
+        try:
+            self._reader = Reader(target)
+            self._reader.open()
+        except (ReaderError, OSError, KeyError, ValueError) as exc:
+            self._cleanup()
+            raise BagError(f'cannot read bag {str(self.path)!r}: {exc}') from None
+        self.topics: dict[str, TopicInfo] = {}
+        for conn in self._reader.connections:
+            offers = getattr(conn.ext, 'offered_qos_profiles', []) or []
+            known = self.topics.get(conn.topic)
+            if known is not None:
+                # Several connections on one topic (e.g. after a split): one entry.
+                self.topics[conn.topic] = known._replace(count=known.count + conn.msgcount)
+                continue
+            self.topics[conn.topic] = TopicInfo(conn.topic, conn.msgtype, conn.msgcount,
+                                                playback_qos(offers))
+
+    def _with_storage_identifier(self, path: Path) -> Path:
+        """Return ``path``, or a temporary view of it with the storage identifier filled in.
+
+        Old or hand-written metadata sometimes lacks ``storage_identifier``; the
+        extension of the storage files says which plugin wrote them.
+        """
+        from ruamel.yaml import YAML
+        from ruamel.yaml.error import YAMLError
+
+        yaml = YAML(typ='safe')
+        try:
+            meta = yaml.load((path / 'metadata.yaml').read_text())
+            info = meta['rosbag2_bagfile_information']
+            files = [str(f) for f in info.get('relative_file_paths', [])]
+        except (OSError, YAMLError, KeyError, TypeError, AttributeError) as exc:
+            raise BagError(f'bag {str(path)!r} has unreadable metadata.yaml: {exc}') from None
+        storage = info.get('storage_identifier')
+        if storage:
+            self.storage = str(storage)
+            return path
+        if not files:
+            files = [p.name for p in sorted(path.iterdir()) if _storage_of(p.name)]
+        kinds = {_storage_of(f) for f in files}
+        if len(kinds) != 1 or None in kinds:
+            raise BagError(f'bag {str(path)!r} metadata has no storage_identifier and its files '
+                           f'{files!r} do not say it (.mcap or .db3 expected)')
+        self.storage = kinds.pop()
+        info['storage_identifier'] = self.storage
+        info['relative_file_paths'] = files
+        self._tmp = tempfile.TemporaryDirectory(prefix='eva_replay_')
+        view = Path(self._tmp.name)
+        for name in files:
+            os.symlink((path / Path(name).name).resolve(), view / Path(name).name)
+        with (view / 'metadata.yaml').open('w') as out:
+            yaml.dump(meta, out)
+        return view
+
+    @property
+    def start_ns(self) -> int:
+        """Receive time (ns) of the first message."""
+        return self._reader.start_time
+
+    @property
+    def end_ns(self) -> int:
+        """Receive time (ns) of the last message."""
+        return max(self._reader.end_time - 1, self.start_ns)
+
+    @property
+    def message_count(self) -> int:
+        return self._reader.message_count
+
+    def records(self, topics: Sequence[str] | None = None,
+                start_ns: int | None = None) -> Iterator[Record]:
+        """Yield the records of ``topics`` (default all) from ``start_ns`` on, in time order.
+
+        Raises BagError when the storage turns out to be corrupt while reading.
+        """
+        from rosbags.rosbag2 import ReaderError
+
+        wanted = set(self.topics if topics is None else topics)
+        conns = [c for c in self._reader.connections if c.topic in wanted]
+        if not conns:
+            return
+        try:
+            for conn, stamp, data in self._reader.messages(conns, start=start_ns):
+                info = self.topics[conn.topic]
+                yield Record(conn.topic, conn.msgtype, info.qos, stamp, bytes(data))
+        except ReaderError as exc:
+            raise BagError(f'cannot read bag {str(self.path)!r}: {exc}') from None
+
+    def close(self) -> None:
+        try:
+            self._reader.close()
+        finally:
+            self._cleanup()
+
+    def _cleanup(self) -> None:
+        if self._tmp is not None:
+            self._tmp.cleanup()
+            self._tmp = None
+
+    def __enter__(self) -> Bag:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _storage_of(name: str) -> str | None:
+    base = name[:-5] if name.endswith('.zstd') else name
+    return STORAGE_BY_SUFFIX.get(Path(base).suffix)
+
+
+def check_bag_path(path: str | Path) -> Path:
+    """Return ``path`` as a Path if it looks like a ROS 2 bag folder, else raise BagError."""
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f'bag {str(path)!r} does not exist')
+    if path.is_file():
+        raise BagError(f'bag {str(path)!r} is a file; a ROS 2 bag is a folder with metadata.yaml')
+    if not (path / 'metadata.yaml').exists():
+        raise BagError(f'bag {str(path)!r} has no metadata.yaml')
+    return path

@@ -1,1 +1,0 @@
-"""Quantized and binary variants of the event model: quantizers, layers, cost, int8."""

@@ -1,0 +1,839 @@
+"""``eva_ros train``: train an EVS, RGB or Fusion model on a dataset cache.
+
+The paper's recipe: MSE on the collision point and on the time to collision (targets
+min-max normalised, ranges stored in the checkpoint), Adam (lr 1e-4, weight decay
+1e-5), batch 16, gradient-norm clipping, ReduceLROnPlateau (patience 5, factor 0.1)
+and early stopping (patience 10) on the validation loss, stochastic weight averaging
+(from ``--swa-start`` of the epochs or of the ``--max-minutes`` budget, or the first LR
+reduction, whichever comes first; the SWA model is kept when it validates better than
+the best single epoch), dropout 0.5 at every stage. Event augmentations of the
+reference code: uniform integer noise of +-5 counts per bin (in scaled units:
+5 / full_scale) and dropping 20 % of the binned pixels, each applied to a sample with
+probability ``--aug-p``.
+
+Speed on a small CPU: the cache is memory-mapped and batches are gathered on a
+background thread; the network runs channels-last; bf16 autocast is used when a short
+measurement at start shows it is faster (``--bf16 auto``; the result is printed).
+
+Compressed variants (eva_ros.models.compress): ``--quant lsq+:4`` (LSQ+, 2 to 8 bits) or
+``--binary irnet`` (dorefa, irnet, irnet*, reactnet); first convolution and output
+layer stay at 8 bits unless the value ends in ``:all``. ``--init FLOAT.pt`` starts
+from a trained float model (its config and target ranges are kept); ReActNet needs it
+and learns from it (distillation: MSE to the float model's outputs instead of the
+targets). IR-Net's EDE schedule follows the epochs; LSQ+ scales and offsets are
+initialised from the first training batches; compressed models train in fp32.
+
+Outputs: ``OUT`` (the selected model), ``OUT.state.pt`` (last epoch, for ``--resume``),
+``OUT.metrics.csv`` (one row per epoch). Multi-process (DDP) training is the same
+command under torchrun, e.g. ``torchrun --standalone --nproc-per-node 4 -m eva_ros.learn.train
+--data CACHE --modality fusion --out fusion.pt``: each process takes a disjoint share
+of every epoch, gradients are averaged, rank 0 writes the files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import math
+import os
+import queue
+import sys
+import threading
+import time
+from contextlib import nullcontext
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.nn import functional
+
+from eva_ros.errors import ConfigError, EvaError, user_error
+from eva_ros.models.compress.spec import CompressionSpec
+from eva_ros.models.config import MODALITIES, ModelConfig, TargetNorm
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything that defines a training run (saved in the resume state)."""
+
+    data: str = ''
+    out: str = 'model.pt'
+    modality: str = 'evs'
+    windows_stacked: int = 1
+    epochs: int = 100
+    batch_size: int = 16
+    lr: float = 1e-4
+    weight_decay: float = 1e-5
+    grad_clip: float = 1.0  # max gradient norm
+    plateau_patience: int = 5
+    plateau_factor: float = 0.1
+    early_stop_patience: int = 10
+    swa_start: float = 0.75  # fraction of the epochs (or time budget) before SWA averages
+    dropout: float = 0.5
+    time_weight: float = 1.0  # loss = MSE(y, z) + time_weight * MSE(ttc), normalised units
+    noise_counts: int = 5  # event noise amplitude, counts per bin
+    drop_pixels: float = 0.2  # share of binned pixels dropped
+    aug_p: float = 0.5  # probability per sample of each augmentation
+    rgb_jitter: float = 0.0  # RGB photometric jitter strength (0: none; e.g. 0.3)
+    epoch_windows: int = 0  # training samples per epoch (random subset); 0: all
+    val_windows: int = 0  # validation samples (fixed subset); 0: all
+    train_split: str = 'train'
+    val_split: str = 'val'
+    seed: int = 1234
+    deterministic: bool = False
+    threads: int = 0  # torch CPU threads; 0: torch's default
+    bf16: str = 'auto'  # 'auto' (measure), 'on', 'off'
+    device: str = 'auto'  # 'auto' (cuda if present), 'cpu', 'cuda'
+    max_minutes: float = 0.0  # wall-time budget; 0: none
+    progress: bool = True
+    # a spec string of eva_ros.models.compress.spec ('lsq+:4', 'binary:irnet'); '': float
+    compression: str = ''
+    init: str = ''  # float checkpoint to start from (ReActNet: also the teacher)
+    init_events: str = ''  # fusion: EVS checkpoint whose encoder starts the event branch
+    init_rgb: str = ''  # fusion: RGB checkpoint whose encoder starts the RGB branch
+    freeze_branches: bool = False  # fusion: keep the branches started from --init-* fixed
+
+    def __post_init__(self):
+        if self.modality not in MODALITIES:
+            raise ConfigError(f'unknown modality {self.modality!r}; expected one of {MODALITIES}')
+        if self.bf16 not in ('auto', 'on', 'off'):
+            raise ConfigError(f"bf16 must be 'auto', 'on' or 'off', got {self.bf16!r}")
+        if self.device not in ('auto', 'cpu', 'cuda'):
+            raise ConfigError(f"device must be 'auto', 'cpu' or 'cuda', got {self.device!r}")
+        for name in ('epochs', 'batch_size'):
+            if getattr(self, name) < 1:
+                raise ConfigError(f'{name} must be >= 1, got {getattr(self, name)!r}')
+        for name in ('drop_pixels', 'aug_p', 'rgb_jitter'):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ConfigError(f'{name} must be in [0, 1], got {getattr(self, name)!r}')
+        if self.compression:
+            from eva_ros.models.compress.spec import CompressionSpec
+
+            spec = CompressionSpec.parse(self.compression)
+            if spec.method == 'reactnet' and not self.init:
+                raise ConfigError('ReActNet distils from a float model: give --init FLOAT.pt')
+        elif self.init:
+            raise ConfigError('--init starts a compressed model from a float one; give '
+                              '--quant or --binary too')
+        if (self.init_events or self.init_rgb) and self.modality != 'fusion':
+            raise ConfigError('--init-events / --init-rgb start the branches of a fusion '
+                              f'model; this run trains modality {self.modality!r}')
+        if self.freeze_branches and not (self.init_events or self.init_rgb):
+            raise ConfigError('--freeze-branches keeps the branches started by --init-events '
+                              '/ --init-rgb fixed; give at least one of them')
+
+
+# ----------------------------------------------------------------------------- data
+
+
+def augment_events(ev: torch.Tensor, gen: torch.Generator, noise_units: float,
+                   noise_counts: int, drop: float, p: float) -> torch.Tensor:
+    """The reference code's event augmentations on a batch (B, k, H, W) in [-1, 1].
+
+    With probability ``p`` per sample, add uniform integer noise in
+    [-noise_counts, noise_counts] counts (one count = ``noise_units`` scaled units);
+    independently with probability ``p``, zero a share ``drop`` of the bins. The
+    result is clipped to [-1, 1] again.
+    """
+    b = ev.shape[0]
+    per_sample = (b,) + (1,) * (ev.dim() - 1)
+    if noise_counts > 0:
+        noisy = (torch.rand(b, generator=gen) < p).view(per_sample)
+        noise = torch.randint(-noise_counts, noise_counts + 1, ev.shape, generator=gen)
+        ev = torch.where(noisy, ev + noise.to(ev.dtype) * noise_units, ev)
+    if drop > 0:
+        dropped = (torch.rand(b, generator=gen) < p).view(per_sample)
+        gone = torch.rand(ev.shape, generator=gen) < drop
+        ev = torch.where(dropped & gone, torch.zeros((), dtype=ev.dtype), ev)
+    return ev.clamp(-1.0, 1.0)
+
+
+def augment_rgb(rgb: torch.Tensor, gen: torch.Generator, jitter: float,
+                p: float) -> torch.Tensor:
+    """Photometric jitter of a batch of RGB inputs (B, 3k, H, W) in [-1, 1], so that a
+    room's colours and light stop identifying its recording: with probability ``p`` per
+    sample, contrast about the sample's mean x U(1 - j, 1 + j), a gain per colour channel
+    x U(1 - j, 1 + j) and a brightness offset U(-j, j), then clipped to [-1, 1]. Samples
+    without a frame (all zeros, the missing-image policy) are left alone."""
+    if jitter <= 0:
+        return rgb
+    b = rgb.shape[0]
+
+    def u(*shape):
+        return (torch.rand(shape, generator=gen) * 2 - 1) * jitter
+
+    on = (torch.rand(b, generator=gen) < p) & (rgb.reshape(b, -1).abs().amax(1) > 0)
+    mean = rgb.mean(dim=(1, 2, 3), keepdim=True)
+    contrast = 1 + u(b, 1, 1, 1)
+    gain = 1 + u(b, 3, 1, 1).repeat(1, rgb.shape[1] // 3, 1, 1)  # same cast per stacked frame
+    out = ((rgb - mean) * contrast + mean) * gain + u(b, 1, 1, 1)
+    return torch.where(on.view(b, 1, 1, 1), out.clamp(-1.0, 1.0), rgb)
+
+
+class BatchLoader:
+    """Batches from a :class:`eva_ros.learn.dataset.Cache`, gathered on a background thread.
+
+    Each epoch draws its own permutation (seeded by seed and epoch, so runs and
+    resumes are reproducible); under DDP each rank takes every world-th sample.
+    """
+
+    def __init__(self, cache, samples: np.ndarray, batch: int, *, shuffle: bool, seed: int,
+                 norm: TargetNorm, augment: dict | None = None, drop_last: bool = False,
+                 limit: int = 0, rank: int = 0, world: int = 1, prefetch: int = 6):
+        self.cache, self.samples, self.batch = cache, samples, batch
+        self.shuffle, self.seed, self.norm, self.augment = shuffle, seed, norm, augment
+        self.drop_last, self.limit, self.rank, self.world = drop_last, limit, rank, world
+        self.prefetch = prefetch
+
+    def order(self, epoch: int) -> np.ndarray:
+        idx = np.arange(len(self.samples))
+        if self.shuffle:
+            idx = np.random.default_rng([self.seed, epoch]).permutation(idx)
+        if self.limit:
+            idx = idx[: self.limit]
+        share = len(idx) // self.world if self.world > 1 else len(idx)
+        return idx[self.rank::self.world][:share]
+
+    def __len__(self):
+        n = len(self.order(0))
+        return n // self.batch if self.drop_last else math.ceil(n / self.batch)
+
+    def _make(self, rows: np.ndarray, gen: torch.Generator | None) -> dict:
+        d = self.cache.gather(self.samples[rows])
+        out = {'events': torch.from_numpy(d['events']), 'rgb': torch.from_numpy(d['rgb']),
+               'targets': torch.from_numpy(d['targets']),
+               'distance': torch.from_numpy(d['distance'])}
+        out['norm_targets'] = self.norm.normalise(out['targets'])
+        if gen is not None and self.augment:
+            if self.augment.get('events'):
+                out['events'] = augment_events(out['events'], gen, **self.augment['events'])
+            if self.augment.get('rgb'):
+                out['rgb'] = augment_rgb(out['rgb'], gen, **self.augment['rgb'])
+        return out
+
+    def epoch(self, epoch: int):
+        """Iterator over the batches of ``epoch`` (a background thread fills a queue)."""
+        order = self.order(epoch)
+        stops = range(0, len(order) - (self.batch - 1 if self.drop_last else 0), self.batch)
+        gen = torch.Generator().manual_seed(self.seed * 1000 + epoch * 10 + self.rank)
+        q: queue.Queue = queue.Queue(self.prefetch)
+        stop = threading.Event()
+        done = object()
+
+        def work():
+            try:
+                for s in stops:
+                    if stop.is_set():
+                        return
+                    q.put(self._make(order[s:s + self.batch], gen if self.augment else None))
+                q.put(done)
+            except BaseException as exc:  # handed to the consumer, raised there
+                q.put(exc)
+
+        thread = threading.Thread(target=work, daemon=True, name='batch-loader')
+        thread.start()
+        try:
+            while True:
+                item = q.get()
+                if item is done:
+                    return
+                if isinstance(item, BaseException):
+                    raise item
+                yield item
+        finally:
+            stop.set()
+            while thread.is_alive():  # unblock a producer waiting on a full queue
+                try:
+                    q.get_nowait()
+                except queue.Empty:
+                    thread.join(0.05)
+
+
+# ----------------------------------------------------------------------------- training
+
+
+# a fusion model's branches: the TrainConfig field naming the trained model that starts it,
+# that model's modality, the branch attribute and the input contract it must share
+BRANCHES = (('init_events', 'evs', 'event_encoder', 'event_scaling'),
+            ('init_rgb', 'rgb', 'rgb_encoder', 'rgb_scaling'))
+
+
+def load_branches(model: torch.nn.Module, cfg: ModelConfig, events: str = '',
+                  rgb: str = '') -> list[str]:
+    """Start a fusion model's event / RGB branch from the encoder of a trained EVS / RGB
+    checkpoint (its attention and output layer stay as initialised). The checkpoints must
+    have the fusion model's encoder architecture, window stacking and input contract.
+    Returns one line per branch loaded.
+
+    Raises:
+        ConfigError: a checkpoint of the wrong modality, architecture or input contract.
+        ModelLoadError: a missing or corrupt checkpoint.
+    """
+    from eva_ros.models.checkpoint import load_checkpoint
+
+    lines = []
+    for path, (_, modality, branch, contract) in zip((events, rgb), BRANCHES):
+        if not path:
+            continue
+        ck = load_checkpoint(path)
+        c = ck.config
+        if c.modality != modality or c.compression:
+            raise ConfigError(f'{path!r} holds a {c.name} model; the {branch} starts from a '
+                              f'float {modality} one')
+        for field in ('windows_stacked', 'in_size', 'channels', 'pool_after', 'hidden',
+                      'embed', 'negative_slope', contract):
+            if getattr(c, field) != getattr(cfg, field):
+                raise ConfigError(f'{path!r} has {field} {getattr(c, field)!r}, the fusion '
+                                  f'model {getattr(cfg, field)!r}')
+        state = {k[len('encoder.'):]: v for k, v in ck.state_dict.items()
+                 if k.startswith('encoder.')}
+        getattr(model, branch).load_state_dict(state, strict=True)
+        lines.append(f'{branch} from {path} ({c.name}, val {ck.metrics.get("val_pos_mm", 0):.0f}'
+                     ' mm)')
+    return lines
+
+
+def frozen_branches(model: torch.nn.Module, tc: TrainConfig) -> list[torch.nn.Module]:
+    """With ``tc.freeze_branches``, the fusion branches started from a trained model, their
+    parameters fixed (no gradient); the caller keeps them in eval mode while training."""
+    if not tc.freeze_branches:
+        return []
+    out = [getattr(model, branch) for field, _, branch, _ in BRANCHES if getattr(tc, field)]
+    for branch in out:
+        branch.requires_grad_(False)
+    return out
+
+
+def _param_groups(model: torch.nn.Module, weight_decay: float) -> list[dict]:
+    """The weights with weight decay; quantizer scales and offsets (LSQ+ log_s, beta)
+    without it: decay would pull log_s towards 0, i.e. every scale towards 1."""
+    from eva_ros.models.compress.quantizers import LsqPlusQuantizer
+
+    quant = {id(p) for m in model.modules() if isinstance(m, LsqPlusQuantizer)
+             for p in m.parameters(recurse=False)}  # fmt: skip
+    params = [p for p in model.parameters() if p.requires_grad]
+    groups = [{'params': [p for p in params if id(p) not in quant], 'weight_decay': weight_decay}]
+    if quant:
+        groups.append({'params': [p for p in params if id(p) in quant], 'weight_decay': 0.0})
+    return groups
+
+
+def _inputs(batch: dict, cfg: ModelConfig, device) -> list[torch.Tensor]:
+    return [batch[n].to(device, non_blocking=True).contiguous(memory_format=torch.channels_last)
+            for n in cfg.input_names]
+
+
+def _losses(out: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    pos = functional.mse_loss(out[:, :2], target[:, :2])
+    return pos, functional.mse_loss(out[:, 2], target[:, 2])
+
+
+def _autocast(device: torch.device, bf16: bool):
+    return torch.autocast(device.type, dtype=torch.bfloat16) if bf16 else nullcontext()
+
+
+def measure_bf16(cfg: ModelConfig, batch: int, device: torch.device, steps: int = 3,
+                 rounds: int = 3) -> tuple[float, float]:
+    """(fp32, bf16-autocast) seconds per training step of a fresh model on random inputs.
+
+    The two modes alternate for ``rounds`` rounds of ``steps`` steps and the fastest
+    round of each counts, so that a burst of load from other processes does not decide.
+    Runs under a forked RNG, on its own models and optimizers: the real run is unaffected.
+    """
+    from eva_ros.models.nets import build_model, example_inputs
+
+    with torch.random.fork_rng(devices=[]):
+        setups = []
+        for bf16 in (False, True):
+            model = build_model(cfg).to(device).to(memory_format=torch.channels_last).train()
+            opt = torch.optim.Adam(model.parameters(), 1e-4)
+            xs = [x.uniform_(-1, 1).to(device).contiguous(memory_format=torch.channels_last)
+                  for x in example_inputs(cfg, batch)]
+            setups.append((bf16, model, opt, xs))
+        y = torch.zeros(batch, 3, device=device)
+        best = [math.inf, math.inf]
+
+        def step(bf16, model, opt, xs):
+            with _autocast(device, bf16):
+                out = model(*xs)
+            loss = functional.mse_loss(out.float(), y)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+
+        for setup in setups:  # warm-up (oneDNN primitive creation)
+            step(*setup)
+            step(*setup)
+        for _ in range(rounds):
+            for i, setup in enumerate(setups):
+                if device.type == 'cuda':
+                    torch.cuda.synchronize()
+                t0 = time.perf_counter()
+                for _ in range(steps):
+                    step(*setup)
+                if device.type == 'cuda':
+                    torch.cuda.synchronize()
+                best[i] = min(best[i], (time.perf_counter() - t0) / steps)
+    return best[0], best[1]
+
+
+@torch.no_grad()
+def evaluate_loader(model, loader: BatchLoader, cfg: ModelConfig, norm: TargetNorm, device,
+                    bf16: bool, time_weight: float, dist=None) -> dict:
+    """Validation loss (normalised units) and mean errors (m, s) over ``loader``."""
+    model.eval()
+    sums = torch.zeros(5, dtype=torch.float64)  # n, pos mse, ttc mse, pos err m, ttc err s
+    for batch in loader.epoch(0):
+        with _autocast(device, bf16):
+            out = model(*_inputs(batch, cfg, device))
+        out = out.float().cpu()
+        lp, lt = _losses(out, batch['norm_targets'])
+        phys = norm.denormalise(out)
+        err = phys - batch['targets']
+        n = len(out)
+        sums += torch.tensor([n, lp.item() * n, lt.item() * n,
+                              err[:, :2].norm(dim=1).sum().item(), err[:, 2].abs().sum().item()],
+                             dtype=torch.float64)
+    if dist is not None:
+        dist.all_reduce(sums)
+    n = max(sums[0].item(), 1.0)
+    pos, ttc = sums[1].item() / n, sums[2].item() / n
+    return {'val_loss': pos + time_weight * ttc, 'val_pos_loss': pos, 'val_ttc_loss': ttc,
+            'val_pos_mm': 1e3 * sums[3].item() / n, 'val_ttc_ms': 1e3 * sums[4].item() / n,
+            'val_samples': int(sums[0].item())}
+
+
+def update_bn(model, loader: BatchLoader, cfg: ModelConfig, device, bf16: bool,
+              max_batches: int = 200):
+    """Recompute batch-norm statistics of ``model`` (the SWA model) on training batches;
+    a batch norm whose parameters are fixed (a frozen branch) keeps its statistics."""
+    bns = [m for m in model.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)
+           and (m.weight is None or m.weight.requires_grad)]
+    if not bns:
+        return
+    momenta = {}
+    for bn in bns:
+        bn.reset_running_stats()
+        momenta[bn] = bn.momentum
+        bn.momentum = None  # cumulative average over the batches seen
+    model.train()
+    with torch.no_grad():
+        for i, batch in enumerate(loader.epoch(0)):
+            if i >= max_batches:
+                break
+            with _autocast(device, bf16):
+                model(*_inputs(batch, cfg, device))
+    for bn in bns:
+        bn.momentum = momenta[bn]
+
+
+def _setup_distributed(tc: TrainConfig):
+    """(rank, world, device, dist module or None) from torchrun's environment."""
+    want_cuda = tc.device == 'cuda' or (tc.device == 'auto' and torch.cuda.is_available())
+    if tc.device == 'cuda' and not torch.cuda.is_available():
+        raise ConfigError("device 'cuda' requested but no CUDA device is available")
+    world = int(os.environ.get('WORLD_SIZE', '1'))
+    if world <= 1:
+        return 0, 1, torch.device('cuda' if want_cuda else 'cpu'), None
+    import torch.distributed as dist
+
+    local = int(os.environ.get('LOCAL_RANK', '0'))
+    if want_cuda:
+        torch.cuda.set_device(local)
+    dist.init_process_group('nccl' if want_cuda else 'gloo')
+    device = torch.device('cuda', local) if want_cuda else torch.device('cpu')
+    return dist.get_rank(), dist.get_world_size(), device, dist
+
+
+def _broadcast(value: float, dist, device) -> float:
+    if dist is None:
+        return value
+    t = torch.tensor([float(value)], dtype=torch.float64,
+                     device=device if device.type == 'cuda' else 'cpu')
+    dist.broadcast(t, 0)
+    return t.item()
+
+
+def _paths(out: str) -> tuple[Path, Path, Path]:
+    out_p = Path(out)
+    stem = out_p.with_suffix('') if out_p.suffix == '.pt' else out_p
+    return out_p, Path(f'{stem}.state.pt'), Path(f'{stem}.metrics.csv')
+
+
+def event_scaling(full_scale: float, window_us: int, stack: int) -> str:
+    """The event tensor contract as JSON (the fields of stream.windows.EventTensorConfig)."""
+    return json.dumps({'full_scale': float(full_scale), 'size': 80, 'stack': int(stack),
+                       'window_us': int(window_us)}, sort_keys=True)
+
+
+def rgb_scaling() -> str:
+    """The image contract as JSON (eva_ros.stream.image.ImageConfig, as the dataset used it)."""
+    from eva_ros.stream.image import ImageConfig
+
+    return json.dumps(ImageConfig().to_dict(), sort_keys=True)
+
+
+CSV_HEADER = ('epoch,lr,train_loss,train_pos_loss,train_ttc_loss,val_loss,val_pos_loss,'
+              'val_ttc_loss,val_pos_mm,val_ttc_ms,swa,seconds')
+
+
+def _start_csv(path: Path, start_epoch: int):
+    """A new metrics CSV, or on resume the old one without rows past ``start_epoch``."""
+    rows = []
+    if start_epoch and path.is_file():
+        rows = [r for r in path.read_text().splitlines()[1:]
+                if r and int(r.split(',')[0]) <= start_epoch]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text('\n'.join([CSV_HEADER, *rows]) + '\n')
+
+
+def train(tc: TrainConfig, resume: str | None = None, log=print) -> dict:
+    """Run one training; returns the final metrics. See the module docstring.
+
+    Raises:
+        ConfigError: bad data (empty split, unknown cache) or inconsistent resume.
+    """
+    from tqdm import tqdm
+
+    from eva_ros.learn.dataset import Cache
+    from eva_ros.models.checkpoint import load_checkpoint, save_checkpoint
+    from eva_ros.models.nets import build_model, count_parameters
+
+    t_start = time.monotonic()
+    rank, world, device, dist = _setup_distributed(tc)
+    main_rank = rank == 0
+    say = log if main_rank else (lambda *a, **k: None)
+    if tc.threads > 0:
+        torch.set_num_threads(tc.threads)
+    if tc.deterministic:
+        torch.use_deterministic_algorithms(True)
+        os.environ.setdefault('CUBLAS_WORKSPACE_CONFIG', ':4096:8')
+    torch.manual_seed(tc.seed + rank)
+    np.random.seed(tc.seed + rank)
+
+    cache = Cache(tc.data)
+    train_s = cache.samples(tc.train_split, tc.windows_stacked)
+    val_s = cache.samples(tc.val_split, tc.windows_stacked)
+    if len(train_s) == 0:
+        raise ConfigError(f'cache {tc.data!r} has no {tc.train_split!r} samples')
+    if len(val_s) == 0:
+        raise ConfigError(f'cache {tc.data!r} has no {tc.val_split!r} samples')
+    if tc.val_windows and len(val_s) > tc.val_windows:  # a fixed, spread-out subset
+        val_s = val_s[np.linspace(0, len(val_s) - 1, tc.val_windows).round().astype(int)]
+    params = cache.params
+    state = None
+    if resume:
+        ck = load_checkpoint(resume)
+        state = ck.train_state
+        if not state:
+            raise ConfigError(f'{resume!r} holds no training state to resume from')
+        if ck.data_manifest != cache.hash:
+            raise ConfigError(f'{resume!r} was trained on data {ck.data_manifest[:12]}, the '
+                              f'cache {tc.data!r} is {cache.hash[:12]}')
+        norm = ck.norm
+        cfg = ck.config
+    else:
+        norm = TargetNorm.from_targets(np.asarray(cache.targets)[train_s[:, -1]])
+        first = next(r for r in cache.recordings)
+        geometry = first.get('meta', {})
+        cfg = ModelConfig(
+            modality=tc.modality, windows_stacked=tc.windows_stacked,
+            window_us=params.window_us, dropout=tc.dropout,
+            event_width=int(geometry.get('event_width', 320)),
+            event_height=int(geometry.get('event_height', 320)),
+            rgb_width=int(geometry.get('rgb_width', 640)),
+            rgb_height=int(geometry.get('rgb_height', 480)),
+            event_scaling=event_scaling(params.full_scale, params.window_us, tc.windows_stacked),
+            rgb_scaling=rgb_scaling(), compression=tc.compression)
+    init = load_checkpoint(tc.init) if tc.init else None
+    if init is not None:
+        if init.config.compression:
+            raise ConfigError(f'--init {tc.init!r} is a compressed model '
+                              f'({init.config.compression}); give a float one')
+        if (init.config.modality, init.config.windows_stacked) != (cfg.modality,
+                                                                    cfg.windows_stacked):
+            raise ConfigError(f'--init {tc.init!r} holds a {init.config.name} model, this '
+                              f'run trains {cfg.name}')
+        if not state:  # its architecture, input contract and target ranges
+            cfg = dataclasses.replace(init.config, compression=cfg.compression,
+                                      dropout=tc.dropout)
+            norm = init.norm
+
+    if init is not None and not state:
+        from eva_ros.models.compress.models import compress_model
+
+        model = compress_model(init.build(), cfg.compression)  # float weights carried over
+    else:
+        model = build_model(cfg)
+        if not state and (tc.init_events or tc.init_rgb):
+            lines = load_branches(model, cfg, tc.init_events, tc.init_rgb)
+            if rank == 0:
+                for line in lines:
+                    log(line)
+    model = model.to(device).to(memory_format=torch.channels_last)
+    frozen = frozen_branches(model, tc)
+    teacher = None
+    if cfg.compression:
+        from eva_ros.models.compress.models import initialise_quantizers
+        from eva_ros.models.compress.quantizers import set_epoch
+
+        if not state:  # before the SWA copy and DDP's broadcast of rank 0's values
+            first = BatchLoader(cache, train_s, tc.batch_size, shuffle=True, seed=tc.seed + 2,
+                                norm=norm, limit=8 * tc.batch_size, rank=rank, world=world)
+            initialise_quantizers(model, (_inputs(b, cfg, device) for b in first.epoch(0)))
+        if init is not None and CompressionSpec.parse(cfg.compression).method == 'reactnet':
+            teacher = init.build().to(device).to(memory_format=torch.channels_last).eval()
+            teacher.requires_grad_(False)
+    opt = torch.optim.Adam(_param_groups(model, tc.weight_decay), lr=tc.lr)
+    sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, mode='min', factor=tc.plateau_factor,
+                                                       patience=tc.plateau_patience)
+    swa = torch.optim.swa_utils.AveragedModel(model)
+    start_epoch, best_val, best_epoch, bad, swa_on, elapsed0 = 0, math.inf, -1, 0, False, 0.0
+    best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+    if state:
+        model.load_state_dict(ck.state_dict, strict=True)
+        opt.load_state_dict(state['optimizer'])
+        sched.load_state_dict(state['scheduler'])
+        swa.load_state_dict(state['swa'], strict=True)
+        best_state = state['best_state']
+        start_epoch, best_val, best_epoch = state['epoch'], state['best_val'], state['best_epoch']
+        bad, swa_on, elapsed0 = state['bad_epochs'], state['swa_on'], state['elapsed_s']
+        torch.set_rng_state(state['torch_rng'])
+
+    if cfg.compression:
+        bf16 = False
+        if tc.bf16 == 'on':
+            say('compressed model: training in fp32 (bf16 would blur the quantizer grids)')
+    elif tc.bf16 == 'auto':
+        t32, t16 = measure_bf16(cfg, tc.batch_size, device)
+        bf16 = bool(_broadcast(float(t16 < 0.95 * t32), dist, device))
+        say(f'bf16 autocast measured on {device}: {1e3 * t16:.0f} ms/step vs fp32 '
+            f'{1e3 * t32:.0f} ms/step (batch {tc.batch_size}) -> '
+            f'{"using bf16" if bf16 else "using fp32"}')
+    else:
+        bf16 = tc.bf16 == 'on'
+    ddp_model = model
+    if dist is not None:
+        ddp_model = torch.nn.parallel.DistributedDataParallel(
+            model, device_ids=[device.index] if device.type == 'cuda' else None)
+
+    unit = 1.0 / params.full_scale
+    aug = {'events': {'noise_units': unit, 'noise_counts': tc.noise_counts,
+                      'drop': tc.drop_pixels, 'p': tc.aug_p} if cfg.uses_events else None,
+           'rgb': {'jitter': tc.rgb_jitter, 'p': tc.aug_p}
+           if cfg.uses_rgb and tc.rgb_jitter > 0 else None}
+    loader = BatchLoader(cache, train_s, tc.batch_size, shuffle=True, seed=tc.seed, norm=norm,
+                         augment=aug, drop_last=True, limit=tc.epoch_windows, rank=rank,
+                         world=world)
+    val_loader = BatchLoader(cache, val_s, 256, shuffle=False, seed=0, norm=norm, rank=rank,
+                             world=world)
+    out_p, state_p, csv_p = _paths(tc.out)
+    total = sum(p.numel() for p in model.parameters())
+    trained = count_parameters(model)
+    say(f'training {cfg.name} ({total:,} parameters'
+        f'{f", {trained:,} trained, the branches fixed" if trained < total else ""}) on {device}'
+        f'{f" x {world} processes" if world > 1 else ""}, {torch.get_num_threads()} threads: '
+        f'{len(train_s)} train samples ({len(loader)} batches of {tc.batch_size} per epoch'
+        f'{" per process" if world > 1 else ""}), {len(val_s)} val samples; data '
+        f'{cache.hash[:12]}; targets low {tuple(round(v, 3) for v in norm.low)} high '
+        f'{tuple(round(v, 3) for v in norm.high)}')
+    if main_rank:
+        _start_csv(csv_p, start_epoch)
+    tty = sys.stderr.isatty()
+    budget = tc.max_minutes * 60.0
+    metrics: dict = {}
+    stop_reason = 'epochs'
+    epoch = start_epoch
+    for epoch in range(start_epoch, tc.epochs):
+        ddp_model.train()
+        for branch in frozen:
+            branch.eval()  # fixed batch-norm statistics, no dropout
+        if cfg.compression:
+            set_epoch(model, epoch, tc.epochs)  # IR-Net's EDE schedule
+        t_ep = time.monotonic()
+        sums = np.zeros(3)
+        n_b = 0
+        bar = tqdm(loader.epoch(epoch), total=len(loader), desc=f'epoch {epoch + 1}/{tc.epochs}',
+                   disable=not (tc.progress and main_rank), dynamic_ncols=True, leave=tty,
+                   mininterval=0.5 if tty else 30.0, file=sys.stderr)
+        over_budget = False
+        for batch in bar:
+            xs = _inputs(batch, cfg, device)
+            with _autocast(device, bf16):
+                out = ddp_model(*xs)
+            target = batch['norm_targets'].to(device)
+            if teacher is not None:  # ReActNet: MSE to the float model's outputs
+                with torch.no_grad():
+                    target = teacher(*xs).float()
+            lp, lt = _losses(out.float(), target)
+            loss = lp + tc.time_weight * lt
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), tc.grad_clip)
+            opt.step()
+            sums += (loss.item(), lp.item(), lt.item())
+            n_b += 1
+            if n_b % 10 == 0:
+                bar.set_postfix(loss=f'{sums[0] / n_b:.4f}', pos=f'{sums[1] / n_b:.4f}',
+                                ttc=f'{sums[2] / n_b:.4f}', refresh=False)
+            if budget and n_b % 20 == 0:
+                elapsed = elapsed0 + time.monotonic() - t_start
+                if _broadcast(float(elapsed > budget), dist, device):
+                    over_budget = True
+                    break
+        bar.close()
+        val = evaluate_loader(ddp_model, val_loader, cfg, norm, device, bf16, tc.time_weight,
+                              dist)
+        lr = opt.param_groups[0]['lr']
+        sched.step(val['val_loss'])
+        elapsed = elapsed0 + time.monotonic() - t_start
+        if not swa_on and (epoch + 1 >= tc.swa_start * tc.epochs or
+                           opt.param_groups[0]['lr'] < lr or
+                           (budget and elapsed >= tc.swa_start * budget)):
+            swa_on = True
+        if swa_on:
+            swa.update_parameters(model)
+        if val['val_loss'] < best_val:
+            best_val, best_epoch, bad = val['val_loss'], epoch, 0
+            best_state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
+        else:
+            bad += 1
+        tr = sums / max(n_b, 1)
+        seconds = time.monotonic() - t_ep
+        say(f'epoch {epoch + 1}: train loss {tr[0]:.4f} (pos {tr[1]:.4f}, ttc {tr[2]:.4f}); val '
+            f'loss {val["val_loss"]:.4f}, pos {val["val_pos_mm"]:.0f} mm, ttc '
+            f'{val["val_ttc_ms"]:.0f} ms; lr {lr:.0e}{"; swa" if swa_on else ""}; {seconds:.0f} s')
+        if main_rank:
+            with csv_p.open('a', newline='') as f:
+                csv.writer(f).writerow([epoch + 1, lr, *(round(v, 6) for v in tr),
+                                        *(round(val[k], 6) for k in (
+                                            'val_loss', 'val_pos_loss', 'val_ttc_loss',
+                                            'val_pos_mm', 'val_ttc_ms')), int(swa_on),
+                                        round(seconds, 1)])
+            save_checkpoint(state_p, model, cfg, norm, data_manifest=cache.hash,
+                            metrics=val, info={'kind': 'resume state', 'epoch': epoch + 1},
+                            train_state={
+                                'train_config': dataclasses.asdict(tc), 'epoch': epoch + 1,
+                                'optimizer': opt.state_dict(), 'scheduler': sched.state_dict(),
+                                'swa': swa.state_dict(), 'swa_on': swa_on,
+                                'best_state': best_state, 'best_val': best_val,
+                                'best_epoch': best_epoch, 'bad_epochs': bad,
+                                'elapsed_s': elapsed0 + time.monotonic() - t_start,
+                                'torch_rng': torch.get_rng_state()})
+        if over_budget:
+            stop_reason = f'time budget of {tc.max_minutes:g} min'
+            break
+        if bad >= tc.early_stop_patience:
+            stop_reason = f'early stopping (no improvement for {bad} epochs)'
+            break
+    epochs_run = epoch + 1
+    say(f'stopped after {epochs_run} epochs: {stop_reason}')
+
+    # choose between the best single epoch and the SWA average, on the validation set
+    best_model = build_model(cfg).to(device).to(memory_format=torch.channels_last)
+    best_model.load_state_dict(best_state, strict=True)
+    candidates = {'best': (best_model, best_val)}
+    if swa_on and int(swa.n_averaged) > 0:
+        bn_loader = BatchLoader(cache, train_s, 64, shuffle=True, seed=tc.seed + 1, norm=norm,
+                                limit=64 * 40, rank=rank, world=world)
+        update_bn(swa.module, bn_loader, cfg, device, bf16)
+        swa_val = evaluate_loader(swa.module, val_loader, cfg, norm, device, bf16,
+                                  tc.time_weight, dist)
+        candidates['swa'] = (swa.module, swa_val['val_loss'])
+        say(f'SWA over {int(swa.n_averaged)} epochs: val loss {swa_val["val_loss"]:.4f}, '
+            f'best single epoch ({best_epoch + 1}): {best_val:.4f}')
+    chosen = min(candidates, key=lambda k: candidates[k][1])
+    final = candidates[chosen][0]
+    metrics = evaluate_loader(final, val_loader, cfg, norm, device, bf16, tc.time_weight, dist)
+    wall = elapsed0 + time.monotonic() - t_start
+    metrics.update({'epochs': epochs_run, 'best_epoch': best_epoch + 1, 'wall_s': wall,
+                    'swa_epochs': int(swa.n_averaged), 'bf16': float(bf16)})
+    if main_rank:
+        save_checkpoint(out_p, final, cfg, norm, data_manifest=cache.hash, metrics=metrics,
+                        info={'kind': 'model', 'selected': chosen, 'stop': stop_reason,
+                              'data': str(tc.data), 'train_split': tc.train_split,
+                              'command': ' '.join(sys.argv), 'world_size': world,
+                              'device': str(device)})
+    say(f'wrote {out_p} ({chosen} model): val pos {metrics["val_pos_mm"]:.0f} mm, ttc '
+        f'{metrics["val_ttc_ms"]:.0f} ms; wall time {wall / 60:.1f} min')
+    if dist is not None:
+        dist.barrier()
+        dist.destroy_process_group()
+    return metrics
+
+
+def _parser() -> argparse.ArgumentParser:
+    d = TrainConfig()
+    p = argparse.ArgumentParser(prog='eva_ros train', description=__doc__.split('\n')[0],
+                                epilog='DDP: torchrun --standalone --nproc-per-node N -m '
+                                'eva_ros.learn.train ARGS (same arguments)')
+    p.add_argument('--data', help='dataset cache folder (eva_ros dataset)')
+    p.add_argument('--modality', choices=MODALITIES, default=d.modality)
+    p.add_argument('--out', default=d.out, help='checkpoint to write (default %(default)s)')
+    p.add_argument('--windows', dest='windows_stacked', type=int, choices=(1, 2),
+                   default=d.windows_stacked, help='1: 50 Hz, 2: 25 Hz (two stacked windows)')
+    p.add_argument('--resume', help='STATE.pt written by an earlier run (continues it)')
+    for name in ('epochs', 'batch_size', 'lr', 'weight_decay', 'grad_clip', 'plateau_patience',
+                 'plateau_factor', 'early_stop_patience', 'swa_start', 'dropout', 'time_weight',
+                 'noise_counts', 'drop_pixels', 'aug_p', 'rgb_jitter', 'epoch_windows',
+                 'val_windows', 'train_split', 'val_split', 'seed', 'threads', 'bf16', 'device',
+                 'max_minutes'):
+        default = getattr(d, name)
+        p.add_argument('--' + name.replace('_', '-'), type=type(default), default=default,
+                       help=f'default {default}')
+    p.add_argument('--quant', metavar='METHOD:BITS', help="quantized variant, e.g. 'lsq+:4' "
+                   "(suffix ':all': first and last layer too)")
+    p.add_argument('--binary', metavar='METHOD', help='binary variant: dorefa, irnet, irnet*, '
+                   'reactnet')
+    p.add_argument('--init', default='', help='float checkpoint to start from (ReActNet: '
+                   'the teacher)')
+    p.add_argument('--init-events', default='', metavar='EVS.pt',
+                   help='fusion: start the event branch from this EVS model\'s encoder')
+    p.add_argument('--init-rgb', default='', metavar='RGB.pt',
+                   help='fusion: start the RGB branch from this RGB model\'s encoder')
+    p.add_argument('--freeze-branches', action='store_true',
+                   help='fusion: keep the branches started by --init-events / --init-rgb '
+                   'fixed (eval mode, no gradient); train attention and output layer')
+    p.add_argument('--deterministic', action='store_true', help='deterministic algorithms')
+    p.add_argument('--no-progress', action='store_true', help='no progress bar')
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        if args.resume:
+            from eva_ros.models.checkpoint import load_checkpoint
+
+            saved = (load_checkpoint(args.resume).train_state or {}).get('train_config')
+            if not saved:
+                raise ConfigError(f'{args.resume!r} holds no training state to resume from')
+            # the saved run's settings, except where to find the data and the budget
+            keep = {k: getattr(args, k) for k in ('epochs', 'max_minutes', 'threads')
+                    if getattr(args, k) != getattr(TrainConfig(), k)}
+            if args.data:
+                keep['data'] = args.data
+            tc = TrainConfig(**{**saved, **keep})
+        else:
+            if not args.data:
+                raise ConfigError('--data CACHE is required')
+            fields = {f.name for f in dataclasses.fields(TrainConfig)}
+            values = {k: v for k, v in vars(args).items() if k in fields}
+            values['progress'] = not args.no_progress
+            spec = CompressionSpec.from_flags(args.quant, args.binary)
+            values['compression'] = str(spec) if spec else ''
+            tc = TrainConfig(**values)
+        train(tc, resume=args.resume)
+    except EvaError as exc:
+        return user_error('eva_ros train', exc)
+    except KeyboardInterrupt:
+        print('eva_ros train: interrupted', file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,414 @@
+"""``eva_ros demo BAG``: replay a recording into the predictor and score it live
+
+Starts two processes, as on a robot: the ``predictor`` node and the ``replayer``
+playing BAG (with ``/clock``; the predictor uses sim time), on a ROS domain of their
+own with discovery kept on this host. This process subscribes to the predictions and
+prints each one next to the ground truth of its window (from the bag's Vicon poses,
+:mod:`eva_ros.learn.labels`): collision point error in mm and TTC error in ms. Then a summary
+table: prediction rate in sensor time, errors by true distance range, latency.
+
+If the model is not available, it still replays the bag and shows what the sensors
+publish (rates per topic), and says so.
+
+Exit codes: 0 predictions received (or replay-only mode completed), 1 failure
+(nothing received, a node died), 2 bad argument or input (a one-line message).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from eva_ros.errors import EvaError, user_error
+
+EVENTS = '/event_camera/events'
+IMAGES = '/camera/image_raw'
+BALL, DRONE = '/vicon/ball', '/vicon/drone'
+RANGES = ((0.0, 0.5), (0.5, 1.0), (1.0, 1.5), (1.5, 2.0), (2.0, math.inf))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog='eva_ros demo', description=__doc__.split('\n')[0]
+                                + '. Two processes over DDS (replayer, predictor); predictions '
+                                'shown against the Vicon ground truth.')
+    p.add_argument('bag', help='bag folder (e.g. bags/throw_000)')
+    p.add_argument('--model', default='fusion', help='evs, rgb, fusion (shipped) or a path '
+                   '(default fusion)')
+    p.add_argument('--backend', default='auto', help='auto, onnxruntime or torch')
+    p.add_argument('--rate', type=float, default=1.0, help='replay rate (default 1.0)')
+    p.add_argument('--every', type=int, default=1, metavar='N',
+                   help='print every N-th prediction of the flight (default 1: all)')
+    p.add_argument('--timeout', type=float, default=120.0, help='give up after S seconds')
+    return p
+
+
+class Truth:
+    """Ground truth of a bag from its Vicon poses: target (y, z, TTC) of a window end."""
+
+    def __init__(self, bag_path: Path):
+        from eva_ros.bag.reader import Bag
+        from eva_ros.bag.types import typestore
+        from eva_ros.learn.labels import find_collision
+
+        store = typestore()
+        series = {BALL: ([], [], []), DRONE: ([], [], [])}
+        with Bag(bag_path) as bag:
+            missing = [t for t in series if t not in bag.topics]
+            if missing:
+                raise EvaError(f'bag has no {missing} poses: no ground truth')
+            for r in bag.records(list(series)):
+                m = store.deserialize_cdr(r.data, r.msgtype)
+                t, xyz, q = series[r.topic]
+                t.append(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)
+                p, o = m.pose.position, m.pose.orientation
+                xyz.append((p.x, p.y, p.z))
+                q.append((o.x, o.y, o.z, o.w))
+        tb, ball, _ = (np.asarray(v) for v in series[BALL])
+        td, drone, dq = (np.asarray(v) for v in series[DRONE])
+        ob, od = np.argsort(tb, kind='stable'), np.argsort(td, kind='stable')
+        tb, ball, td, drone, dq = tb[ob], ball[ob], td[od], drone[od], dq[od]
+        self.t0 = int(tb[0])
+        self.t = (tb - self.t0) * 1e-9
+        self.ball = ball
+        drone_b = np.stack([np.interp(tb, td, drone[:, a]) for a in range(3)], axis=1)
+        quat = dq[np.clip(np.searchsorted(td, tb), 0, len(td) - 1)]
+        self.collision = find_collision(self.t, ball, drone_b, quat)
+
+    def at(self, stamp_ns: int) -> tuple[float, float, float, float]:
+        """(y m, z m, TTC s, true ball distance m) for a window ending at stamp_ns."""
+        from eva_ros.learn.labels import ball_distance, window_targets
+
+        t_end = (stamp_ns - self.t0) * 1e-9
+        y, z, ttc = window_targets(self.collision, np.array([t_end]))[0]
+        dist = float(ball_distance(self.collision, self.t, self.ball, t_end)[0])
+        return float(y), float(z), float(ttc), dist
+
+
+class Listener:
+    """The demo's own node: predictions (paired by stamp), diagnostics, topic counts."""
+
+    def __init__(self, node_name: str = 'predictor'):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PointStamped
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import TimeReference
+
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node('eva_demo', context=self.context)
+        reliable = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+        self.lock = threading.Lock()
+        self.points: dict[int, tuple] = {}
+        self.ttcs: dict[int, float] = {}
+        self.ready: list[int] = []
+        self.diag: dict = {}
+        self.counts = {EVENTS: 0, IMAGES: 0}
+        self.subs = [
+            self.node.create_subscription(PointStamped, f'/{node_name}/collision_point',
+                                          self._on_point, reliable),
+            self.node.create_subscription(TimeReference, f'/{node_name}/time_to_collision',
+                                          self._on_ttc, reliable),
+            self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag,
+                                          reliable),
+        ]
+        from rclpy.qos import qos_profile_sensor_data
+
+        for topic in self.counts:
+            self.subs.append(self.node.create_subscription(
+                _msg_class(topic), topic, lambda _m, t=topic: self._count(t),
+                qos_profile_sensor_data, raw=True))
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        from rclpy.executors import ExternalShutdownException
+
+        try:
+            while self.context.ok():
+                self.executor.spin_once(timeout_sec=0.05)
+        except ExternalShutdownException:
+            pass
+
+    @staticmethod
+    def _ns(stamp) -> int:
+        return stamp.sec * 10**9 + stamp.nanosec
+
+    def _on_point(self, msg):
+        with self.lock:
+            s = self._ns(msg.header.stamp)
+            self.points[s] = (msg.point.y, msg.point.z)
+            self._pair(s)
+
+    def _on_ttc(self, msg):
+        with self.lock:
+            s = self._ns(msg.header.stamp)
+            self.ttcs[s] = (self._ns(msg.time_ref) - s) * 1e-9
+            self._pair(s)
+
+    def _pair(self, s):
+        if s in self.points and s in self.ttcs:
+            self.ready.append(s)
+
+    def _on_diag(self, msg):
+        for status in msg.status:
+            if status.name.startswith('predictor'):
+                with self.lock:
+                    self.diag = {'level': status.level[0], 'message': status.message,
+                                 **{kv.key: kv.value for kv in status.values}}
+
+    def _count(self, topic):
+        with self.lock:
+            self.counts[topic] += 1
+
+    def take(self) -> list[tuple[int, float, float, float]]:
+        """Newly paired predictions: (stamp ns, y, z, ttc)."""
+        with self.lock:
+            out = [(s, *self.points[s], self.ttcs[s]) for s in self.ready]
+            self.ready.clear()
+        return out
+
+    def publisher_count(self) -> int:
+        return self.subs[0].get_publisher_count()
+
+    def resume_when_matched(self, replayer: subprocess.Popen, deadline: float) -> bool:
+        """Wait until the sensor topics have a publisher here, then call the replayer's
+        ~/resume; False if it died or the deadline passed."""
+        from std_srvs.srv import Trigger
+
+        client = self.node.create_client(Trigger, '/replayer/resume')
+        while not (all(s.get_publisher_count() for s in self.subs[3:])
+                   and client.service_is_ready()):
+            if replayer.poll() is not None or time.monotonic() > deadline:
+                return False
+            time.sleep(0.02)
+        future = client.call_async(Trigger.Request())
+        while not future.done():
+            if replayer.poll() is not None or time.monotonic() > deadline:
+                return False
+            time.sleep(0.01)
+        return True
+
+    def close(self):
+        import rclpy
+
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        self._thread.join(timeout=5)
+
+
+def _msg_class(topic: str):
+    if topic == EVENTS:
+        from event_camera_msgs.msg import EventPacket
+
+        return EventPacket
+    from sensor_msgs.msg import Image
+
+    return Image
+
+
+def _start(module: str, args: list[str], env: dict, log: Path) -> subprocess.Popen:
+    out = log.open('w')
+    return subprocess.Popen([sys.executable, '-m', module, *args], env=env, stdout=out,
+                            stderr=subprocess.STDOUT)
+
+
+def _stop(proc: subprocess.Popen | None) -> None:
+    if proc is None or proc.poll() is not None:
+        return
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(timeout=5)
+
+
+def _tail(path: Path, n: int = 5) -> str:
+    try:
+        return '\n'.join(path.read_text().strip().splitlines()[-n:])
+    except OSError:
+        return ''
+
+
+def run(args) -> int:
+    import tempfile
+
+    from eva_ros.bag.reader import check_bag_path
+    from eva_ros.runtime.engine import resolve_model
+
+    bag = check_bag_path(args.bag)
+    try:
+        model = str(resolve_model(args.model))
+    except EvaError as exc:
+        model = None
+        print(f'demo: {exc}\ndemo: no model, so replay only: showing what the sensors publish, '
+              'no predictions', flush=True)
+    try:
+        truth = Truth(bag)
+        c = truth.collision
+        print(f'demo: ground truth from {BALL}: collision at y={c.point[1]:+.3f} m '
+              f'z={c.point[2]:+.3f} m, t={c.t:.3f} s after the first pose'
+              + (' (at the barrier)' if c.at_barrier else ''), flush=True)
+    except EvaError as exc:
+        truth = None
+        print(f'demo: {exc}', flush=True)
+
+    # A domain of its own (the user's other nodes are not disturbed), discovery on
+    # this host only.
+    domain = os.environ.get('EVA_DEMO_DOMAIN') or str(random.SystemRandom().randrange(100, 200))
+    os.environ['ROS_DOMAIN_ID'] = domain
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    from eva_ros.nodes.dds import use_large_shm_segments
+
+    use_large_shm_segments()  # here and in the two nodes: camera frames fit in shared memory
+    env = dict(os.environ)
+    logs = Path(tempfile.mkdtemp(prefix='eva_demo_'))
+    print(f'demo: ROS_DOMAIN_ID={domain}, logs in {logs}', flush=True)
+    listener = Listener()
+    predictor = replayer = None
+    deadline = time.monotonic() + args.timeout
+    try:
+        if model is not None:
+            predictor = _start('eva_ros.nodes.predictor',
+                               ['--model', model, '--backend', args.backend,
+                                '--ros-args', '-p', 'use_sim_time:=true'],
+                               env, logs / 'predictor.log')
+            while listener.publisher_count() == 0:
+                if predictor.poll() is not None:
+                    print(f'demo: the predictor exited ({predictor.returncode}):\n'
+                          f'{_tail(logs / "predictor.log")}', file=sys.stderr)
+                    return 1
+                if time.monotonic() > deadline:
+                    print('demo: the predictor did not come up', file=sys.stderr)
+                    return 1
+                time.sleep(0.05)
+        # Paused until this process sees the replayer's sensor topics (so it counts them
+        # all), and playing only once the predictor subscribed too (--wait-for; this
+        # process subscribes to the sensor topics as well, so a single subscriber could be
+        # this one, and the predictor would miss the start of the throw).
+        replayer = _start('eva_ros.nodes.replayer',
+                          [str(bag), '--rate', str(args.rate), '--start-paused',
+                           '--wait-for', EVENTS, IMAGES,
+                           '--wait-count', '2' if model is not None else '1'],
+                          env, logs / 'replayer.log')
+        if not listener.resume_when_matched(replayer, deadline):
+            print(f'demo: the replayer did not come up:\n{_tail(logs / "replayer.log")}',
+                  file=sys.stderr)
+            return 1
+        rows = []
+        shown = 0
+        if model is not None:
+            print(f'\n{"t_end s":>8} {"y pred":>7} {"z pred":>7} {"y true":>7} {"z true":>7} '
+                  f'{"err mm":>7} {"TTC pred":>8} {"TTC true":>8} {"err ms":>7} {"dist m":>6}')
+        end_wait = None
+        while True:
+            for stamp, y, z, ttc in listener.take():
+                row = (stamp, y, z, ttc, *(truth.at(stamp) if truth else (math.nan,) * 4))
+                rows.append(row)
+                shown += _print_row(row, truth, args.every, shown)
+            if replayer.poll() is not None and end_wait is None:
+                end_wait = time.monotonic() + 1.0  # the last windows are still on their way
+            if end_wait is not None and time.monotonic() > end_wait:
+                break
+            if time.monotonic() > deadline:
+                print('demo: timed out', file=sys.stderr)
+                break
+            if predictor is not None and predictor.poll() is not None:
+                print(f'demo: the predictor died ({predictor.returncode}):\n'
+                      f'{_tail(logs / "predictor.log")}', file=sys.stderr)
+                return 1
+            time.sleep(0.02)
+        replay_line = _tail(logs / 'replayer.log', 1)
+        _summary(rows, truth, listener, replay_line, model)
+        if model is not None and not rows:
+            print(f'demo: no predictions arrived; predictor log:\n{_tail(logs / "predictor.log")}',
+                  file=sys.stderr)
+            return 1
+        return 0
+    finally:
+        _stop(replayer)
+        _stop(predictor)
+        listener.close()
+
+
+def _print_row(row, truth, every: int, shown: int) -> int:
+    stamp, y, z, ttc, ty, tz, tttc, dist = row
+    in_flight = truth is None or 0.0 < tttc <= 3.0
+    if not in_flight or (every > 1 and shown % every):
+        return int(in_flight)
+    t_end = (stamp - truth.t0) * 1e-9 if truth else stamp * 1e-9
+    err = math.hypot(y - ty, z - tz) * 1e3
+    print(f'{t_end:8.3f} {y:+7.3f} {z:+7.3f} {ty:+7.3f} {tz:+7.3f} {err:7.0f} '
+          f'{ttc * 1e3:8.0f} {tttc * 1e3:8.0f} {abs(ttc - tttc) * 1e3:7.0f} {dist:6.2f}',
+          flush=True)
+    return 1
+
+
+def _summary(rows, truth, listener, replay_line: str, model) -> None:
+    print(f'\nreplayer: {replay_line}')
+    with listener.lock:
+        counts = dict(listener.counts)
+        diag = dict(listener.diag)
+    print(f'received here: {counts[EVENTS]} event packets, {counts[IMAGES]} images')
+    if model is None:
+        print('(replay only: no model, no predictions)')
+        return
+    if not rows:
+        return
+    stamps = np.array([r[0] for r in rows], np.int64)
+    span = (stamps.max() - stamps.min()) * 1e-9 + 0.02
+    print(f'predictions: {len(rows)} over {span:.2f} s of sensor time = '
+          f'{len(rows) / span:.1f} Hz (one per 20 ms window)')
+    if diag:
+        print(f'predictor diagnostics: latency p50 '
+              f'{diag.get("latency p50 ms")} ms, p99 {diag.get("latency p99 ms")} ms; dropped '
+              f'windows {diag.get("dropped windows")}, lost packets {diag.get("lost packets")}, '
+              f'missing images {diag.get("missing images")}; model {diag.get("model")} '
+              f'({diag.get("backend")})')
+    if truth is None:
+        return
+    a = np.array([r[1:] for r in rows], np.float64)
+    flight = (a[:, 5] > 0) & (a[:, 5] <= 3.0)
+    pos = np.hypot(a[:, 0] - a[:, 3], a[:, 1] - a[:, 4]) * 1e3
+    ttc = np.abs(a[:, 2] - a[:, 5]) * 1e3
+    print(f'\nerrors while the ball flies (true TTC in (0, 3] s): {int(flight.sum())} windows')
+    print(f'{"true distance":>14} {"n":>4} {"pos mean mm":>11} {"median":>7} {"max":>6} '
+          f'{"TTC mean ms":>11} {"median":>7} {"max":>6}')
+    for lo, hi in ((0.0, math.inf), *RANGES):
+        sel = flight & (a[:, 6] >= lo) & (a[:, 6] < hi)
+        label = 'all' if lo == 0.0 and math.isinf(hi) else (
+            f'{lo:.1f}+ m' if math.isinf(hi) else f'{lo:.1f}-{hi:.1f} m')
+        if not sel.any():
+            print(f'{label:>14} {0:4d}')
+            continue
+        p, t = pos[sel], ttc[sel]
+        print(f'{label:>14} {int(sel.sum()):4d} {p.mean():11.0f} {np.median(p):7.0f} '
+              f'{p.max():6.0f} {t.mean():11.0f} {np.median(t):7.0f} {t.max():6.0f}')
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return run(args)
+    except EvaError as exc:
+        return user_error('demo: error', exc)
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == '__main__':
+    sys.exit(main())

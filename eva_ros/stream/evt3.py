@@ -1,0 +1,873 @@
+"""Prophesee EVT 3.0: a stateful decoder and an encoder that writes what a sensor would.
+
+The format (see ``shared/reference/events.md``): 16-bit little-endian words, type in
+bits 15-12, payload in bits 11-0.
+
+======  ===========  ===============================================================
+code    word         meaning
+======  ===========  ===============================================================
+0x0     ADDR_Y       y = bits 10-0 (bit 11 system type, ignored); sets current y
+0x2     ADDR_X       one event at (bits 10-0, y, t), polarity bit 11
+0x3     VECT_BASE_X  base x = bits 10-0, vector polarity = bit 11
+0x4     VECT_12      bit i of bits 11-0 set: event at base_x + i; then base_x += 12
+0x5     VECT_8       bit i of bits 7-0 set: event at base_x + i; then base_x += 8
+0x6     TIME_LOW     bits 11-0 of the 24-bit microsecond counter
+0x8     TIME_HIGH    bits 23-12 of the 24-bit microsecond counter
+0xA     EXT_TRIGGER  edge = bit 0, channel = bits 11-8 (a trigger event, not a CD one)
+0x7 0xE 0xF          CONTINUED_4, OTHERS, CONTINUED_12: no CD event, skipped
+other                unknown (e.g. 0x9999 padding): skipped and counted
+======  ===========  ===============================================================
+
+Decoding rules kept here, all counted in :class:`Evt3Counters`:
+
+- an event needs a valid time (a TIME_HIGH *and* a TIME_LOW seen since the start or the
+  last :meth:`Evt3Decoder.reset`) and a valid address (an ADDR_Y for every event, a
+  VECT_BASE_X for vector words); events before them are dropped, never given a guess;
+- the 24-bit counter wraps every 16.777216 s: a TIME_HIGH that goes back by at least
+  half the range (2^23 us) is a wrap and adds 2^24 us; a smaller backward step is a bit
+  error (counted, the time is taken as it is);
+- events at x >= width or y >= height are dropped;
+- y, base x, polarity and time carry over from one payload to the next.
+
+Times are int64 microseconds of sensor time (no roll-over in practice). The hot loops
+are numba kernels compiled once and cached on disk (``cache=True``), so a fresh process
+pays only for loading them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numba
+import numpy as np
+from numba.extending import intrinsic
+
+from eva_ros.errors import DecodeError
+from eva_ros.events import EVENT_DTYPE, TRIGGER_DTYPE
+
+# Word types (bits 15-12).
+ADDR_Y = 0x0
+ADDR_X = 0x2
+VECT_BASE_X = 0x3
+VECT_12 = 0x4
+VECT_8 = 0x5
+TIME_LOW = 0x6
+CONTINUED_4 = 0x7
+TIME_HIGH = 0x8
+EXT_TRIGGER = 0xA
+OTHERS = 0xE
+CONTINUED_12 = 0xF
+
+TIME_RANGE_US = 1 << 24
+"""Period of the EVT3 time counter: 16.777216 s, in us."""
+
+_HALF_RANGE_HIGH = 1 << 11  # half the range, in TIME_HIGH units (4096 us each)
+MAX_ENCODER_STEP_US = 1 << 22
+"""The encoder never lets two TIME_HIGH words be further apart than this (4.19 s), so a
+decoder can always tell a wrap from a forward jump."""
+
+# Decoder state, one int64 array shared by the kernels (index -> meaning).
+_Y, _BASE_X, _POL, _EPOCH, _HIGH12, _LOW, _FLAGS = range(7)
+_C_NO_TIME, _C_NO_ADDR, _C_OUT_OF_RANGE, _C_UNKNOWN, _C_WRAPS, _C_BACKSTEPS = range(7, 13)
+_C_TRIG_NO_TIME, _C_OTHER = 13, 14
+_STATE_SIZE = 16
+
+_HAVE_HIGH = 1
+_HAVE_LOW = 2
+_HAVE_TIME = _HAVE_HIGH | _HAVE_LOW
+_HAVE_Y = 4
+_HAVE_BASE = 8
+_HAD_HIGH = 16  # a TIME_HIGH was seen before a resync: wraps are still detected against it
+
+
+@dataclasses.dataclass(frozen=True)
+class Evt3Counters:
+    """What a decoder dropped or noticed since it was made or reset (counts)."""
+
+    dropped_no_time: int = 0
+    """CD events before the first TIME_HIGH + TIME_LOW."""
+    dropped_no_address: int = 0
+    """CD events before the first ADDR_Y (or VECT_BASE_X for vector words)."""
+    dropped_out_of_range: int = 0
+    """CD events at x >= width or y >= height."""
+    unknown_words: int = 0
+    """Words of a type EVT3 does not define (e.g. 0x9999 padding), skipped."""
+    other_words: int = 0
+    """OTHERS / CONTINUED_4 / CONTINUED_12 words, skipped (they carry no CD event)."""
+    time_wraps: int = 0
+    """Wrap-arounds of the 24-bit time counter (each adds 2^24 us)."""
+    time_backsteps: int = 0
+    """TIME_HIGH words a little behind the previous one (bit errors, not wraps)."""
+    triggers_no_time: int = 0
+    """EXT_TRIGGER words before the first time words, dropped."""
+
+    @property
+    def dropped_events(self) -> int:
+        """All CD events dropped, whatever the reason."""
+        return self.dropped_no_time + self.dropped_no_address + self.dropped_out_of_range
+
+
+@intrinsic
+def _popcount(typingctx, x):
+    """Number of set bits of an integer: LLVM's ctpop (one POPCNT instruction)."""
+
+    def codegen(context, builder, signature, args):
+        fn = builder.module.declare_intrinsic('llvm.ctpop', [args[0].type])
+        return builder.call(fn, args)
+
+    return x(x), codegen
+
+
+@numba.njit(cache=True)
+def _set_high(state, h12):
+    """Apply a TIME_HIGH payload to ``state`` (wrap detection); return the high time."""
+    if state[_FLAGS] & (_HAVE_HIGH | _HAD_HIGH):
+        last = state[_HIGH12]
+        if h12 < last:
+            if last - h12 >= _HALF_RANGE_HIGH:
+                state[_EPOCH] += 1
+                state[_C_WRAPS] += 1
+            else:
+                state[_C_BACKSTEPS] += 1
+    state[_HIGH12] = h12
+    state[_FLAGS] |= _HAVE_HIGH | _HAD_HIGH
+    return (state[_EPOCH] << 24) + (h12 << 12)
+
+
+@numba.njit(cache=True, nogil=True)
+def _decode_kernel(words, state, width, height, ex, ey, ep, et, tt, tc, te):
+    """Decode ``words`` into the preallocated event and trigger columns.
+
+    Returns (number of CD events written, number of triggers written).
+    """
+    y = state[_Y]
+    base = state[_BASE_X]
+    vpol = state[_POL]
+    flags = state[_FLAGS]
+    t = (state[_EPOCH] << 24) + (state[_HIGH12] << 12) + state[_LOW]
+    n = 0
+    m = 0
+    for i in range(words.size):
+        w = np.int64(words[i])
+        typ = w >> 12
+        if typ == ADDR_Y:
+            y = w & 0x7FF
+            flags |= _HAVE_Y
+        elif typ == ADDR_X:
+            if (flags & _HAVE_TIME) != _HAVE_TIME:
+                state[_C_NO_TIME] += 1
+            elif not flags & _HAVE_Y:
+                state[_C_NO_ADDR] += 1
+            else:
+                x = w & 0x7FF
+                if x < width and y < height:
+                    ex[n] = x
+                    ey[n] = y
+                    ep[n] = (w >> 11) & 1
+                    et[n] = t
+                    n += 1
+                else:
+                    state[_C_OUT_OF_RANGE] += 1
+        elif typ == VECT_12 or typ == VECT_8:  # noqa: SIM109 (plain compares in numba)
+            if typ == VECT_12:
+                mask = w & 0xFFF
+                nbits = 12
+            else:
+                mask = w & 0xFF
+                nbits = 8
+            if (flags & _HAVE_TIME) != _HAVE_TIME:
+                state[_C_NO_TIME] += _popcount(mask)
+            elif (flags & (_HAVE_Y | _HAVE_BASE)) != (_HAVE_Y | _HAVE_BASE):
+                state[_C_NO_ADDR] += _popcount(mask)
+            elif y >= height:
+                state[_C_OUT_OF_RANGE] += _popcount(mask)
+            else:
+                for b in range(nbits):
+                    if (mask >> b) & 1:
+                        x = base + b
+                        if x < width:
+                            ex[n] = x
+                            ey[n] = y
+                            ep[n] = vpol
+                            et[n] = t
+                            n += 1
+                        else:
+                            state[_C_OUT_OF_RANGE] += 1
+            base += nbits
+        elif typ == VECT_BASE_X:
+            base = w & 0x7FF
+            vpol = (w >> 11) & 1
+            flags |= _HAVE_BASE
+        elif typ == TIME_LOW:
+            state[_LOW] = w & 0xFFF
+            flags |= _HAVE_LOW
+            state[_FLAGS] = flags
+            t = (state[_EPOCH] << 24) + (state[_HIGH12] << 12) + state[_LOW]
+        elif typ == TIME_HIGH:
+            state[_FLAGS] = flags
+            t = _set_high(state, w & 0xFFF) + state[_LOW]
+            flags = state[_FLAGS]
+        elif typ == EXT_TRIGGER:
+            if (flags & _HAVE_TIME) != _HAVE_TIME:
+                state[_C_TRIG_NO_TIME] += 1
+            else:
+                tt[m] = t
+                tc[m] = (w >> 8) & 0xF
+                te[m] = w & 1
+                m += 1
+        elif typ == OTHERS or typ == CONTINUED_4 or typ == CONTINUED_12:  # noqa: SIM109
+            state[_C_OTHER] += 1
+        else:
+            state[_C_UNKNOWN] += 1
+    state[_Y] = y
+    state[_BASE_X] = base
+    state[_POL] = vpol
+    state[_FLAGS] = flags
+    return n, m
+
+
+@numba.njit(cache=True, nogil=True)
+def _count_kernel(words):
+    """Upper bounds on the CD events and triggers ``words`` can hold."""
+    n = 0
+    m = 0
+    for i in range(words.size):
+        w = np.int64(words[i])
+        typ = w >> 12
+        if typ == ADDR_X:
+            n += 1
+        elif typ == VECT_12:
+            n += _popcount(w & 0xFFF)
+        elif typ == VECT_8:
+            n += _popcount(w & 0xFF)
+        elif typ == EXT_TRIGGER:
+            m += 1
+    return n, m
+
+
+def payload_words(payload, what: str = 'evt3 payload') -> np.ndarray:
+    """View a byte payload (bytes, bytearray, memoryview, uint8 array) as EVT3 words.
+
+    Raises:
+        DecodeError: the byte count is odd (a truncated payload), naming the count.
+    """
+    if type(payload) is bytes:  # the common case (a message's bytes): no memoryview
+        if len(payload) % 2:
+            raise DecodeError(
+                f'{what} has an odd byte count {len(payload)}; EVT3 words are 2 bytes'
+            )
+        return np.frombuffer(payload, dtype='<u2')
+    if isinstance(payload, np.ndarray) and payload.dtype == np.uint16:
+        return payload
+    view = memoryview(payload)
+    nbytes = view.nbytes
+    if nbytes % 2:
+        raise DecodeError(f'{what} has an odd byte count {nbytes}; EVT3 words are 2 bytes')
+    if nbytes == 0:
+        return np.empty(0, dtype='<u2')
+    return np.frombuffer(view.cast('B'), dtype='<u2')
+
+
+class Evt3Decoder:
+    """Stateful EVT3 decoder for one stream (one publisher's packets, in order).
+
+    Args:
+        width, height: sensor size in pixels; events outside it are dropped.
+
+    Use :meth:`decode` for each payload of the stream in order, :meth:`reset` when the
+    stream restarts (e.g. a bag loops), :meth:`resync` after lost packets.
+    """
+
+    def __init__(self, width: int, height: int) -> None:
+        if not (0 < width <= 2048 and 0 < height <= 2048):
+            raise DecodeError(f'evt3 sensor size {width}x{height} is out of 1..2048')
+        self.width = int(width)
+        self.height = int(height)
+        self._state = np.zeros(_STATE_SIZE, dtype=np.int64)
+
+    def reset(self) -> None:
+        """Forget all state (time, address, counters): the stream starts again."""
+        self._state[:] = 0
+
+    def resync_address(self) -> None:
+        """Forget y and base x (not time) after a lost packet: the events until the
+        next ADDR_Y / VECT_BASE_X are dropped rather than put on a stale row.
+
+        Time is kept: the next TIME_LOW is right unless the lost packet held a TIME_HIGH
+        change, in which case times are off by 4096 us until the next TIME_HIGH
+        (at most 4.096 ms later, as the sensor writes one per 4096 us step).
+        """
+        self._state[_FLAGS] &= ~(_HAVE_Y | _HAVE_BASE)
+
+    def resync(self) -> None:
+        """After lost packets: forget y and base x, and drop events until the next
+        TIME_HIGH (at most 4.096 ms later, as the sensor writes one per 4096 us step).
+
+        A lost packet may have held TIME_HIGH steps; without this, the events that follow
+        would get the stale high time (off by 4096 us per missed step, up to the length of
+        the loss) and go back in time. Wrap-around is still detected against the last
+        TIME_HIGH seen. Dropped events are counted as having no time.
+        """
+        if self._state[_FLAGS] & _HAVE_HIGH:
+            self._state[_FLAGS] |= _HAD_HIGH
+        self._state[_FLAGS] &= ~(_HAVE_Y | _HAVE_BASE | _HAVE_HIGH)
+
+    @property
+    def has_time(self) -> bool:
+        """Whether a TIME_HIGH and a TIME_LOW have been seen (events get a time)."""
+        return (int(self._state[_FLAGS]) & _HAVE_TIME) == _HAVE_TIME
+
+    @property
+    def time_us(self) -> int:
+        """The current sensor time (us), valid when :attr:`has_time`."""
+        s = self._state
+        return int((s[_EPOCH] << 24) + (s[_HIGH12] << 12) + s[_LOW])
+
+    @property
+    def counters(self) -> Evt3Counters:
+        """A snapshot of what was dropped or noticed since construction or reset."""
+        s = self._state
+        return Evt3Counters(
+            dropped_no_time=int(s[_C_NO_TIME]),
+            dropped_no_address=int(s[_C_NO_ADDR]),
+            dropped_out_of_range=int(s[_C_OUT_OF_RANGE]),
+            unknown_words=int(s[_C_UNKNOWN]),
+            other_words=int(s[_C_OTHER]),
+            time_wraps=int(s[_C_WRAPS]),
+            time_backsteps=int(s[_C_BACKSTEPS]),
+            triggers_no_time=int(s[_C_TRIG_NO_TIME]),
+        )
+
+    def decode(self, payload) -> tuple[np.ndarray, np.ndarray]:
+        """Decode one payload of the stream.
+
+        Args:
+            payload: bytes-like (bytes, bytearray, memoryview, uint8 numpy array) of
+                little-endian EVT3 words, or a uint16 word array.
+
+        Returns:
+            (events, triggers): EVENT_DTYPE array (t in us, in stream order) and
+            TRIGGER_DTYPE array.
+
+        Raises:
+            DecodeError: odd byte count (the state is left untouched).
+        """
+        words = payload_words(payload)
+        n_max, m_max = _count_kernel(words)
+        events = np.empty(n_max, dtype=EVENT_DTYPE)
+        triggers = np.empty(m_max, dtype=TRIGGER_DTYPE)
+        n, m = _decode_kernel(
+            words, self._state, self.width, self.height,
+            events['x'], events['y'], events['p'], events['t'],
+            triggers['t'], triggers['channel'], triggers['edge'],
+        )  # fmt: skip
+        return events[:n], triggers[:m]
+
+    def bin_into(self, words, start, table, hist, t_end, t_late, t_reset, info):
+        """Decode ``words[start:]`` straight into an ON-OFF histogram (fast path).
+
+        Args:
+            words: uint16 EVT3 words (see :func:`payload_words`).
+            start: index of the first word to decode.
+            table: int32 binning table of TABLE_SIZE (``Binning.table`` in
+                eva_ros.stream.windows): xlut at 0 (bin column per sensor x), ylut at TABLE_Y
+                (bin row * size per sensor y), both LUT_OUT_CROP or LUT_OUT_SENSOR
+                outside; the shift (x - x0) % factor per x at TABLE_SHIFT; (factor, x0,
+                x_lo, x_hi) at TABLE_GEOM: column = (x - x0) // factor, binned sensor
+                columns [x_lo, x_hi).
+            hist: flat int32 histogram, += 1 per ON and -= 1 per OFF event, with
+                HIST_PAD scratch elements after the size * size bins (vector words
+                add zeros there).
+            t_end, t_late, t_reset: sensor times (us); see the return value.
+            info: int64 of INFO_SIZE: INFO_ON / INFO_OFF events binned or cropped,
+                INFO_LATE events in [t_reset, t_late) (dropped), INFO_FIRST_T time of
+                the first timed event seen while it is < 0.
+
+        Returns:
+            (next word index, status): BIN_DONE, or BIN_PAST_END / BIN_BACKWARD when it
+            stopped before an event word at time >= t_end / < t_reset, leaving that word
+            and its time in the state for the caller (:attr:`time_us`).
+        """
+        return _bin_kernel(words, start, self._state, table, hist, t_end, t_late, t_reset, info)
+
+
+def decode_evt3(payload, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """Decode one self-contained EVT3 payload (a fresh decoder); see Evt3Decoder."""
+    return Evt3Decoder(width, height).decode(payload)
+
+
+# ----------------------------------------------------------------------------- binning
+# Fused decode + binning, the fast path of eva_ros.stream.windows: words go straight into an
+# int32 ON-OFF histogram through per-axis lookup tables, without an event array.
+
+BIN_DONE = 0
+"""Binning status: all words consumed."""
+BIN_PAST_END = 1
+"""Binning status: stopped before an event at or past t_end."""
+BIN_BACKWARD = 2
+"""Binning status: stopped before an event earlier than t_reset."""
+INFO_ON, INFO_OFF, INFO_LATE, INFO_FIRST_T, INFO_OUT_OF_RANGE = range(5)
+INFO_SIZE = 8
+LUT_SIZE = 2048 + 16
+"""Lookup table length: any 11-bit x plus one vector word past it."""
+TABLE_Y = LUT_SIZE
+"""Offset of the row lookup (bin row * size per sensor y) in a binning table."""
+TABLE_SHIFT = 2 * LUT_SIZE
+"""Offset of the per-x shift ((x - x0) % factor) in a binning table."""
+TABLE_GEOM = 3 * LUT_SIZE
+"""Offset of (factor, x0, x_lo, x_hi) in a binning table."""
+TABLE_SIZE = 3 * LUT_SIZE + 4
+"""Length of a binning table (int32): column lookup, row lookup, shifts, geometry."""
+HIST_PAD = 16
+"""Scratch elements a histogram given to the fused kernel has after its bins."""
+LUT_OUT_CROP = -1
+"""Lookup value: on the sensor, outside the binned region (counted, not binned)."""
+LUT_OUT_SENSOR = -2
+"""Lookup value: outside the sensor (dropped, counted as out of range)."""
+
+
+@numba.njit(cache=True, nogil=True, error_model='numpy', boundscheck=False)
+def _bin_kernel(words, start, state, table, hist, t_end, t_late, t_reset, info):
+    """Decode EVT3 words[start:] straight into the int32 histogram ``hist`` (flat).
+
+    Same state and decoding rules as ``_decode_kernel``; each CD event adds +1 (ON) or
+    -1 (OFF) to ``hist[ylut[y] + xlut[x]]`` if inside the binned region. ``table`` is a
+    binning table (int32 of TABLE_SIZE): xlut at 0, ylut at TABLE_Y, the per-x shift
+    (x - x0) % factor at TABLE_SHIFT, and (factor, x0, x_lo, x_hi) at TABLE_GEOM: bin
+    column = (x - x0) // factor, and [x_lo, x_hi) the sensor columns that are binned.
+    Stops, without consuming it, at the first event word whose time is >= t_end
+    (BIN_PAST_END) or < t_reset (BIN_BACKWARD); events in [t_reset, t_late) are
+    counted late and dropped.
+
+    Speed (measured in bench/bench_decode.py): the state lives in locals (few enough
+    to stay in registers); ``ready`` (time and row valid, first time seen, time in
+    [t_late, t_end)) is recomputed only by the words that change it; the dispatch is a
+    plain chain on the word type (a jump table), the rare cases handled after it; a
+    vector word adds one popcount per bin over a fixed number of bins (4 for the 4x4
+    binning; zeros past the last set bit land in the histogram's HIST_PAD tail), with
+    no data-dependent loop. Once everything is valid, an inner fast loop takes the
+    common words (ADDR_Y, ADDR_X, VECT_BASE_X, VECT_12, VECT_8, TIME_LOW) of rows and
+    columns inside the crop with no readiness tests at all; any other word, or one
+    that leaves the crop or the window's time span, drops back to the general loop,
+    which takes that word again.
+
+    Returns (position of the next word to decode, status).
+    """
+    factor = np.int64(table[TABLE_GEOM])
+    x0 = np.int64(table[TABLE_GEOM + 1])
+    x_lo = np.int64(table[TABLE_GEOM + 2])
+    x_hi = np.int64(table[TABLE_GEOM + 3])
+    fmask = (1 << factor) - 1
+    # 4 bins cover a 12-bit vector at any shift s < factor iff 4 * factor >= 12 + s.
+    fast_ok = factor >= 4
+    y = state[_Y]
+    base = state[_BASE_X]
+    vpol = state[_POL]
+    flags = state[_FLAGS]
+    epoch = state[_EPOCH]
+    high = state[_HIGH12]
+    low = state[_LOW]
+    t = (epoch << 24) + (high << 12) + low
+    row = table[TABLE_Y + y]
+    n_on = 0
+    n_fast = 0  # events binned by the fast loop
+    n_net = 0  # their ON - OFF
+    n_all = 0
+    n_oor = 0
+    have_first = info[INFO_FIRST_T] >= 0
+    time_ok = (flags & _HAVE_TIME) == _HAVE_TIME
+    ready = time_ok and (flags & _HAVE_Y) != 0 and have_first and t_late <= t < t_end
+    vready = ready and (flags & _HAVE_BASE) != 0
+    i = start
+    status = BIN_DONE
+    nw = words.size
+    while i < nw:
+        if vready and fast_ok and row >= 0:
+            # The fast loop: time, row, base valid, t in [t_late, t_end), row in crop.
+            while i < nw:
+                w = np.int64(words[i])
+                typ = w >> 12
+                if typ == ADDR_Y:
+                    r2 = table[TABLE_Y + (w & 0x7FF)]
+                    if r2 < 0:
+                        break
+                    y = w & 0x7FF
+                    row = r2
+                elif typ == ADDR_X:
+                    c = table[w & 0x7FF]
+                    if c < 0:
+                        break
+                    s = ((w >> 10) & 2) - 1
+                    hist[np.uint64(row + c)] += s
+                    n_net += s
+                    n_fast += 1
+                elif typ == VECT_12 or typ == VECT_8:  # noqa: SIM109
+                    if base < x_lo or base + 12 > x_hi:
+                        break
+                    if typ == VECT_12:
+                        mask = w & 0xFFF
+                        nbits = 12
+                    else:
+                        mask = w & 0xFF
+                        nbits = 8
+                    s = 2 * vpol - 1
+                    n = _popcount(mask)
+                    n_fast += n
+                    n_net += s * n
+                    c = np.uint64(row + table[base])
+                    m = mask << table[TABLE_SHIFT + base]
+                    hist[c] += s * _popcount(m & fmask)
+                    hist[c + np.uint64(1)] += s * _popcount((m >> factor) & fmask)
+                    hist[c + np.uint64(2)] += s * _popcount((m >> (2 * factor)) & fmask)
+                    hist[c + np.uint64(3)] += s * _popcount((m >> (3 * factor)) & fmask)
+                    base += nbits
+                elif typ == VECT_BASE_X:
+                    base = w & 0x7FF
+                    vpol = (w >> 11) & 1
+                elif typ == TIME_LOW:
+                    low = w & 0xFFF
+                    t = (epoch << 24) + (high << 12) + low
+                    if t >= t_end or t < t_late:
+                        ready = False
+                        vready = False
+                        i += 1
+                        break
+                else:
+                    break
+                i += 1
+            if i >= nw:
+                break
+        w = np.int64(words[i])
+        typ = w >> 12
+        slow = False  # an event word while not ready: decided after the chain
+        if typ == ADDR_Y:
+            y = w & 0x7FF
+            row = table[TABLE_Y + y]
+            if not flags & _HAVE_Y:
+                flags |= _HAVE_Y
+                ready = time_ok and have_first and t_late <= t < t_end
+                vready = ready and (flags & _HAVE_BASE) != 0
+        elif typ == ADDR_X:
+            if ready:
+                c = table[w & 0x7FF]
+                p = (w >> 11) & 1
+                if (c | row) >= 0:
+                    hist[np.uint64(row + c)] += 2 * p - 1
+                    n_on += p
+                    n_all += 1
+                elif c == LUT_OUT_SENSOR or row == LUT_OUT_SENSOR:
+                    n_oor += 1
+                else:  # on the sensor, outside the crop
+                    n_on += p
+                    n_all += 1
+            else:
+                slow = True
+        elif typ == VECT_BASE_X:
+            base = w & 0x7FF
+            vpol = (w >> 11) & 1
+            flags |= _HAVE_BASE
+            vready = ready
+        elif typ == VECT_12 or typ == VECT_8:  # noqa: SIM109 (plain compares in numba)
+            if vready:
+                if typ == VECT_12:
+                    mask = w & 0xFFF
+                    nbits = 12
+                else:
+                    mask = w & 0xFF
+                    nbits = 8
+                s = 2 * vpol - 1
+                if row >= 0 and base >= x_lo and base + nbits <= x_hi:
+                    # Every pixel of the word is binned: one popcount per bin.
+                    n = _popcount(mask)
+                    c = np.uint64(row + table[base])
+                    if factor == 4:
+                        m = mask << ((base - x0) & 3)
+                        hist[c] += s * _popcount(m & 15)
+                        hist[c + np.uint64(1)] += s * _popcount((m >> 4) & 15)
+                        hist[c + np.uint64(2)] += s * _popcount((m >> 8) & 15)
+                        hist[c + np.uint64(3)] += s * _popcount((m >> 12) & 15)
+                    else:
+                        m = mask << ((base - x0) % factor)
+                        fmask = (1 << factor) - 1
+                        for k in range((nbits + factor - 1) // factor + 1):
+                            hist[c + np.uint64(k)] += s * _popcount((m >> (k * factor)) & fmask)
+                elif row == LUT_OUT_SENSOR or base >= 2048:
+                    n = 0
+                    n_oor += _popcount(mask)
+                else:  # partly outside the sensor or the crop: pixel by pixel
+                    n = 0
+                    while mask:
+                        b = _popcount((mask & -mask) - 1)  # lowest set bit
+                        mask &= mask - 1
+                        c2 = table[base + b]
+                        if c2 == LUT_OUT_SENSOR:
+                            n_oor += 1
+                        else:
+                            n += 1
+                            if row >= 0 and c2 >= 0:
+                                hist[row + c2] += s
+                n_all += n
+                n_on += n * vpol
+                base += nbits
+            else:
+                slow = True
+        elif typ == TIME_LOW:
+            low = w & 0xFFF
+            flags |= _HAVE_LOW
+            t = (epoch << 24) + (high << 12) + low
+            time_ok = (flags & _HAVE_TIME) == _HAVE_TIME
+            ready = time_ok and (flags & _HAVE_Y) != 0 and have_first and t_late <= t < t_end
+            vready = ready and (flags & _HAVE_BASE) != 0
+        elif typ == TIME_HIGH:
+            h12 = w & 0xFFF
+            if flags & (_HAVE_HIGH | _HAD_HIGH) and h12 < high:
+                if high - h12 >= _HALF_RANGE_HIGH:
+                    epoch += 1
+                    state[_C_WRAPS] += 1
+                else:
+                    state[_C_BACKSTEPS] += 1
+            high = h12
+            flags |= _HAVE_HIGH | _HAD_HIGH
+            t = (epoch << 24) + (high << 12) + low
+            time_ok = (flags & _HAVE_TIME) == _HAVE_TIME
+            ready = time_ok and (flags & _HAVE_Y) != 0 and have_first and t_late <= t < t_end
+            vready = ready and (flags & _HAVE_BASE) != 0
+        elif typ == EXT_TRIGGER:
+            if not time_ok:
+                state[_C_TRIG_NO_TIME] += 1
+        elif typ == OTHERS or typ == CONTINUED_4 or typ == CONTINUED_12:  # noqa: SIM109
+            state[_C_OTHER] += 1
+        else:
+            state[_C_UNKNOWN] += 1
+        if slow:
+            # No time or address yet, the first event of the call, or a time outside
+            # [t_late, t_end): count it, stop, or make ready and take the word again.
+            if typ == VECT_12:
+                mask = w & 0xFFF
+            elif typ == VECT_8:
+                mask = w & 0xFF
+            else:
+                mask = 1
+            if not time_ok:
+                state[_C_NO_TIME] += _popcount(mask)
+            elif (flags & _HAVE_Y) == 0 or (typ != ADDR_X and (flags & _HAVE_BASE) == 0):
+                state[_C_NO_ADDR] += _popcount(mask)
+            else:
+                if not have_first:
+                    info[INFO_FIRST_T] = t
+                    have_first = True
+                if t >= t_end:
+                    status = BIN_PAST_END
+                    break
+                if t < t_late:
+                    if t < t_reset:
+                        status = BIN_BACKWARD
+                        break
+                    info[INFO_LATE] += _popcount(mask)
+                else:
+                    ready = True
+                    vready = (flags & _HAVE_BASE) != 0
+                    continue  # the same word again, now on the fast path
+            if typ != ADDR_X:
+                base += 12 if typ == VECT_12 else 8
+        i += 1
+    state[_Y] = y
+    state[_BASE_X] = base
+    state[_POL] = vpol
+    state[_FLAGS] = flags
+    state[_EPOCH] = epoch
+    state[_HIGH12] = high
+    state[_LOW] = low
+    state[_C_OUT_OF_RANGE] += n_oor
+    on_fast = (n_fast + n_net) >> 1
+    info[INFO_ON] += n_on + on_fast
+    info[INFO_OFF] += n_all - n_on + n_fast - on_fast
+    return i, status
+
+
+# ----------------------------------------------------------------------------- encoder
+
+# Encoder state (int64 array): index -> meaning.
+_E_STARTED, _E_T, _E_Y, _E_BASE, _E_POL = range(5)
+
+
+@numba.njit(cache=True)
+def _emit_time(out, k, state, t):
+    """Write the time words needed to move the stream's time to ``t`` (us)."""
+    if state[_E_STARTED] == 0:
+        out[k] = (TIME_HIGH << 12) | ((t >> 12) & 0xFFF)
+        out[k + 1] = (TIME_LOW << 12) | (t & 0xFFF)
+        state[_E_STARTED] = 1
+        state[_E_T] = t
+        return k + 2
+    last = state[_E_T]
+    if t == last:
+        return k
+    # Long gaps get intermediate TIME_HIGH words, so that no two are more than
+    # 2^22 us apart and a decoder tells a wrap from a jump (a sensor writes one per 4096 us).
+    jumped = False
+    while t - last > MAX_ENCODER_STEP_US:
+        last += MAX_ENCODER_STEP_US
+        out[k] = (TIME_HIGH << 12) | ((last >> 12) & 0xFFF)
+        k += 1
+        jumped = True
+    if jumped or (t >> 12) != (state[_E_T] >> 12):
+        out[k] = (TIME_HIGH << 12) | ((t >> 12) & 0xFFF)
+        k += 1
+    if (t & 0xFFF) != (state[_E_T] & 0xFFF):
+        out[k] = (TIME_LOW << 12) | (t & 0xFFF)
+        k += 1
+    state[_E_T] = t
+    return k
+
+
+@numba.njit(cache=True)
+def _encode_kernel(xs, ys, ps, ts, trig_t, trig_c, trig_e, state, out):
+    """Encode events sorted by (t, y, p, x) and triggers sorted by t into ``out``.
+
+    Returns the number of words written.
+    """
+    k = 0
+    n = xs.size
+    i = 0
+    j_trig = 0
+    while i < n or j_trig < trig_t.size:
+        # Triggers go first among things at the same time.
+        if j_trig < trig_t.size and (i >= n or trig_t[j_trig] <= ts[i]):
+            k = _emit_time(out, k, state, trig_t[j_trig])
+            out[k] = (EXT_TRIGGER << 12) | ((trig_c[j_trig] & 0xF) << 8) | (trig_e[j_trig] & 1)
+            k += 1
+            j_trig += 1
+            continue
+        t = ts[i]
+        y = ys[i]
+        p = ps[i]
+        k = _emit_time(out, k, state, t)
+        if state[_E_Y] != y:
+            out[k] = (ADDR_Y << 12) | y
+            k += 1
+            state[_E_Y] = y
+        # One group: same t, y, p; x ascending.
+        g_end = i
+        while g_end < n and ts[g_end] == t and ys[g_end] == y and ps[g_end] == p:
+            g_end += 1
+        while i < g_end:
+            x = xs[i]
+            # Events within the 12 pixels from x: two or more make a vector.
+            j = i + 1
+            while j < g_end and xs[j] < x + 12 and xs[j] != xs[j - 1]:
+                j += 1
+            if j - i == 1:
+                out[k] = (ADDR_X << 12) | (p << 11) | x
+                k += 1
+                i += 1
+                continue
+            if state[_E_BASE] != x or state[_E_POL] != p:
+                out[k] = (VECT_BASE_X << 12) | (p << 11) | x
+                k += 1
+            base = x
+            # Vector words while the next event falls in the next word's reach.
+            while i < g_end and xs[i] < base + 12:
+                mask = 0
+                last_x = -1
+                while i < g_end and xs[i] < base + 12 and xs[i] != last_x:
+                    mask |= 1 << (xs[i] - base)
+                    last_x = xs[i]
+                    i += 1
+                if mask < 256:
+                    out[k] = (VECT_8 << 12) | mask
+                    base += 8
+                else:
+                    out[k] = (VECT_12 << 12) | mask
+                    base += 12
+                k += 1
+                if i < g_end and xs[i] == last_x:
+                    break  # the same pixel twice: it starts again (ADDR_X or a new base)
+            state[_E_BASE] = base
+            state[_E_POL] = p
+    return k
+
+
+class Evt3Encoder:
+    """Stateful EVT3 encoder for one stream, writing what a Prophesee sensor would.
+
+    - the first payload starts with TIME_HIGH + TIME_LOW; later, TIME_HIGH / TIME_LOW
+      only when that part of the time changes (and intermediate TIME_HIGH words in gaps
+      longer than 2^22 us, so wraps stay decodable);
+    - ADDR_Y only when y changes;
+    - rows of events (same t, y, polarity) within 12 pixels of each other become
+      VECT_BASE_X + VECT_12 / VECT_8 words (VECT_BASE_X omitted when the base already
+      matches); isolated events become ADDR_X words;
+    - trigger events become EXT_TRIGGER words at their time.
+
+    Within one microsecond a decoder returns events grouped by y, then polarity
+    (OFF first), then x ascending; the encoder sorts them so.
+    """
+
+    def __init__(self) -> None:
+        self._state = np.zeros(5, dtype=np.int64)
+        self._state[_E_Y] = -1
+        self._state[_E_BASE] = -1
+
+    def reset(self) -> None:
+        """Start a new stream: the next payload begins with TIME_HIGH + TIME_LOW."""
+        self.__init__()
+
+    def encode(self, events: np.ndarray, triggers: np.ndarray | None = None) -> bytes:
+        """Encode CD events (EVENT_DTYPE, sorted by t) and optional triggers (TRIGGER_DTYPE).
+
+        Times are us of sensor time; they must not go back from one call to the next.
+
+        Raises:
+            ValueError: events not sorted by t, a time before the stream's time or
+                negative, x or y above 2047, a trigger channel above 15.
+        """
+        events = np.asarray(events)
+        if events.dtype != EVENT_DTYPE:
+            raise ValueError(f'events must have EVENT_DTYPE, got {events.dtype}')
+        if triggers is None:
+            triggers = np.empty(0, dtype=TRIGGER_DTYPE)
+        triggers = np.asarray(triggers)
+        if triggers.dtype != TRIGGER_DTYPE:
+            raise ValueError(f'triggers must have TRIGGER_DTYPE, got {triggers.dtype}')
+        t = events['t']
+        tt = triggers['t']
+        for name, times in (('events', t), ('triggers', tt)):
+            if times.size and np.any(np.diff(times) < 0):
+                bad = int(np.argmax(np.diff(times) < 0)) + 1
+                raise ValueError(f'{name} are not sorted by t (at index {bad}, t={times[bad]})')
+        if t.size or tt.size:
+            first = min(int(t[0]) if t.size else 1 << 62, int(tt[0]) if tt.size else 1 << 62)
+            floor = int(self._state[_E_T]) if self._state[_E_STARTED] else 0
+            if first < floor:
+                raise ValueError(f'time {first} us is before the stream time {floor} us')
+        if events.size and (events['x'].max() > 2047 or events['y'].max() > 2047):
+            raise ValueError(
+                f'x or y above 2047 (max x {events["x"].max()}, max y {events["y"].max()})'
+            )
+        if triggers.size and triggers['channel'].max() > 15:
+            raise ValueError(f'trigger channel {triggers["channel"].max()} above 15')
+        order = np.lexsort((events['x'], events['p'], events['y'], t))
+        ev = events[order]
+        xs = ev['x'].astype(np.int64)
+        ys = ev['y'].astype(np.int64)
+        ps = (ev['p'] != 0).astype(np.int64)
+        ts = ev['t'].astype(np.int64)
+        span = 0
+        if ts.size or tt.size:
+            all_t = np.concatenate([ts, tt.astype(np.int64)])
+            floor = int(self._state[_E_T]) if self._state[_E_STARTED] else int(all_t.min())
+            span = (int(all_t.max()) - floor) // MAX_ENCODER_STEP_US
+        cap = 5 * xs.size + 4 * tt.size + span + 4
+        out = np.empty(cap, dtype='<u2')
+        k = _encode_kernel(
+            xs, ys, ps, ts,
+            tt.astype(np.int64), triggers['channel'].astype(np.int64),
+            triggers['edge'].astype(np.int64), self._state, out,
+        )  # fmt: skip
+        return out[:k].tobytes()
+
+
+def encode_evt3(events: np.ndarray, triggers: np.ndarray | None = None) -> bytes:
+    """Encode one self-contained EVT3 stream (a fresh encoder); see Evt3Encoder."""
+    return Evt3Encoder().encode(events, triggers)

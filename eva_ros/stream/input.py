@@ -1,0 +1,515 @@
+"""The input side in one object: packets and frames in, model-ready windows out.
+
+:class:`EventInput` is what the predictor node and the dataset builder both use. It
+takes raw message fields (never messages), and for one event stream (one topic):
+
+1. checks each packet: sequence number (gaps = lost packets, older = out of order,
+   dropped; far older = the stream restarted), encoding, sensor size (0, or changed),
+   header stamp going backwards, payload size;
+2. decodes it (EVT3 straight into the 80x80 histogram, 'mono' through an event
+   array) into windows on the sensor-time grid (:class:`eva_ros.stream.windows.WindowBuilder`);
+3. estimates the sensor -> ROS clock offset from the packet stamps
+   (:class:`eva_ros.stream.windows.OffsetEstimator`) and stamps each window's end in ROS time;
+4. scales and stacks the event tensor (:class:`eva_ros.stream.windows.EventTensorConfig`);
+5. when images are used, converts frames (:mod:`eva_ros.stream.image`) and pairs them with
+   windows (:class:`eva_ros.stream.sync.Synchronizer`).
+
+Bad input never raises out of ``push_*`` or ``tick``: the message is dropped, counted
+in :class:`InputStats` by reason, and reported through the ``log`` callback (one line
+naming the topic and the offending value, at most one per reason per
+``log_interval_s``, with the number suppressed meanwhile). The stream goes on.
+
+After a restart (the stream's time or sequence numbers went back: a looping bag, a
+restarted camera) all per-stream state is dropped: decoder, open window, clock offset,
+frame stacks and the synchroniser's buffers.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from eva_ros.errors import ConfigError, DecodeError, EvaError
+from eva_ros.events import EVENT_DTYPE
+from eva_ros.stream.decode import ENCODINGS, StreamDecoder, check_geometry, decode_mono
+from eva_ros.stream.evt3 import Evt3Counters, payload_words
+from eva_ros.stream.image import ImageConfig, image_to_tensor
+from eva_ros.stream.sync import Pair, Synchronizer
+from eva_ros.stream.windows import (
+    EventTensorConfig,
+    FrameStack,
+    OffsetEstimator,
+    RawWindow,
+    Window,
+    WindowBuilder,
+    WindowStats,
+    scale_counts,
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class InputParams:
+    """Run-time parameters of the input side (not part of a checkpoint).
+
+    Attributes:
+        max_wait_ns: a window also closes when the ROS clock passes its end plus this
+            (ns), so a quiet scene still yields windows; later events are late.
+        use_images: pair windows with RGB frames (fusion / RGB models).
+        max_image_age_ns, image_wait_ns, missing_image: see
+            :class:`eva_ros.stream.sync.Synchronizer` (age, wait, 'zeros' or 'skip').
+        max_backstep_us, max_gap_windows: see :class:`eva_ros.stream.windows.WindowBuilder`.
+        reorder_window: a seq at most this much below the last one is a late packet
+            (dropped); further below, the publisher restarted.
+        stamp_backstep_ns: a header stamp going back by less than this is one bad
+            packet (dropped); by more, the stream restarted (a looping bag).
+        geometry_confirm: this many packets in a row with a new sensor size make it
+            the stream's size (the camera was changed); before that they are dropped.
+        offset_alpha, offset_jump_ns: see :class:`eva_ros.stream.windows.OffsetEstimator`.
+        log_interval_s: at most one log line per reason per this many seconds.
+    """
+
+    max_wait_ns: int = 10_000_000
+    use_images: bool = False
+    max_image_age_ns: int = 40_000_000
+    image_wait_ns: int = 30_000_000
+    missing_image: str = 'zeros'
+    max_backstep_us: int = 100_000
+    max_gap_windows: int = 50
+    reorder_window: int = 100
+    stamp_backstep_ns: int = 1_000_000_000
+    geometry_confirm: int = 20
+    offset_alpha: float = 0.01
+    offset_jump_ns: int = 100_000_000
+    log_interval_s: float = 5.0
+
+    def __post_init__(self) -> None:
+        for name in ('max_wait_ns', 'max_image_age_ns', 'image_wait_ns', 'max_backstep_us',
+                     'stamp_backstep_ns', 'offset_jump_ns'):  # fmt: skip
+            if getattr(self, name) < 0:
+                raise ConfigError(f'{name} {getattr(self, name)} must be >= 0')
+        for name in ('max_gap_windows', 'reorder_window', 'geometry_confirm'):
+            if getattr(self, name) < 1:
+                raise ConfigError(f'{name} {getattr(self, name)} must be >= 1')
+
+
+@dataclasses.dataclass
+class InputStats:
+    """Counts since construction (restarts included)."""
+
+    packets: int = 0
+    """Packets decoded."""
+    lost_packets: int = 0
+    """Packets missing from seq gaps."""
+    out_of_order: int = 0
+    """Packets with a seq at or below the last one (late or duplicate), dropped."""
+    truncated: int = 0
+    """Packets whose payload size does not fit the encoding, dropped."""
+    unknown_encoding: int = 0
+    """Packets of an encoding not decoded here, dropped."""
+    bad_geometry: int = 0
+    """Packets with width or height 0 (or above 2048), dropped."""
+    geometry_changes: int = 0
+    """Packets whose sensor size differs from the stream's, dropped."""
+    stamp_backwards: int = 0
+    """Packets whose header stamp went back a little, dropped."""
+    restarts: int = 0
+    """Stream restarts (seq, stamp or sensor time went far back; size confirmed changed)."""
+    internal_errors: int = 0
+    """Packets or frames that raised an unexpected error (a bug), dropped."""
+    images: int = 0
+    """Frames converted."""
+    bad_images: int = 0
+    """Frames dropped (encoding, step or size)."""
+    windows: int = 0
+    """Windows given out."""
+    last_restart_reason: str = ''
+
+    @property
+    def bad_packets(self) -> int:
+        """Packets dropped for any reason."""
+        return (self.out_of_order + self.truncated + self.unknown_encoding
+                + self.bad_geometry + self.geometry_changes + self.stamp_backwards
+                + self.internal_errors)  # fmt: skip
+
+
+class RateLimitedLog:
+    """Calls ``log(message)`` at most once per ``interval_s`` per key (monotonic time),
+    appending how many messages of that key were suppressed meanwhile."""
+
+    def __init__(self, log: Callable[[str], None] | None, interval_s: float, clock=time.monotonic):
+        self._log = log
+        self._interval = float(interval_s)
+        self._clock = clock
+        self._last: dict[str, float] = {}
+        self._suppressed: dict[str, int] = {}
+
+    def __call__(self, key: str, message: str) -> None:
+        if self._log is None:
+            return
+        now = self._clock()
+        last = self._last.get(key)
+        if last is not None and now - last < self._interval:
+            self._suppressed[key] = self._suppressed.get(key, 0) + 1
+            return
+        n = self._suppressed.pop(key, 0)
+        self._last[key] = now
+        self._log(message + (f' ({n} similar suppressed)' if n else ''))
+
+
+class EventInput:
+    """Input side for one event topic (and optionally one image topic).
+
+    Args:
+        config: event tensor config (from the model's checkpoint).
+        image_config: image config (from the checkpoint) when images are used.
+        params: run-time parameters.
+        topic, image_topic: names used in log lines.
+        log: callback taking one line (e.g. a node logger's warning), or None.
+        clock: monotonic seconds for rate limiting (tests inject one).
+
+    Methods return lists of :class:`eva_ros.stream.windows.Window`, oldest first; with images,
+    windows come out once paired (their ``rgb`` set, or zeros / skipped by policy).
+    """
+
+    def __init__(
+        self,
+        config: EventTensorConfig | None = None,
+        image_config: ImageConfig | None = None,
+        params: InputParams | None = None,
+        topic: str = '/event_camera/events',
+        image_topic: str = '/camera/image_raw',
+        log: Callable[[str], None] | None = None,
+        clock=time.monotonic,
+    ) -> None:
+        self.config = config or EventTensorConfig()
+        self.image_config = image_config or ImageConfig(size=self.config.size)
+        self.params = params or InputParams()
+        if self.image_config.size != self.config.size:
+            raise ConfigError(
+                f'image size {self.image_config.size} != event tensor size {self.config.size}'
+            )
+        self.topic = topic
+        self.image_topic = image_topic
+        self.stats = InputStats()
+        self._log = RateLimitedLog(log, self.params.log_interval_s, clock)
+        self.offset = OffsetEstimator(self.params.offset_alpha, self.params.offset_jump_ns)
+        p = self.params
+        self.sync = (
+            Synchronizer(p.max_image_age_ns, p.missing_image, p.image_wait_ns,
+                         (3, self.config.size, self.config.size))
+            if p.use_images else None
+        )  # fmt: skip
+        self._window_stats = WindowStats()
+        self._decoder_counters = Evt3Counters()
+        self._new_stream()
+
+    # ------------------------------------------------------------------ stream state
+
+    def _new_stream(self) -> None:
+        s = self.config.size
+        self.decoder = StreamDecoder()
+        self.builder: WindowBuilder | None = None
+        self._last_seq: int | None = None
+        self._last_stamp: int | None = None
+        self._resync = False
+        self._pending_geometry: tuple[int, int] | None = None
+        self._pending_count = 0
+        self._stack = FrameStack(self.config.stack, s)
+        self._rgb_stack = FrameStack(self.config.stack, s, channels=3)
+        self._last_index: int | None = None
+        self._last_rgb_index: int | None = None
+        self.offset.reset('stream restarted')
+        if self.sync is not None:
+            self.sync.reset()
+
+    def _restart(self, reason: str) -> None:
+        self._fold_counters()
+        self.stats.restarts += 1
+        self.stats.last_restart_reason = reason
+        self._log('restart', f'{self.topic}: stream restarted: {reason}')
+        self._new_stream()
+
+    def _fold_counters(self) -> None:
+        """Keep the counts of the decoder and window builder that are about to go."""
+        c = self.decoder.counters
+        d = self._decoder_counters
+        self._decoder_counters = Evt3Counters(
+            **{f.name: getattr(d, f.name) + getattr(c, f.name) for f in dataclasses.fields(d)}
+        )
+        if self.builder is not None:
+            b = self.builder.stats
+            w = self._window_stats
+            for f in dataclasses.fields(w):
+                setattr(w, f.name, getattr(w, f.name) + getattr(b, f.name))
+
+    @property
+    def decoder_counters(self) -> Evt3Counters:
+        """What the decoders dropped (events without time or address, out of range,
+        unknown words...), since construction."""
+        c, d = self.decoder.counters, self._decoder_counters
+        return Evt3Counters(
+            **{f.name: getattr(d, f.name) + getattr(c, f.name) for f in dataclasses.fields(d)}
+        )
+
+    @property
+    def window_stats(self) -> WindowStats:
+        """Windows, empty/skipped windows, late events, time resets, since construction."""
+        w = dataclasses.replace(self._window_stats)
+        if self.builder is not None:
+            for f in dataclasses.fields(w):
+                setattr(w, f.name, getattr(w, f.name) + getattr(self.builder.stats, f.name))
+        return w
+
+    # ------------------------------------------------------------------ packets
+
+    def _drop(self, counter: str, message: str) -> list[Window]:
+        setattr(self.stats, counter, getattr(self.stats, counter) + 1)
+        self._log(counter, f'{self.topic}: dropped packet: {message}')
+        self._resync = True  # the decoder lost words: its y / x are stale
+        return []
+
+    def push_packet(
+        self,
+        stamp_ns: int,
+        seq: int,
+        width: int,
+        height: int,
+        encoding: str,
+        time_base: int,
+        is_bigendian: bool,
+        payload,
+    ) -> list[Window]:
+        """Add one EventPacket (its fields; stamp in ns); return the windows it closed.
+
+        Never raises: bad packets are dropped, counted and logged.
+        """
+        try:
+            return self._push_packet(
+                stamp_ns, seq, width, height, encoding, time_base, is_bigendian, payload
+            )
+        except EvaError as e:
+            return self._drop('internal_errors', f'seq {seq}: {e}')
+        except Exception as e:  # the node must not die of one packet; counted, logged
+            return self._drop('internal_errors', f'seq {seq}: {type(e).__name__}: {e}')
+
+    def _push_packet(self, stamp_ns, seq, width, height, encoding, time_base, is_bigendian,
+                     payload) -> list[Window]:  # fmt: skip
+        p = self.params
+        if self._last_seq is not None:
+            if seq <= self._last_seq:
+                if self._last_seq - seq <= p.reorder_window:
+                    self.stats.out_of_order += 1
+                    self._log(
+                        'out_of_order',
+                        f'{self.topic}: dropped packet: seq {seq} after seq {self._last_seq} '
+                        '(late or duplicate)',
+                    )
+                    return []
+                self._restart(f'seq went back from {self._last_seq} to {seq}')
+            elif seq > self._last_seq + 1:
+                lost = seq - self._last_seq - 1
+                self.stats.lost_packets += lost
+                self._resync = True
+                self._log('lost', f'{self.topic}: {lost} packets lost before seq {seq}')
+        if self._last_stamp is not None and stamp_ns < self._last_stamp:
+            back = self._last_stamp - stamp_ns
+            if back <= p.stamp_backstep_ns:
+                self._last_seq = seq
+                self.stats.stamp_backwards += 1
+                self._log(
+                    'stamp_backwards',
+                    f'{self.topic}: dropped packet: seq {seq} stamp {stamp_ns} ns is '
+                    f'{back} ns before the previous one',
+                )
+                self._resync = True
+                return []
+            self._restart(f'header stamp went back by {back / 1e9:.3f} s')
+        self._last_seq = seq
+        d = self.decoder
+        # The common case, a packet like the last ones, skips the checks below.
+        same = encoding == d.encoding and width == d.width and height == d.height
+        if not same:
+            if encoding not in ENCODINGS:
+                return self._drop('unknown_encoding', f'seq {seq}: unknown encoding {encoding!r}')
+            try:
+                check_geometry(width, height)
+            except DecodeError as e:
+                return self._drop('bad_geometry', f'seq {seq}: {e}')
+            if d.encoding is not None:
+                new = (width, height, encoding)
+                if new != self._pending_geometry:
+                    self._pending_geometry, self._pending_count = new, 0
+                self._pending_count += 1
+                if self._pending_count < p.geometry_confirm:
+                    return self._drop(
+                        'geometry_changes',
+                        f'seq {seq}: sensor {width}x{height} {encoding!r}, stream is '
+                        f'{d.width}x{d.height} {d.encoding!r}',
+                    )
+                self._restart(f'sensor changed to {width}x{height} {encoding!r}')
+                d = self.decoder
+        elif self._pending_geometry is not None:
+            self._pending_geometry, self._pending_count = None, 0
+        try:
+            if encoding == 'evt3':
+                words = payload_words(payload)
+            else:
+                events = decode_mono(payload, width, height, time_base)
+        except DecodeError as e:
+            return self._drop('truncated', f'seq {seq}: {e}')
+        self._last_stamp = stamp_ns
+        if not same:
+            d.check(encoding, width, height)
+            self._pending_geometry, self._pending_count = None, 0
+            if self.builder is None:
+                self.builder = WindowBuilder(
+                    self.config, width, height, p.max_backstep_us, p.max_gap_windows
+                )
+        if self._resync:
+            if d.evt3 is not None:
+                d.evt3.resync()
+            self._resync = False
+        self.stats.packets += 1
+        b = self.builder
+        raws = b.push_evt3(d.evt3, words) if encoding == 'evt3' else b.push_events(events)
+        return self._after_push(stamp_ns, raws)
+
+    def push_events(
+        self, stamp_ns: int, events: np.ndarray, width: int, height: int
+    ) -> list[Window]:
+        """Add decoded events (EVENT_DTYPE, e.g. a legacy EventArray) stamped ``stamp_ns``.
+
+        Never raises: bad input is dropped, counted and logged.
+        """
+        try:
+            if events.dtype != EVENT_DTYPE:
+                raise TypeError(f'events dtype {events.dtype} is not EVENT_DTYPE')
+            check_geometry(width, height)
+            if self.builder is None:
+                self.builder = WindowBuilder(
+                    self.config, width, height, self.params.max_backstep_us,
+                    self.params.max_gap_windows,
+                )  # fmt: skip
+            if (width, height) != (self.builder.grid.width, self.builder.grid.height):
+                return self._drop('geometry_changes', f'sensor {width}x{height} changed')
+            self.stats.packets += 1
+            return self._after_push(stamp_ns, self.builder.push_events(events))
+        except DecodeError as e:
+            return self._drop('bad_geometry', str(e))
+        except Exception as e:  # the node must not die of one message; counted, logged
+            return self._drop('internal_errors', f'{type(e).__name__}: {e}')
+
+    def _after_push(self, stamp_ns: int, raws: list[RawWindow]) -> list[Window]:
+        b = self.builder
+        out: list[Window] = []
+        if b.reset_flag:
+            # Sensor time went back (a loop): windows before the restart carry the old
+            # clock offset; the estimate restarts from the new time.
+            b.reset_flag = False
+            split = b.restart_split
+            out += self._finish(raws[:split])
+            raws = raws[split:]
+            self._stack.clear()
+            self._rgb_stack.clear()
+            self._last_index = self._last_rgb_index = None
+            self.offset.reset('sensor time went back')
+            if self.sync is not None:
+                out += self._pairs_to_windows(self.sync.tick(1 << 62))
+                self.sync.reset()
+            self.offset.update(stamp_ns, b.restart_t_us)
+            self._log('time_reset', f'{self.topic}: sensor time went back to {b.restart_t_us} us')
+        elif b.first_t_us is not None and self.offset.update(stamp_ns, b.first_t_us):
+            self._log('offset', f'{self.topic}: {self.offset.last_reset_reason}')
+        if not raws:  # most packets close no window (one in 20 at 1 ms packets)
+            return out
+        return out + self._finish(raws)
+
+    # ------------------------------------------------------------------ windows
+
+    def _finish(self, raws: list[RawWindow]) -> list[Window]:
+        out: list[Window] = []
+        for r in raws:
+            stamp = self.offset.to_ros_ns(r.t_end_us)
+            if stamp is None:  # no timed event yet (cannot happen after an event)
+                continue
+            if self._last_index is not None and r.index != self._last_index + 1:
+                self._stack.clear()  # a skip or restart: older windows are not neighbours
+            self._last_index = r.index
+            frame = self._stack.push(scale_counts(r.counts, self.config))
+            w = Window(r.index, r.t_start_us, r.t_end_us, stamp, frame, r.n_events)
+            if self.sync is None:
+                out.append(w)
+            else:
+                out += self._pairs_to_windows(self.sync.push_window(w))
+        self.stats.windows += len(out)
+        return out
+
+    def _pairs_to_windows(self, pairs: list[Pair]) -> list[Window]:
+        out = []
+        for pair in pairs:
+            w = pair.window
+            if self._last_rgb_index is not None and w.index != self._last_rgb_index + 1:
+                self._rgb_stack.clear()
+            self._last_rgb_index = w.index
+            rgb = self._rgb_stack.push(pair.image)
+            out.append(dataclasses.replace(w, rgb=rgb, rgb_stamp_ns=pair.image_stamp_ns))
+        return out
+
+    def push_image(self, stamp_ns: int, encoding: str, width: int, height: int, step: int,
+                   is_bigendian: bool, data) -> list[Window]:  # fmt: skip
+        """Add one sensor_msgs/Image (its fields; stamp in ns); return windows it paired.
+
+        Ignored (returns []) when images are not used. Never raises: a bad frame is
+        dropped, counted and logged.
+        """
+        if self.sync is None:
+            return []
+        try:
+            tensor = image_to_tensor(
+                encoding, width, height, step, is_bigendian, data, self.image_config
+            )
+        except DecodeError as e:
+            self.stats.bad_images += 1
+            self._log('bad_image', f'{self.image_topic}: dropped image stamped {stamp_ns}: {e}')
+            return []
+        except Exception as e:  # the node must not die of one frame; counted, logged
+            self.stats.internal_errors += 1
+            self._log('internal', f'{self.image_topic}: dropped image: {type(e).__name__}: {e}')
+            return []
+        self.stats.images += 1
+        out = self._pairs_to_windows(self.sync.push_image(stamp_ns, tensor))
+        self.stats.windows += len(out)
+        return out
+
+    def tick(self, now_ros_ns: int) -> list[Window]:
+        """Close windows whose end + max_wait_ns the ROS clock (ns) has passed, and
+        windows whose frame wait is over; return them. Call it at >= 50 Hz."""
+        out: list[Window] = []
+        try:
+            if self.builder is not None:
+                sensor_now = self.offset.to_sensor_us(now_ros_ns - self.params.max_wait_ns)
+                if sensor_now is not None:
+                    out += self._finish(self.builder.close_until(sensor_now))
+            if self.sync is not None:
+                pairs = self._pairs_to_windows(self.sync.tick(now_ros_ns))
+                self.stats.windows += len(pairs)
+                out += pairs
+        except Exception as e:  # the node must not die of a timer; counted, logged
+            self.stats.internal_errors += 1
+            self._log('internal', f'{self.topic}: tick failed: {type(e).__name__}: {e}')
+        return out
+
+    def flush(self) -> list[Window]:
+        """Close the open window and decide every waiting one (end of a bag)."""
+        out: list[Window] = []
+        if self.builder is not None and self.builder.open_index is not None:
+            end = (self.builder.open_index + 1) * self.config.window_us
+            out += self._finish(self.builder.close_until(end))
+        if self.sync is not None:
+            pairs = self._pairs_to_windows(self.sync.tick(1 << 62))
+            self.stats.windows += len(pairs)
+            out += pairs
+        return out

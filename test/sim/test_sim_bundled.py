@@ -1,0 +1,44 @@
+"""The bundled bags: present, readable by rosbags and the replayer, labelled as documented."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from eva_ros.bag.reader import Bag
+from eva_ros.learn.labels import find_collision
+from eva_ros.sim import bagio
+
+BAGS = Path(__file__).resolve().parents[2] / 'bags'
+NAMES = ('throw_000', 'throw_001', 'throw_002')
+
+
+@pytest.fixture(scope='module')
+def manifest():
+    return {r['name']: r for r in json.loads((BAGS / 'manifest.json').read_text())['recordings']}
+
+
+@pytest.mark.parametrize('name', NAMES)
+def test_bundled_bag(name, manifest):
+    path = BAGS / name
+    assert (path / f'{name}.mcap').stat().st_size < 4_000_000
+    with Bag(path) as bag:
+        assert bag.topics[bagio.TOPIC_EVENTS].qos.reliability == 'best_effort'
+        assert bag.topics[bagio.TOPIC_IMAGE].count in (11, 12)  # 0.24 s at 50 fps
+    poses = bagio.read_poses(path)
+    col = find_collision(poses.t, poses.ball, poses.drone)
+    entry = manifest[name]
+    assert col.point[1] == pytest.approx(entry['collision']['y'], abs=1e-9)
+    assert col.point[2] == pytest.approx(entry['collision']['z'], abs=1e-9)
+    assert bagio.read_scenario_json(path)['seed'] == entry['seed']
+
+
+def test_a_few_megabytes_in_all():
+    total = sum(f.stat().st_size for f in BAGS.rglob('*') if f.is_file())
+    assert total < 10_000_000, total
+
+
+def test_one_of_each_kind(manifest):
+    assert [manifest[n]['category'] for n in NAMES] == ['inside', 'outside', 'miss']
+    assert [manifest[n]['inside'] for n in NAMES] == [True, False, False]
+    assert [manifest[n]['collision']['at_barrier'] for n in NAMES] == [True, True, False]
