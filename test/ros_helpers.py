@@ -16,6 +16,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -322,3 +323,62 @@ def tiny_model(folder: Path, modality: str = 'evs', seed: int = 0) -> Path:
     save_checkpoint(path, build_model(cfg).eval(), cfg, TargetNorm())
     export_onnx(load_checkpoint(path), path.with_suffix('.onnx'))
     return path
+
+
+# -- the predictor's outputs, as a planner subscribes to them ---------------------------
+def output_qos():
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def subscribe_outputs(probe, node='predictor'):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PointStamped
+    from sensor_msgs.msg import TimeReference
+
+    probe.subscribe(f'/{node}/collision_point', PointStamped, output_qos())
+    probe.subscribe(f'/{node}/time_to_collision', TimeReference, output_qos())
+    probe.subscribe('/diagnostics', DiagnosticArray, output_qos())
+
+
+def fresh_diag_values(probe) -> dict:
+    """The diagnostics of a status published after this call (they come at 1 Hz: the
+    last one seen may predate the end of a replay)."""
+    n = len(probe.messages('/diagnostics'))
+    probe.wait(lambda: len(probe.messages('/diagnostics')) >= n + 2, 5, 'fresh diagnostics')
+    return diag_values(probe)
+
+
+def diag_values(probe) -> dict:
+    msgs = probe.messages('/diagnostics')
+    assert msgs, 'no diagnostics'
+    status = msgs[-1][1].status[0]
+    return {'level': status.level[0], 'message': status.message,
+            **{kv.key: kv.value for kv in status.values}}
+
+
+# -- a small sensor bag (events ~1 kHz, images 50 Hz, one String) for the replayer ------
+BAG_T0 = 1_700_000_000_000_000_000  # a plausible epoch in ns, where sensor_bag starts
+EVENTS = '/event_camera/events'
+IMAGES = '/camera/image_raw'
+SCENARIO = '/eva/scenario'
+BAG_TOPICS = {EVENTS: ('event_camera_msgs/msg/EventPacket', 'best_effort'),
+          IMAGES: ('sensor_msgs/msg/Image', 'best_effort'),
+          SCENARIO: ('std_msgs/msg/String', 'reliable')}
+
+
+def sensor_bag(path, seconds=1.0, storage='mcap', version=9, seed=7):
+    """Event packets every ~1 ms (jittered), images at 50 Hz, one String at the start."""
+    rng = np.random.default_rng(seed)
+    msgs = [(SCENARIO, BAG_T0, string_msg('test'))]
+    t, seq = BAG_T0, 0
+    while t < BAG_T0 + seconds * 1e9:
+        t += int(rng.uniform(0.5e6, 1.5e6))
+        msgs.append((EVENTS, t, event_packet(t, seq, bytes(rng.integers(0, 255, 64,
+                                                                         dtype=np.uint8)))))
+        seq += 1
+    msgs += [(IMAGES, BAG_T0 + k * 20_000_000 + 3, image_msg(BAG_T0 + k * 20_000_000))
+             for k in range(int(seconds * 50))]
+    msgs.sort(key=lambda m: m[1])
+    return write_bag(path, BAG_TOPICS, msgs, storage=storage, version=version)

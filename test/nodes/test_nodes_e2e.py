@@ -13,15 +13,18 @@ import pytest
 from ros_helpers import (
     ROOT,
     SENSOR_TOPICS,
+    diag_values,
     event_packet,
     evt3_packets,
+    fresh_diag_values,
+    output_qos,
     probe,
     sensor_messages,
     spawn,
+    subscribe_outputs,
     tiny_model,
     write_bag,
 )
-from test_predictor import diag_values, fresh_diag_values, output_qos, subscribe_outputs
 
 __all__ = ['probe', 'spawn']
 

@@ -1,0 +1,64 @@
+"""Every topic eva_ros reads, writes or records: name, message type and QoS, written once.
+
+The nodes, the simulator's bag writer, the dataset builder, the demo and the benchmarks
+take names and QoS from here (the nodes turn :class:`Qos` into an rclpy profile). The
+contract each topic follows is in ``msg_docs/README.md``. Output names starting with
+``~/`` are relative to the predictor node (``/predictor/...`` by default).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Qos:
+    """A QoS profile in plain terms (history is always keep_last)."""
+
+    reliable: bool
+    transient_local: bool = False
+    depth: int = 10
+
+
+@dataclass(frozen=True)
+class Topic:
+    """A topic: its default name, its message type and the QoS it is offered or read with."""
+
+    name: str
+    msgtype: str
+    qos: Qos
+
+
+# -- sensors (as the drone's drivers publish them, and as bags record them) ------------
+EVENTS = Topic('/event_camera/events', 'event_camera_msgs/msg/EventPacket',
+               Qos(reliable=False, depth=1000))  # best_effort, as metavision_driver
+IMAGES = Topic('/camera/image_raw', 'sensor_msgs/msg/Image', Qos(reliable=False, depth=5))
+CAMERA_INFO = Topic('/camera/camera_info', 'sensor_msgs/msg/CameraInfo',
+                    Qos(reliable=False, depth=5))
+# -- ground truth and metadata (recordings only) ------------------------------------------
+BALL = Topic('/vicon/ball', 'geometry_msgs/msg/PoseStamped', Qos(reliable=True))
+DRONE = Topic('/vicon/drone', 'geometry_msgs/msg/PoseStamped', Qos(reliable=True))
+TF_STATIC = Topic('/tf_static', 'tf2_msgs/msg/TFMessage',
+                  Qos(reliable=True, transient_local=True, depth=1))
+SCENARIO = Topic('/eva/scenario', 'std_msgs/msg/String',
+                 Qos(reliable=True, transient_local=True, depth=1))
+# -- the predictor's outputs ---------------------------------------------------------------
+COLLISION_POINT = Topic('~/collision_point', 'geometry_msgs/msg/PointStamped',
+                        Qos(reliable=True))
+TIME_TO_COLLISION = Topic('~/time_to_collision', 'sensor_msgs/msg/TimeReference',
+                          Qos(reliable=True))
+MARKER = Topic('~/marker', 'visualization_msgs/msg/Marker', Qos(reliable=True))
+DIAGNOSTICS = Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', Qos(reliable=True))
+# -- the replayer's clock ------------------------------------------------------------------
+CLOCK = Topic('/clock', 'rosgraph_msgs/msg/Clock', Qos(reliable=False, depth=1))
+
+PREDICTOR_NODE = 'predictor'
+REPLAYER_NODE = 'replayer'
+
+
+def resolved(topic: Topic, node: str = PREDICTOR_NODE, namespace: str = '') -> str:
+    """The full name of ``topic`` for a node named ``node`` in ``namespace`` (no remaps)."""
+    ns = namespace.rstrip('/')
+    if topic.name.startswith('~/'):
+        return f'{ns}/{node}/{topic.name[2:]}'
+    return topic.name

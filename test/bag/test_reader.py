@@ -1,0 +1,102 @@
+"""The one bag opener: folders of either storage and metadata version, single files, errors."""
+
+from __future__ import annotations
+
+import pytest
+from ros_helpers import BAG_T0, EVENTS, SCENARIO, sensor_bag
+from ruamel.yaml import YAML
+
+from eva_ros.bag.reader import Bag, playback_qos, select_topics
+from eva_ros.errors import BagError, ConfigError
+
+T0 = BAG_T0
+
+
+# -- pure: reading ----------------------------------------------------------------------
+@pytest.mark.parametrize(('storage', 'version'), [('mcap', 9), ('sqlite3', 9), ('sqlite3', 8)])
+def test_bag_yields_recorded_bytes_in_time_order_with_recorded_qos(tmp_path, storage, version):
+    from eva_ros.bag.types import typestore
+
+    bag_path = sensor_bag(tmp_path / 'b', seconds=0.1, storage=storage, version=version)
+    with Bag(bag_path) as bag:
+        assert bag.storage == storage
+        assert bag.topics[EVENTS].qos.reliability == 'best_effort'
+        assert bag.topics[SCENARIO].qos.reliability == 'reliable'
+        records = list(bag.records())
+    assert len(records) == sum(info.count for info in bag.topics.values())
+    stamps = [r.timestamp for r in records]
+    assert stamps == sorted(stamps) and stamps[0] == T0
+    first = next(r for r in records if r.topic == EVENTS)
+    assert isinstance(first.data, bytes)
+    msg = typestore().deserialize_cdr(first.data, first.msgtype)
+    assert msg.encoding == 'evt3' and msg.seq == 0
+
+
+def test_old_metadata_versions_are_read(tmp_path):
+    """A version 4 metadata.yaml (no per-file info, no type hashes, QoS as a YAML
+    string): what Foxy / Galactic wrote."""
+    bag_path = sensor_bag(tmp_path / 'b', seconds=0.05, storage='sqlite3', version=8)
+    meta_path = bag_path / 'metadata.yaml'
+    yaml = YAML(typ='safe')
+    meta = yaml.load(meta_path.read_text())
+    info = meta['rosbag2_bagfile_information']
+    info['version'] = 4
+    for key in ('files', 'custom_data', 'ros_distro'):
+        info.pop(key, None)
+    for topic in info['topics_with_message_count']:
+        topic['topic_metadata'].pop('type_description_hash', None)
+    with meta_path.open('w') as out:
+        yaml.dump(meta, out)
+    with Bag(bag_path) as bag:
+        assert bag.topics[EVENTS].qos.reliability == 'best_effort'
+        assert len(list(bag.records())) == sum(i.count for i in bag.topics.values())
+
+
+def test_bag_without_storage_identifier_is_inferred_from_file_extensions(tmp_path):
+    bag_path = sensor_bag(tmp_path / 'b', seconds=0.05)
+    meta_path = bag_path / 'metadata.yaml'
+    yaml = YAML(typ='safe')
+    meta = yaml.load(meta_path.read_text())
+    del meta['rosbag2_bagfile_information']['storage_identifier']
+    with meta_path.open('w') as out:
+        yaml.dump(meta, out)
+    with Bag(bag_path) as bag:
+        assert bag.storage == 'mcap'
+        assert len(list(bag.records([EVENTS]))) == bag.topics[EVENTS].count > 0
+
+
+def test_bag_errors_name_the_path(tmp_path):
+    with pytest.raises(BagError, match="'.*nowhere' does not exist"):
+        Bag(tmp_path / 'nowhere')
+    (tmp_path / 'empty').mkdir()
+    with pytest.raises(BagError, match='has no metadata.yaml'):
+        Bag(tmp_path / 'empty')
+    (tmp_path / 'x.txt').write_text('x')
+    with pytest.raises(BagError, match=r'neither a bag folder nor a \.mcap/\.db3 file'):
+        Bag(tmp_path / 'x.txt')
+    bad = tmp_path / 'bad'
+    bad.mkdir()
+    (bad / 'metadata.yaml').write_text('rosbag2_bagfile_information: {version: 9}\n')
+    with pytest.raises(BagError, match='no storage_identifier'):
+        Bag(bad)
+
+
+def test_select_topics_include_exclude_patterns():
+    names = ['/a', '/vicon/ball', '/vicon/drone', '/b']
+    assert select_topics(names) == names
+    assert select_topics(names, ['/vicon/*']) == ['/vicon/ball', '/vicon/drone']
+    assert select_topics(names, (), ['/vicon/*', '/b']) == ['/a']
+    with pytest.raises(ConfigError, match=r"topics \['/typo'\] are not in the bag"):
+        select_topics(names, ['/typo'])
+
+
+def test_playback_qos_follows_recorded_offers():
+    from ros_helpers import qos
+
+    assert playback_qos([qos('best_effort', 5)]).reliability == 'best_effort'
+    assert playback_qos([qos('best_effort', 5)]).depth == 5
+    mixed = playback_qos([qos('best_effort'), qos('reliable')])
+    assert mixed.reliability == 'reliable' and 'different QoS' in mixed.note
+    assert playback_qos([]).reliability == 'reliable'
+
+
