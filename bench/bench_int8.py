@@ -25,7 +25,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from eva_ros.models.compress import int8, xnor
+from eva_ros.learn.int8 import calibration_inputs
+from eva_ros.models import int8
+from eva_ros.models.compress import xnor
 from eva_ros.models.export import write_atomic
 
 
@@ -54,9 +56,9 @@ def fmt(t: np.ndarray) -> str:
 def load_or_random(path: str | None):
     import torch
 
+    from eva_ros.models.build import build_model
     from eva_ros.models.checkpoint import load_checkpoint, save_checkpoint
     from eva_ros.models.config import ModelConfig, TargetNorm
-    from eva_ros.models.nets import build_model
 
     if path:
         return load_checkpoint(path), path
@@ -90,7 +92,7 @@ def bench_models(args):
     from eva_ros.models.export import export_onnx
 
     ckpt, what = load_or_random(args.checkpoint)
-    frames, calib = int8.calibration_inputs(args.calib, ckpt.config, args.frames)
+    frames, calib = calibration_inputs(args.calib, ckpt.config, args.frames)
     print(f'model: {what}; calibration: {calib}')
     print(f'onnxruntime {ort.__version__}, one intra-op thread, batch 1, predictor path '
           '(load_backend + predict)')

@@ -18,9 +18,8 @@ COMMANDS = {
     'evaluate': ('eva_ros.learn.evaluate', 'evaluate models by distance range (the paper table)'),
     'model-info': ('eva_ros.models.info', 'print parameters and FLOPs of the models'),
     'export': ('eva_ros.models.export', 'export a checkpoint to ONNX'),
-    'cost': ('eva_ros.models.compress.cost', 'print memory, BOPs and OPs of (compressed) models'),
-    'int8': ('eva_ros.models.compress.int8',
-             'export an EVS checkpoint to an integer (int8) ONNX graph'),
+    'cost': ('eva_ros.models.cost', 'print memory, BOPs and OPs of (compressed) models'),
+    'int8': ('eva_ros.learn.int8', 'export a checkpoint to an integer (int8) ONNX graph'),
     'compress-report': ('eva_ros.learn.reports', 'errors vs OPs of compressed models'),
     'demo': ('eva_ros.nodes.demo', 'replay a bag into the predictor and score it live'),
 }

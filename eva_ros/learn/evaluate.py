@@ -366,7 +366,10 @@ def evaluate(cache_dir: str, split: str, models: list[tuple[str, str]], baseline
     return table
 
 
-def _model_arg(text: str) -> tuple[str, str]:
+def model_arg(text: str) -> tuple[str, str]:
+    """(label, checkpoint path) of a ``--model`` value: ``LABEL=PATH``, or ``PATH``
+    labelled by its file name without suffix (argparse ``type`` of the commands that
+    take models: evaluate, compress-report)."""
     if '=' in text:
         label, path = text.split('=', 1)
     else:
@@ -378,7 +381,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='eva_ros evaluate', description=__doc__.split('\n')[0])
     parser.add_argument('--data', required=True, help='dataset cache folder')
     parser.add_argument('--split', default='test1', help='split to score (default %(default)s)')
-    parser.add_argument('--model', action='append', default=[], type=_model_arg,
+    parser.add_argument('--model', action='append', default=[], type=model_arg,
                         metavar='NAME=PATH', help='a checkpoint or ONNX file (repeatable)')
     parser.add_argument('--baseline', action='store_true', help='add the non-learning baseline')
     parser.add_argument('--out-dir', default='docs', help='where to write (default %(default)s)')

@@ -4,7 +4,7 @@
         --model lsq+:4=evs_q4.pt ... [--split test1] [--out-dir docs] [--name compression]
 
 For each checkpoint: its compression (and whether the first and last layers stayed at
-8 bits), parameters, memory at real bit widths, OPs (:mod:`eva_ros.models.compress.cost`), and
+8 bits), parameters, memory at real bit widths, OPs (:mod:`eva_ros.models.cost`), and
 the mean position error (mm) and mean |TTC error| (ms) on the split, over all windows
 and beyond 0.5 m. Writes ``NAME.md`` (table), ``NAME.csv`` and ``NAME.png`` (position
 and time error vs OPs, log scale).
@@ -38,9 +38,9 @@ def report_rows(cache_dir: str, split: str, models: list[tuple[str, str]],
     from eva_ros.learn.evaluate import common_rows, errors, model_predictions
     from eva_ros.models.backend import load_backend
     from eva_ros.models.checkpoint import load_checkpoint
-    from eva_ros.models.compress.cost import model_cost
-    from eva_ros.models.compress.spec import FIRST_LAST_BITS, parse_compression
+    from eva_ros.models.cost import model_cost
     from eva_ros.models.nets import example_inputs
+    from eva_ros.models.spec import FIRST_LAST_BITS, parse_compression
 
     if not models:
         raise ConfigError('nothing to report: give --model NAME=CHECKPOINT')
@@ -136,13 +136,13 @@ def plot(rows: list[dict], path: Path, split: str):
 
 
 def main(argv: list[str] | None = None) -> int:
-    from eva_ros.learn.evaluate import _model_arg
+    from eva_ros.learn.evaluate import model_arg
 
     parser = argparse.ArgumentParser(prog='python -m eva_ros.learn.reports',
                                      description=__doc__.split('\n')[0])
     parser.add_argument('--data', required=True, help='dataset cache folder')
     parser.add_argument('--split', default='test1')
-    parser.add_argument('--model', action='append', default=[], type=_model_arg,
+    parser.add_argument('--model', action='append', default=[], type=model_arg,
                         metavar='NAME=CHECKPOINT', help='a checkpoint (.pt); repeatable')
     parser.add_argument('--out-dir', default='docs')
     parser.add_argument('--name', default='compression')

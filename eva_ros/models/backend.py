@@ -16,19 +16,33 @@ Backends:
 - ``'torch'``: a ``.pt`` checkpoint run eagerly (``torch.set_num_threads`` is set
   process-wide to ``threads``).
 - ``'auto'``: ONNX Runtime if it is installed, else torch.
+
+An ``.onnx`` file is loaded without importing torch (the checkpoint and export
+modules import it only in the functions that handle tensors): the int8 models start
+in a fraction of the time and memory. A ``.pt`` checkpoint needs torch to be read.
 """
 
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from pathlib import Path
+from types import TracebackType
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
 from eva_ros.errors import ConfigError, ModelLoadError
 from eva_ros.models.config import ModelConfig, TargetNorm
 
+if TYPE_CHECKING:
+    import onnxruntime
+    import torch
+
+    from eva_ros.models.checkpoint import Checkpoint
+
 BACKENDS = ('auto', 'onnxruntime', 'torch')
+"""Backend names (``load_backend``'s ``backend``, the predictor's ``backend`` parameter)."""
 
 
 class Predictor:
@@ -37,7 +51,7 @@ class Predictor:
     backend = ''
     weights_sha256 = ''
 
-    def __init__(self, config: ModelConfig, norm: TargetNorm, source: str):
+    def __init__(self, config: ModelConfig, norm: TargetNorm, source: str) -> None:
         self.config = config
         self.norm = norm
         self.source = source
@@ -70,7 +84,7 @@ class Predictor:
         Raises:
             ConfigError: a needed input is missing or has the wrong shape.
         """
-        feeds = {}
+        feeds: dict[str, np.ndarray] = {}
         for name, arr in (('events', events), ('rgb', rgb)):
             if name not in self._inputs:
                 continue
@@ -82,7 +96,7 @@ class Predictor:
             feeds[name] = np.ascontiguousarray(arr, dtype=np.float32)
         return self._run_batch(feeds)
 
-    def _fill(self, name: str, arr):
+    def _fill(self, name: str, arr: np.ndarray | None) -> None:
         buf = self._inputs.get(name)
         if buf is None:
             return
@@ -93,23 +107,24 @@ class Predictor:
                               f'got {tuple(arr.shape)}')
         np.copyto(buf, arr.reshape(buf.shape), casting='same_kind')
 
-    def _run(self):
+    def _run(self) -> None:
         raise NotImplementedError
 
     def _run_batch(self, feeds: dict[str, np.ndarray]) -> np.ndarray:
         raise NotImplementedError
 
-    def close(self):
+    def close(self) -> None:
         """Release the session (the object is unusable afterwards)."""
 
-    def __enter__(self):
+    def __enter__(self) -> Predictor:
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> Literal[False]:
         self.close()
         return False
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         return f'<{type(self).__name__} {self.name} backend={self.backend} from {self.source!r}>'
 
 
@@ -118,8 +133,8 @@ class OrtPredictor(Predictor):
 
     backend = 'onnxruntime'
 
-    def __init__(self, session, config: ModelConfig, norm: TargetNorm, source: str,
-                 weights_sha256: str = ''):
+    def __init__(self, session: onnxruntime.InferenceSession, config: ModelConfig,
+                 norm: TargetNorm, source: str, weights_sha256: str = '') -> None:
         super().__init__(config, norm, source)
         self.weights_sha256 = weights_sha256
         self._session = session
@@ -133,13 +148,14 @@ class OrtPredictor(Predictor):
         self._binding.bind_output('prediction', 'cpu', 0, np.float32, self._output.shape,
                                   self._output.ctypes.data)
 
-    def _run(self):
+    def _run(self) -> None:
         self._session.run_with_iobinding(self._binding)
 
-    def _run_batch(self, feeds):
-        return self._session.run(['prediction'], feeds)[0]
+    def _run_batch(self, feeds: dict[str, np.ndarray]) -> np.ndarray:
+        out: np.ndarray = self._session.run(['prediction'], feeds)[0]
+        return out
 
-    def close(self):
+    def close(self) -> None:
         self._binding = None
         self._session = None
 
@@ -149,29 +165,35 @@ class TorchPredictor(Predictor):
 
     backend = 'torch'
 
-    def __init__(self, ckpt, threads: int = 1):
+    def __init__(self, ckpt: Checkpoint, threads: int = 1) -> None:
         import torch
 
-        from eva_ros.models.checkpoint import Denormalised
+        from eva_ros.models.nets import Denormalised
 
         super().__init__(ckpt.config, ckpt.norm, ckpt.path)
         torch.set_num_threads(threads)
         self._torch = torch
-        self._model = Denormalised(ckpt.build(), ckpt.norm).eval()
+        self._model: torch.nn.Module | None = Denormalised(ckpt.build(), ckpt.norm).eval()
         self._tensors = [torch.from_numpy(self._inputs[n]) for n in ckpt.config.input_names]
         self._out = torch.from_numpy(self._output)
 
-    def _run(self):
+    def _run(self) -> None:
         with self._torch.inference_mode():
-            self._out.copy_(self._model(*self._tensors))
+            self._out.copy_(self._net()(*self._tensors))
 
-    def _run_batch(self, feeds):
+    def _run_batch(self, feeds: dict[str, np.ndarray]) -> np.ndarray:
         torch = self._torch
         with torch.inference_mode():
             args = [torch.from_numpy(feeds[n]) for n in self.config.input_names]
-            return self._model(*args).numpy().copy()
+            out: np.ndarray = self._net()(*args).numpy().copy()
+            return out
 
-    def close(self):
+    def _net(self) -> torch.nn.Module:
+        if self._model is None:  # as a closed file: a use after close is a bug of the caller
+            raise ValueError(f'{self!r} is closed')
+        return self._model
+
+    def close(self) -> None:
         self._model = None
 
 
@@ -184,7 +206,7 @@ def onnxruntime_available() -> bool:
 
 
 def load_backend(path: str | os.PathLike, backend: str = 'auto', threads: int = 1,
-                 expect: dict | None = None) -> Predictor:
+                 expect: Mapping[str, object] | None = None) -> Predictor:
     """A :class:`Predictor` for a checkpoint (.pt) or an exported model (.onnx).
 
     ``expect`` maps config fields to required values (e.g. ``{'windows_stacked': 1}``).
@@ -227,7 +249,8 @@ def load_backend(path: str | os.PathLike, backend: str = 'auto', threads: int = 
     return OrtPredictor(session, ckpt.config, ckpt.norm, str(path), ckpt.weights_sha256)
 
 
-def _ort_session(model: bytes | str, threads: int, source: str):
+def _ort_session(model: bytes | str, threads: int,
+                 source: str) -> onnxruntime.InferenceSession:
     import onnxruntime as ort
 
     opts = ort.SessionOptions()
@@ -242,7 +265,7 @@ def _ort_session(model: bytes | str, threads: int, source: str):
                              f'{str(exc).splitlines()[0][:200]}') from None
 
 
-def _load_onnx(path: Path, threads: int, expect: dict | None) -> OrtPredictor:
+def _load_onnx(path: Path, threads: int, expect: Mapping[str, object] | None) -> OrtPredictor:
     from eva_ros.models.export import read_metadata
 
     if not path.is_file():

@@ -16,6 +16,10 @@ A checkpoint is a ``torch.save`` file holding only tensors and plain data (so th
 ``info``            dict of str -> str/int/float (eva_ros version, time, command)
 ``train_state``     optional: optimizer, scheduler, epoch... for ``--resume``
 ==================  ==========================================================
+
+torch is imported by the functions that read or write tensors, not by this module:
+the ONNX path (:mod:`eva_ros.models.export`, :mod:`eva_ros.models.backend`) uses the
+format constants and :func:`atomic_write` without it.
 """
 
 from __future__ import annotations
@@ -26,13 +30,16 @@ import pickle
 import re
 import tempfile
 import zipfile
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-
-import torch
+from typing import IO, TYPE_CHECKING, Any
 
 from eva_ros.errors import ConfigError, ModelLoadError
 from eva_ros.models.config import ModelConfig, TargetNorm
+
+if TYPE_CHECKING:
+    import torch
 
 FORMAT = 'eva_ros.checkpoint'
 FORMAT_VERSION = 1
@@ -42,6 +49,8 @@ REQUIRED = ('format', 'format_version', 'config', 'normalisation', 'state_dict',
 
 def weights_digest(state_dict: dict[str, torch.Tensor]) -> str:
     """SHA-256 over names, dtypes, shapes and bytes of ``state_dict`` (order independent)."""
+    import torch
+
     h = hashlib.sha256()
     for name in sorted(state_dict):
         t = state_dict[name].detach().cpu().contiguous()
@@ -59,9 +68,9 @@ class Checkpoint:
     state_dict: dict[str, torch.Tensor]
     weights_sha256: str
     data_manifest: str = ''
-    metrics: dict = field(default_factory=dict)
-    info: dict = field(default_factory=dict)
-    train_state: dict | None = None
+    metrics: dict[str, float] = field(default_factory=dict)
+    info: dict[str, Any] = field(default_factory=dict)
+    train_state: dict[str, Any] | None = None
     path: str = ''
 
     def build(self) -> torch.nn.Module:
@@ -70,7 +79,7 @@ class Checkpoint:
         Raises:
             ModelLoadError: when the weights do not fit the architecture of the config.
         """
-        from eva_ros.models.nets import build_model
+        from eva_ros.models.build import build_model
 
         model = build_model(self.config)
         problems = _state_mismatch(model.state_dict(), self.state_dict)
@@ -82,19 +91,24 @@ class Checkpoint:
 
 
 def save_checkpoint(path: str | os.PathLike, model: torch.nn.Module, config: ModelConfig,
-                    norm: TargetNorm, *, data_manifest: str = '', metrics: dict | None = None,
-                    info: dict | None = None, train_state: dict | None = None) -> Path:
+                    norm: TargetNorm, *, data_manifest: str = '',
+                    metrics: Mapping[str, float] | None = None,
+                    info: Mapping[str, Any] | None = None,
+                    train_state: dict[str, Any] | None = None) -> Path:
     """Write a checkpoint atomically (temporary file in the same folder, then rename).
 
     ``model`` may be wrapped (DDP, SWA's AveragedModel): its ``module`` is saved.
     Returns the path written.
     """
+    import torch
+
     from eva_ros import __version__
 
-    while hasattr(model, 'module'):
-        model = model.module
+    inner = getattr(model, 'module', None)
+    while isinstance(inner, torch.nn.Module):
+        model, inner = inner, getattr(inner, 'module', None)
     state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
-    payload = {
+    payload: dict[str, Any] = {
         'format': FORMAT,
         'format_version': FORMAT_VERSION,
         'config': config.to_dict(),
@@ -110,12 +124,14 @@ def save_checkpoint(path: str | os.PathLike, model: torch.nn.Module, config: Mod
     return atomic_torch_save(payload, path)
 
 
-def atomic_torch_save(obj, path: str | os.PathLike) -> Path:
+def atomic_torch_save(obj: object, path: str | os.PathLike) -> Path:
     """``torch.save`` to a temporary file beside ``path``, fsync, then rename over it."""
+    import torch
+
     return atomic_write(path, lambda f: torch.save(obj, f))
 
 
-def atomic_write(path: str | os.PathLike, write) -> Path:
+def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], object]) -> Path:
     """Call ``write(binary file)`` on a temporary file beside ``path``, fsync it, give it
     the usual file mode (mkstemp's 0600 would hide a model file from other users) and
     rename it over ``path``; on any failure the temporary file is removed."""
@@ -141,7 +157,8 @@ def _umask() -> int:
     return mask
 
 
-def load_checkpoint(path: str | os.PathLike, expect: dict | None = None) -> Checkpoint:
+def load_checkpoint(path: str | os.PathLike,
+                    expect: Mapping[str, object] | None = None) -> Checkpoint:
     """Load and verify a checkpoint; ``expect`` maps config fields to required values.
 
     Nothing in the file is executed (``weights_only=True``). The weights are checked
@@ -151,6 +168,8 @@ def load_checkpoint(path: str | os.PathLike, expect: dict | None = None) -> Chec
         ModelLoadError: the file is missing, corrupt, not an eva_ros checkpoint, from
             a newer format, inconsistent with its config, or differs from ``expect``.
     """
+    import torch
+
     p = Path(path)
     where = str(p)
     if not p.exists():
@@ -206,7 +225,8 @@ def load_checkpoint(path: str | os.PathLike, expect: dict | None = None) -> Chec
     return ckpt
 
 
-def load_model(path: str | os.PathLike, expect: dict | None = None):
+def load_model(path: str | os.PathLike,
+               expect: Mapping[str, object] | None = None) -> tuple[torch.nn.Module, Checkpoint]:
     """(model in eval mode, :class:`Checkpoint`) from a checkpoint file.
 
     Raises:
@@ -216,24 +236,10 @@ def load_model(path: str | os.PathLike, expect: dict | None = None):
     return ckpt.build(), ckpt
 
 
-class Denormalised(torch.nn.Module):
-    """``net`` followed by de-normalisation: outputs y, z (m) and ttc (s), shape (B, 3)."""
-
-    def __init__(self, net: torch.nn.Module, norm: TargetNorm):
-        super().__init__()
-        self.net = net
-        scale, offset = norm.scale_offset()
-        self.register_buffer('scale', torch.tensor(scale, dtype=torch.float32))
-        self.register_buffer('offset', torch.tensor(offset, dtype=torch.float32))
-
-    def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
-        return self.net(*inputs) * self.scale + self.offset
-
-
-def _state_mismatch(want: dict, have: dict) -> str:
+def _state_mismatch(want: Mapping[str, torch.Tensor], have: Mapping[str, torch.Tensor]) -> str:
     """'' if ``have`` fits ``want`` exactly (keys and shapes), else a short description."""
 
-    def listed(keys):
+    def listed(keys: list[str]) -> str:
         return ', '.join(keys[:3]) + (f' and {len(keys) - 3} more' if len(keys) > 3 else '')
 
     missing = [k for k in want if k not in have]

@@ -14,8 +14,17 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, TypeVar, overload
 
 from eva_ros.errors import ConfigError
+from eva_ros.models.spec import CompressionSpec
+
+if TYPE_CHECKING:
+    import numpy as np
+    import torch
+    from numpy.typing import ArrayLike
+
+_ArrayT = TypeVar('_ArrayT', 'np.ndarray', 'torch.Tensor')
 
 MODALITIES = ('evs', 'rgb', 'fusion')
 OUTPUTS = ('y', 'z', 'ttc')
@@ -50,11 +59,11 @@ class ModelConfig:
     embed: int = 16  # embedding per branch (= attention token width)
     dropout: float = 0.5  # after every block and the hidden layer
     negative_slope: float = 0.1015625  # LeakyReLU slope of the FPGA DPU (13/128)
-    # '' (a float model) or a compression of eva_ros.models.compress.spec, e.g. 'lsq+:4',
+    # '' (a float model) or a compression of eva_ros.models.spec, e.g. 'lsq+:4',
     # 'binary:irnet' (stored canonical; absent from float models' dicts)
     compression: str = ''
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.modality not in MODALITIES:
             raise ConfigError(f'unknown modality {self.modality!r}; expected one of {MODALITIES}')
         if self.windows_stacked not in (1, 2):
@@ -70,8 +79,6 @@ class ModelConfig:
         if self.hidden <= 0 or self.embed <= 0:
             raise ConfigError(f'hidden and embed must be positive, got {self.hidden}, {self.embed}')
         if self.compression:
-            from eva_ros.models.compress.spec import CompressionSpec
-
             if self.modality == 'fusion':
                 raise ConfigError('compression is implemented for the single-branch models '
                                   "(evs, rgb), got modality 'fusion'")
@@ -123,7 +130,7 @@ class ModelConfig:
         hz = round(1e6 / (self.window_us * self.windows_stacked))
         return f'{self.modality}-{hz}Hz' + (f'-{self.compression}' if self.compression else '')
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         """Plain dict (str, int, float, list) for checkpoints and ONNX metadata."""
         d = {k: list(v) if isinstance(v, tuple) else v
              for k, v in dataclasses.asdict(self).items()}
@@ -132,7 +139,7 @@ class ModelConfig:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict) -> ModelConfig:
+    def from_dict(cls, d: dict[str, Any]) -> ModelConfig:
         """Rebuild from :meth:`to_dict`; unknown or missing keys are an error.
 
         Raises:
@@ -154,7 +161,7 @@ class TargetNorm:
     low: tuple[float, float, float] = (-1.5, -1.5, 0.0)
     high: tuple[float, float, float] = (1.5, 1.5, 2.0)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if len(self.low) != len(OUTPUTS) or len(self.high) != len(OUTPUTS):
             raise ConfigError(f'normalisation needs {len(OUTPUTS)} values per bound, got '
                               f'low={self.low!r} high={self.high!r}')
@@ -163,53 +170,66 @@ class TargetNorm:
                 raise ConfigError(f'normalisation range of {name!r} is empty: [{lo}, {hi}]')
 
     @classmethod
-    def from_targets(cls, targets, margin: float = 0.05) -> TargetNorm:
+    def from_targets(cls, targets: ArrayLike, margin: float = 0.05) -> TargetNorm:
         """Ranges covering ``targets`` (N, 3), widened by ``margin`` of the span each side."""
         import numpy as np
 
         t = np.asarray(targets, dtype=np.float64)
         lo, hi = t.min(axis=0), t.max(axis=0)
         span = np.maximum(hi - lo, 1e-3)
-        return cls(tuple(float(v) for v in lo - margin * span),
-                   tuple(float(v) for v in hi + margin * span))
+        low, high = lo - margin * span, hi + margin * span
+        return cls((float(low[0]), float(low[1]), float(low[2])),
+                   (float(high[0]), float(high[1]), float(high[2])))
 
-    def scale_offset(self):
+    def scale_offset(self) -> tuple[list[float], list[float]]:
         """(scale, offset) with physical = normalised * scale + offset, as float lists."""
         scale = [(h - lo) / 2.0 for lo, h in zip(self.low, self.high)]
         offset = [(h + lo) / 2.0 for lo, h in zip(self.low, self.high)]
         return scale, offset
 
-    def normalise(self, x):
+    def normalise(self, x: _ArrayT) -> _ArrayT:
         """Physical (..., 3) array or tensor to normalised units."""
         scale, offset = self.scale_offset()
         return (x - _like(x, offset)) / _like(x, scale)
 
-    def denormalise(self, x):
+    def denormalise(self, x: _ArrayT) -> _ArrayT:
         """Normalised (..., 3) array or tensor to metres and seconds."""
         scale, offset = self.scale_offset()
         return x * _like(x, scale) + _like(x, offset)
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, list[float]]:
         return {'low': list(self.low), 'high': list(self.high)}
 
     @classmethod
-    def from_dict(cls, d: dict) -> TargetNorm:
+    def from_dict(cls, d: dict[str, Any]) -> TargetNorm:
         return _strict_from_dict(cls, d)
 
 
-def _like(x, values):
-    """``values`` as an array or tensor matching ``x``'s type, float dtype and device."""
-    if type(x).__module__.startswith('torch'):
-        import torch
+@overload
+def _like(x: np.ndarray, values: list[float]) -> np.ndarray: ...
 
-        return torch.tensor(values, dtype=x.dtype, device=x.device)
+
+@overload
+def _like(x: torch.Tensor, values: list[float]) -> torch.Tensor: ...
+
+
+def _like(x: np.ndarray | torch.Tensor, values: list[float]) -> np.ndarray | torch.Tensor:
+    """``values`` as an array or tensor matching ``x``'s type, float dtype and device."""
     import numpy as np
 
-    floating = isinstance(x, np.ndarray) and x.dtype.kind == 'f'
-    return np.asarray(values, dtype=x.dtype if floating else np.float64)
+    if isinstance(x, np.ndarray):
+        return np.asarray(values, dtype=x.dtype if x.dtype.kind == 'f' else np.float64)
+    if type(x).__module__.startswith('torch'):
+        import torch  # x is a tensor: torch is imported already
+
+        return torch.tensor(values, dtype=x.dtype, device=x.device)
+    return np.asarray(values, dtype=np.float64)  # a number or a list
 
 
-def _strict_from_dict(cls, d: dict):
+_ConfigT = TypeVar('_ConfigT', ModelConfig, TargetNorm)
+
+
+def _strict_from_dict(cls: type[_ConfigT], d: dict[str, Any]) -> _ConfigT:
     if not isinstance(d, dict):
         raise ConfigError(f'{cls.__name__} must be a dict, got {type(d).__name__}')
     names = {f.name for f in dataclasses.fields(cls)}
@@ -219,5 +239,5 @@ def _strict_from_dict(cls, d: dict):
         raise ConfigError(f'{cls.__name__} has unknown fields {unknown}')
     if missing:
         raise ConfigError(f'{cls.__name__} lacks fields {missing}')
-    values = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+    values: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
     return cls(**values)

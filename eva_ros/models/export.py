@@ -6,6 +6,9 @@ The exported graph includes the de-normalisation: its inputs are ``events``
 normalisation and weights digest travel in the ONNX metadata (``eva_ros.*`` keys), so
 an ONNX file is checked against its checkpoint like the checkpoint itself.
 
+Reading the metadata (:func:`read_metadata`, what the ONNX backend calls) needs
+neither torch nor onnx; exporting and checking import them when called.
+
 Command: ``eva_ros export CKPT [-o OUT.onnx]`` (default: CKPT with suffix .onnx).
 """
 
@@ -17,18 +20,13 @@ import json
 import os
 import sys
 import warnings
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 
 from eva_ros.errors import ConfigError, EvaError, ModelLoadError, user_error
-from eva_ros.models.checkpoint import (
-    FORMAT_VERSION,
-    Checkpoint,
-    Denormalised,
-    atomic_write,
-    load_checkpoint,
-)
+from eva_ros.models.checkpoint import FORMAT_VERSION, Checkpoint, atomic_write, load_checkpoint
 from eva_ros.models.config import ModelConfig, TargetNorm
 
 OUTPUT_NAME = 'prediction'
@@ -42,16 +40,18 @@ def export_bytes(ckpt: Checkpoint, opset: int = OPSET) -> bytes:
     import onnx
     import torch
 
+    from eva_ros.models.nets import Denormalised, example_inputs
+
     cfg = ckpt.config
     model = Denormalised(ckpt.build(), ckpt.norm).eval()
-    from eva_ros.models.nets import example_inputs
-
     buf = io.BytesIO()
     axes = {n: {0: 'batch'} for n in (*cfg.input_names, OUTPUT_NAME)}
     with warnings.catch_warnings():
         # the TorchScript exporter is deprecated but exact and needs no onnxscript
         warnings.simplefilter('ignore')
-        torch.onnx.export(model, example_inputs(cfg), buf, input_names=list(cfg.input_names),
+        # torch's annotation says a path, the TorchScript exporter also writes a file object
+        torch.onnx.export(model, example_inputs(cfg), buf,  # type: ignore[arg-type]
+                          input_names=list(cfg.input_names),
                           output_names=[OUTPUT_NAME], dynamic_axes=axes, opset_version=opset,
                           dynamo=False)
     proto = onnx.load_from_string(buf.getvalue())
@@ -81,7 +81,8 @@ def write_atomic(data: bytes, path: str | os.PathLike) -> Path:
     return atomic_write(path, lambda f: f.write(data))
 
 
-def read_metadata(custom: dict[str, str], where: str) -> tuple[ModelConfig, TargetNorm, str]:
+def read_metadata(custom: Mapping[str, str],
+                  where: str) -> tuple[ModelConfig, TargetNorm, str]:
     """(config, normalisation, weights digest) from an ONNX file's custom metadata.
 
     Raises:
@@ -111,6 +112,8 @@ def check_export(ckpt: Checkpoint, onnx_model: bytes | str | os.PathLike, batch:
         ModelLoadError: when onnxruntime is missing.
     """
     import torch
+
+    from eva_ros.models.nets import Denormalised
 
     try:
         import onnxruntime as ort

@@ -7,16 +7,18 @@ checkpoint paths it prints the models those checkpoints describe.
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 from eva_ros.errors import EvaError, user_error
 from eva_ros.models.config import MODALITIES, ModelConfig
 
 
-def model_rows(configs: list[tuple[str, ModelConfig]]) -> list[dict]:
+def model_rows(configs: list[tuple[str, ModelConfig]]) -> list[dict[str, Any]]:
     """One row per (label, config): parameters, FLOPs (batch 1), float32 weight bytes."""
-    from eva_ros.models.nets import build_model, count_flops, count_parameters
+    from eva_ros.models.build import build_model
+    from eva_ros.models.nets import count_flops, count_parameters
 
-    rows = []
+    rows: list[dict[str, Any]] = []
     base_flops: dict[int, int] = {}  # EVS FLOPs per window count, the paper's reference
     for label, cfg in configs:
         model = build_model(cfg)
@@ -32,7 +34,8 @@ def model_rows(configs: list[tuple[str, ModelConfig]]) -> list[dict]:
     return rows
 
 
-def format_rows(rows: list[dict]) -> str:
+def format_rows(rows: list[dict[str, Any]]) -> str:
+    """:func:`model_rows` as a fixed-width text table (GFLOP = 1e9, MB = 1e6 bytes)."""
     lines = [f'{"model":<28} {"windows":>7} {"params":>9} {"GFLOP":>7} {"vs EVS":>7} {"MB f32":>7}']
     for r in rows:
         vs = '' if r['flops_vs_evs'] is None else f'{100 * r["flops_vs_evs"]:+.0f}%'
@@ -42,6 +45,7 @@ def format_rows(rows: list[dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Command ``eva_ros model-info``; returns the exit code."""
     parser = argparse.ArgumentParser(prog='eva_ros model-info', description=__doc__.split('\n')[0])
     parser.add_argument('checkpoints', nargs='*', help='checkpoint files (.pt); default: '
                         'the paper models')

@@ -11,8 +11,11 @@ LeakyReLU(0.1015625), channels 48, 56, 64, 72, 84, 96, AvgPool2d(2) after blocks
   by the square root of the token count, a bug not repeated here); flatten (32) ->
   Linear(32, 3).
 
-Outputs are normalised (see :class:`eva_ros.models.config.TargetNorm`): y, z, ttc.
-Inputs: events (B, k, 80, 80) and rgb (B, 3k, 80, 80), float32 in [-1, 1].
+Outputs are normalised (see :class:`eva_ros.models.config.TargetNorm`): y, z, ttc;
+:class:`Denormalised` wraps a network to give metres and seconds (what ONNX export and
+the torch backend run). Inputs: events (B, k, 80, 80) and rgb (B, 3k, 80, 80), float32
+in [-1, 1]. :func:`eva_ros.models.build.build_model` picks the network of a config
+(float, or its compressed variant).
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ import math
 import torch
 from torch import nn
 
-from eva_ros.models.config import OUTPUTS, ModelConfig
+from eva_ros.models.config import OUTPUTS, ModelConfig, TargetNorm
 
 
 class Dropout(nn.Dropout):
@@ -51,7 +54,7 @@ class Dropout(nn.Dropout):
 class Encoder(nn.Module):
     """One branch: image-like input (B, C, S, S) -> embedding (B, embed)."""
 
-    def __init__(self, in_channels: int, cfg: ModelConfig):
+    def __init__(self, in_channels: int, cfg: ModelConfig) -> None:
         super().__init__()
         layers: list[nn.Module] = []
         c = in_channels
@@ -77,7 +80,7 @@ class Encoder(nn.Module):
 class SelfAttention(nn.Module):
     """Single-head scaled dot-product self-attention over tokens (B, T, d)."""
 
-    def __init__(self, dim: int):
+    def __init__(self, dim: int) -> None:
         super().__init__()
         self.q = nn.Linear(dim, dim)
         self.k = nn.Linear(dim, dim)
@@ -93,7 +96,7 @@ class SelfAttention(nn.Module):
 class SingleNet(nn.Module):
     """EVS-only or RGB-only model: one encoder + Linear(embed, 3)."""
 
-    def __init__(self, cfg: ModelConfig):
+    def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
         self.cfg = cfg
         (name,) = cfg.input_names
@@ -107,7 +110,7 @@ class SingleNet(nn.Module):
 class FusionNet(nn.Module):
     """Two encoders, self-attention over [rgb, events] tokens, Linear(2 * embed, 3)."""
 
-    def __init__(self, cfg: ModelConfig):
+    def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
         self.cfg = cfg
         self.event_encoder = Encoder(cfg.event_channels, cfg)
@@ -120,16 +123,21 @@ class FusionNet(nn.Module):
         return self.out(torch.flatten(self.attention(tokens), 1))
 
 
-def build_model(cfg: ModelConfig) -> nn.Module:
-    """The network for ``cfg``; call it as ``model(*inputs)`` in ``cfg.input_names`` order.
+class Denormalised(nn.Module):
+    """``net`` followed by de-normalisation: outputs y, z (m) and ttc (s), shape (B, 3)."""
 
-    With ``cfg.compression`` set, its quantized or binary variant (eva_ros.models.compress).
-    """
-    if cfg.compression:
-        from eva_ros.models.compress.models import build_compressed
+    def __init__(self, net: nn.Module, norm: TargetNorm) -> None:
+        super().__init__()
+        self.net = net
+        scale, offset = norm.scale_offset()
+        self.scale: torch.Tensor
+        self.offset: torch.Tensor
+        self.register_buffer('scale', torch.tensor(scale, dtype=torch.float32))
+        self.register_buffer('offset', torch.tensor(offset, dtype=torch.float32))
 
-        return build_compressed(cfg)
-    return FusionNet(cfg) if cfg.modality == 'fusion' else SingleNet(cfg)
+    def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
+        out: torch.Tensor = self.net(*inputs)
+        return out * self.scale + self.offset
 
 
 def example_inputs(cfg: ModelConfig, batch: int = 1) -> tuple[torch.Tensor, ...]:

@@ -7,11 +7,11 @@ from cache_helpers import make_cache
 
 from eva_ros.errors import ConfigError, ModelLoadError
 from eva_ros.learn.train import TrainConfig, main
+from eva_ros.models.build import build_model
 from eva_ros.models.checkpoint import load_checkpoint, save_checkpoint
 from eva_ros.models.compress import quantizers as q
 from eva_ros.models.compress.layers import QuantConv2d
 from eva_ros.models.config import ModelConfig, TargetNorm
-from eva_ros.models.nets import build_model
 
 SMALL = dict(channels=(4, 4, 4, 4, 4, 4), hidden=8, embed=4)
 

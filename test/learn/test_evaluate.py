@@ -18,9 +18,9 @@ from eva_ros.learn.evaluate import (
     table_rows,
     visibility_bound,
 )
+from eva_ros.models.build import build_model
 from eva_ros.models.checkpoint import save_checkpoint
 from eva_ros.models.config import ModelConfig, TargetNorm
-from eva_ros.models.nets import build_model
 
 
 def test_describe_known_answer():

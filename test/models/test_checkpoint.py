@@ -7,16 +7,16 @@ import pytest
 import torch
 
 from eva_ros.errors import ModelLoadError
+from eva_ros.models.build import build_model
 from eva_ros.models.checkpoint import (
     FORMAT_VERSION,
-    Denormalised,
     atomic_torch_save,
     load_checkpoint,
     load_model,
     save_checkpoint,
 )
 from eva_ros.models.config import ModelConfig, TargetNorm
-from eva_ros.models.nets import build_model
+from eva_ros.models.nets import Denormalised
 
 TINY = {'channels': (4, 4, 4, 4, 4, 4), 'hidden': 8}
 

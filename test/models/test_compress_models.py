@@ -1,16 +1,19 @@
 """CompressionSpec strings and the compressed-model builder."""
 
+import dataclasses
+
 import pytest
 import torch
 from torch import nn
 
 from eva_ros.errors import ConfigError
+from eva_ros.models.build import build_model
 from eva_ros.models.compress import quantizers as q
 from eva_ros.models.compress.layers import QuantConv2d, QuantLinear
 from eva_ros.models.compress.models import compress_model, initialise_quantizers
-from eva_ros.models.compress.spec import CompressionSpec, parse_compression
 from eva_ros.models.config import ModelConfig
 from eva_ros.models.nets import SingleNet
+from eva_ros.models.spec import CompressionSpec, parse_compression
 
 SMALL = ModelConfig(channels=(4, 4, 4, 4, 4, 4), hidden=8, embed=4)
 
@@ -117,6 +120,16 @@ def test_builder_errors():
         compress_model(net, 'lsq+:4')
     with pytest.raises(ConfigError, match='ReLU has no Conv2d or Linear layer to compress'):
         compress_model(nn.ReLU(), 'lsq+:4')
+    leaky_first = nn.Sequential(nn.LeakyReLU(0.1), nn.Conv2d(1, 4, 3))
+    with pytest.raises(ConfigError, match='^0: a LeakyReLU before any Conv2d or Linear layer '
+                                          'has no channel count for its RPReLU$'):
+        compress_model(leaky_first, 'binary:reactnet')
+
+
+def test_build_model_builds_the_compressed_network_of_a_config():
+    net = build_model(dataclasses.replace(SMALL, compression='lsq+:4'))
+    assert isinstance(net, SingleNet) and isinstance(net.encoder.features[0], QuantConv2d)
+    assert not any(isinstance(m, QuantConv2d) for m in build_model(SMALL).modules())
 
 
 def test_initialise_quantizers_runs_just_enough_batches():

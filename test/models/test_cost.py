@@ -8,8 +8,8 @@ from torch import nn
 from torch.utils.flop_counter import FlopCounterMode
 
 from eva_ros.errors import ConfigError
-from eva_ros.models.compress.cost import main, model_cost
 from eva_ros.models.compress.models import compress_model
+from eva_ros.models.cost import main, model_cost
 
 # Conv2d(1, 2, 3) on 1x5x5 -> 2x3x3: 18 outputs x 9 MACs = 162 MACs
 # Linear(18, 4): 72 MACs;  Linear(4, 1): 4 MACs

@@ -9,10 +9,11 @@ import torch
 from eva_ros.errors import ConfigError, ModelLoadError
 from eva_ros.models import backend as backend_mod
 from eva_ros.models.backend import load_backend
-from eva_ros.models.checkpoint import Denormalised, load_checkpoint, save_checkpoint
+from eva_ros.models.build import build_model
+from eva_ros.models.checkpoint import load_checkpoint, save_checkpoint
 from eva_ros.models.config import ModelConfig, TargetNorm
 from eva_ros.models.export import CHECK_ATOL, check_export, export_onnx, main
-from eva_ros.models.nets import build_model
+from eva_ros.models.nets import Denormalised
 
 TINY = {'channels': (4, 4, 4, 4, 4, 4), 'hidden': 8}
 NORM = TargetNorm(low=(-1.2, -0.8, 0.0), high=(1.2, 1.6, 1.5))

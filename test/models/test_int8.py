@@ -6,12 +6,12 @@ import pytest
 import torch
 
 from eva_ros.errors import ConfigError
+from eva_ros.models import int8
 from eva_ros.models.backend import load_backend
+from eva_ros.models.build import build_model
 from eva_ros.models.checkpoint import load_checkpoint, save_checkpoint
-from eva_ros.models.compress import int8
 from eva_ros.models.config import ModelConfig, TargetNorm
 from eva_ros.models.export import export_bytes, write_atomic
-from eva_ros.models.nets import build_model
 
 SMALL = ModelConfig(channels=(8, 8, 8, 8, 8, 8), hidden=16, embed=4)
 
@@ -81,6 +81,9 @@ def test_calibration_frames_from_npy(tmp_path, frames):
     path.write_bytes(b'not numpy')
     with pytest.raises(ConfigError, match='cannot read calibration frames'):
         int8.calibration_frames(path, SMALL)
+    got, what = int8.calibration_frames(None, SMALL, n=3, seed=3)
+    np.testing.assert_array_equal(got, frames[:3])
+    assert what == '3 synthetic ball frames'
 
 
 def test_errors(ckpt, frames):
@@ -98,8 +101,6 @@ def test_fusion_model_int8_both_branches_attention_float(tmp_path, frames):
     with pytest.raises(ConfigError, match=r"fusion-50Hz needs inputs \['events', 'rgb'\], "
                                           r"got \['events'\]"):
         int8.quantize_int8(fusion, frames)
-    with pytest.raises(ConfigError, match='has an RGB input: calibrate it on a dataset cache'):
-        int8.calibration_inputs(None, cfg)
     rgb = np.random.default_rng(4).uniform(-1, 1, (len(frames), 3, 80, 80)).astype(np.float32)
     inputs = {'events': frames, 'rgb': rgb}
     data = int8.quantize_int8(fusion, inputs, description='test frames')
@@ -117,11 +118,3 @@ def test_fusion_model_int8_both_branches_attention_float(tmp_path, frames):
     diff = int8.compare_outputs(export_bytes(fusion), data, inputs)
     assert diff['max_yz_m'] < 0.05 and diff['max_ttc_s'] < 0.05
 
-
-def test_command(ckpt, tmp_path, capsys):
-    out = tmp_path / 'x.onnx'
-    assert int8.main([ckpt.path, '-o', str(out), '--frames', '8']) == 0
-    assert out.is_file()
-    assert 'calibrated on 8 synthetic ball frames' in capsys.readouterr().out
-    assert int8.main([ckpt.path, '--frames', '0']) == 2
-    assert capsys.readouterr().err == 'eva_ros int8: --frames must be >= 1, got 0\n'

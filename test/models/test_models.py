@@ -7,11 +7,11 @@ import torch
 from torch import nn
 
 from eva_ros.errors import ConfigError
+from eva_ros.models.build import build_model
 from eva_ros.models.config import ModelConfig, TargetNorm
 from eva_ros.models.nets import (
     FusionNet,
     SelfAttention,
-    build_model,
     count_flops,
     count_parameters,
     example_inputs,

@@ -19,10 +19,15 @@ class QuantConv2d(nn.Conv2d):
     """
 
     def __init__(self, conv: nn.Conv2d, weight_quant: nn.Module, act_quant: nn.Module,
-                 bits: int):
-        super().__init__(conv.in_channels, conv.out_channels, conv.kernel_size, conv.stride,
-                         conv.padding, conv.dilation, conv.groups, conv.bias is not None,
-                         conv.padding_mode)
+                 bits: int) -> None:
+        # nn.Conv2d stores its sizes as tuples of 2 (and padding as one or a string), which
+        # its own annotations (int or tuple[int, int]) do not cover
+        super().__init__(conv.in_channels, conv.out_channels,
+                         conv.kernel_size,  # type: ignore[arg-type]
+                         conv.stride,  # type: ignore[arg-type]
+                         conv.padding,  # type: ignore[arg-type]
+                         conv.dilation,  # type: ignore[arg-type]
+                         conv.groups, conv.bias is not None, conv.padding_mode)
         self.weight = conv.weight  # shares the float layer's parameters
         self.bias = conv.bias
         self.weight_quant = weight_quant
@@ -40,7 +45,7 @@ class QuantLinear(nn.Linear):
     """``nn.Linear`` with ``weight_quant`` on its weight and ``act_quant`` on its input."""
 
     def __init__(self, linear: nn.Linear, weight_quant: nn.Module, act_quant: nn.Module,
-                 bits: int):
+                 bits: int) -> None:
         super().__init__(linear.in_features, linear.out_features, linear.bias is not None)
         self.weight = linear.weight
         self.bias = linear.bias

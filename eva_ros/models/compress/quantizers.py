@@ -28,6 +28,7 @@ exported to ONNX the modules use the same forward arithmetic in plain torch ops
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import torch
 from torch import nn
@@ -48,19 +49,22 @@ def _exporting() -> bool:
 
 
 # ---------------------------------------------------------------- straight-through estimators
+# ``ctx`` (autograd's FunctionCtx) is typed Any: the Functions store attributes of their
+# own on it (ctx.n, ctx.t...), which FunctionCtx does not declare.
 class RoundSTE(torch.autograd.Function):
     """round(x) forward, identity backward (the straight-through estimator)."""
 
     @staticmethod
-    def forward(ctx, x):
+    def forward(ctx: Any, x: torch.Tensor) -> torch.Tensor:
         return torch.round(x)
 
     @staticmethod
-    def backward(ctx, grad):
+    def backward(ctx: Any, grad: torch.Tensor) -> torch.Tensor:
         return grad
 
 
 def round_ste(x: torch.Tensor) -> torch.Tensor:
+    """round(x), with the straight-through gradient."""
     return torch.round(x) if _exporting() else RoundSTE.apply(x)
 
 
@@ -68,11 +72,11 @@ class SignSTE(torch.autograd.Function):
     """``binary_sign(x) * scale`` forward; identity backward to ``x`` (DoReFa, k = 1)."""
 
     @staticmethod
-    def forward(ctx, x, scale):
+    def forward(ctx: Any, x: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
         return binary_sign(x) * scale
 
     @staticmethod
-    def backward(ctx, grad):
+    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor, None]:
         return grad, None
 
 
@@ -86,7 +90,8 @@ class LsqPlusFunction(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx, x, s, beta, n: int, p: int, g: float):
+    def forward(ctx: Any, x: torch.Tensor, s: torch.Tensor, beta: torch.Tensor | None, n: int,
+                p: int, g: float) -> torch.Tensor:
         b = 0.0 if beta is None else beta
         z = (x - b) / s
         ctx.save_for_backward(z)
@@ -95,7 +100,8 @@ class LsqPlusFunction(torch.autograd.Function):
         return torch.round(torch.clamp(z, n, p)) * s + b
 
     @staticmethod
-    def backward(ctx, grad):
+    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor,
+                                                         torch.Tensor | None, None, None, None]:
         (z,) = ctx.saved_tensors
         n, p, g = ctx.n, ctx.p, ctx.g
         below, above = z < n, z > p
@@ -130,7 +136,11 @@ class LsqPlusQuantizer(nn.Module):
         ConfigError: bits outside 2..8 or an unknown kind.
     """
 
-    def __init__(self, bits: int, kind: str, init_batches: int = 4):
+    init_count: torch.Tensor  # buffers (registered in __init__)
+    seen_min: torch.Tensor
+    seen_max: torch.Tensor
+
+    def __init__(self, bits: int, kind: str, init_batches: int = 4) -> None:
         super().__init__()
         if not 2 <= bits <= 8:
             raise ConfigError(f'LSQ+ needs 2 to 8 bits, got {bits!r}')
@@ -138,6 +148,7 @@ class LsqPlusQuantizer(nn.Module):
             raise ConfigError(f"LSQ+ kind must be 'weight' or 'activation', got {kind!r}")
         self.bits, self.kind = bits, kind
         self.init_batches = 1 if kind == 'weight' else max(1, int(init_batches))
+        self.beta: nn.Parameter | None
         if kind == 'weight':
             self.n, self.p = -(2 ** (bits - 1)), 2 ** (bits - 1) - 1
             self.beta = None
@@ -151,7 +162,7 @@ class LsqPlusQuantizer(nn.Module):
             self.register_buffer('seen_max', torch.tensor(0.0))
 
     @torch.no_grad()
-    def _initialise(self, x: torch.Tensor):
+    def _initialise(self, x: torch.Tensor) -> None:
         count = int(self.init_count)
         if self.kind == 'weight':
             mu, sigma = x.mean(), x.std()
@@ -163,7 +174,8 @@ class LsqPlusQuantizer(nn.Module):
             self.seen_min.copy_(lo)
             self.seen_max.copy_(hi)
             s = (hi - lo) / (self.p - self.n)
-            self.beta.copy_(lo - self.n * s)
+            if self.beta is not None:  # always, for activations
+                self.beta.copy_(lo - self.n * s)
         self.log_s.copy_(s.clamp_min(1e-8).log())
         self.init_count += 1
 
@@ -183,7 +195,8 @@ class LsqPlusQuantizer(nn.Module):
             return torch.round(torch.clamp((x - b) / s, self.n, self.p)) * s + b
         per = x.numel() if self.kind == 'weight' or x.dim() < 2 else x[0].numel()
         g = 1.0 / math.sqrt(per * self.p)
-        return LsqPlusFunction.apply(x, s, self.beta, self.n, self.p, g)
+        out: torch.Tensor = LsqPlusFunction.apply(x, s, self.beta, self.n, self.p, g)
+        return out
 
     def extra_repr(self) -> str:
         return f'bits={self.bits}, kind={self.kind!r}, range=[{self.n}, {self.p}]'
@@ -200,7 +213,7 @@ class DoReFaWeight(nn.Module):
     """DoReFa-Net weights: k = 1: sign(w) * mean|w| (identity backward, per tensor);
     k > 1: 2 quantize_k(tanh(w) / (2 max|tanh(w)|) + 1/2) - 1."""
 
-    def __init__(self, bits: int):
+    def __init__(self, bits: int) -> None:
         super().__init__()
         if not 1 <= bits <= 8:
             raise ConfigError(f'DoReFa needs 1 to 8 bits, got {bits!r}')
@@ -220,7 +233,7 @@ class DoReFaWeight(nn.Module):
 class DoReFaActivation(nn.Module):
     """DoReFa-Net activations: quantize_k(clip(a, 0, 1)); gradient 1 inside [0, 1]."""
 
-    def __init__(self, bits: int):
+    def __init__(self, bits: int) -> None:
         super().__init__()
         if not 1 <= bits <= 8:
             raise ConfigError(f'DoReFa needs 1 to 8 bits, got {bits!r}')
@@ -252,13 +265,13 @@ class EdeSignFunction(torch.autograd.Function):
     """binary_sign(x) forward; backward k t (1 - tanh^2(t x)) (IR-Net's EDE)."""
 
     @staticmethod
-    def forward(ctx, x, t: float, k: float):
+    def forward(ctx: Any, x: torch.Tensor, t: float, k: float) -> torch.Tensor:
         ctx.save_for_backward(x)
         ctx.t, ctx.k = t, k
         return binary_sign(x)
 
     @staticmethod
-    def backward(ctx, grad):
+    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor, None, None]:
         (x,) = ctx.saved_tensors
         return grad * ctx.k * ctx.t * (1 - torch.tanh(ctx.t * x) ** 2), None, None
 
@@ -266,16 +279,19 @@ class EdeSignFunction(torch.autograd.Function):
 class _Ede(nn.Module):
     """Holds the EDE (t, k) of the current epoch, set by :meth:`set_epoch`."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         super().__init__()
         self.t, self.k = ede_schedule(0, 1)
 
-    def set_epoch(self, epoch: int, epochs: int):
+    def set_epoch(self, epoch: int, epochs: int) -> None:
         """Move the EDE schedule to ``epoch`` of ``epochs`` (call once per epoch)."""
         self.t, self.k = ede_schedule(epoch, epochs)
 
     def _sign(self, x: torch.Tensor) -> torch.Tensor:
-        return binary_sign(x) if _exporting() else EdeSignFunction.apply(x, self.t, self.k)
+        if _exporting():
+            return binary_sign(x)
+        out: torch.Tensor = EdeSignFunction.apply(x, self.t, self.k)
+        return out
 
 
 class EdeSign(_Ede):
@@ -294,7 +310,7 @@ class IrNetWeight(_Ede):
     sign(W_hat) * 2^round(log2 mean|W_hat|) with the scale detached and EDE backward.
     std is the unbiased (n - 1) one, as in the IR-Net code."""
 
-    def __init__(self, standardise: bool = True):
+    def __init__(self, standardise: bool = True) -> None:
         super().__init__()
         self.standardise = standardise
 
@@ -317,12 +333,12 @@ class ApproxSignFunction(torch.autograd.Function):
     """binary_sign(x) forward; backward 2 + 2x on [-1, 0), 2 - 2x on [0, 1), else 0."""
 
     @staticmethod
-    def forward(ctx, x):
+    def forward(ctx: Any, x: torch.Tensor) -> torch.Tensor:
         ctx.save_for_backward(x)
         return binary_sign(x)
 
     @staticmethod
-    def backward(ctx, grad):
+    def backward(ctx: Any, grad: torch.Tensor) -> torch.Tensor:
         (x,) = ctx.saved_tensors
         neg = (x >= -1) & (x < 0)
         pos = (x >= 0) & (x < 1)
@@ -339,13 +355,16 @@ class RSign(nn.Module):
     """ReActNet activation binarizer: sign(x - alpha_c), learnable per-channel alpha
     (channel = dim 1; features for (B, F) inputs), ApproxSign backward."""
 
-    def __init__(self, channels: int):
+    def __init__(self, channels: int) -> None:
         super().__init__()
         self.alpha = nn.Parameter(torch.zeros(channels))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         u = x - self.alpha.reshape(_channel_shape(x))
-        return binary_sign(u) if _exporting() else ApproxSignFunction.apply(u)
+        if _exporting():
+            return binary_sign(u)
+        out: torch.Tensor = ApproxSignFunction.apply(u)
+        return out
 
     def extra_repr(self) -> str:
         return f'channels={self.alpha.numel()}'
@@ -356,7 +375,7 @@ class RPReLU(nn.Module):
     beta (x - gamma) + zeta. ``slope`` initialises beta (the float model's LeakyReLU
     slope, so that an RPReLU network starts as the float one)."""
 
-    def __init__(self, channels: int, slope: float = 0.25):
+    def __init__(self, channels: int, slope: float = 0.25) -> None:
         super().__init__()
         self.gamma = nn.Parameter(torch.zeros(channels))
         self.beta = nn.Parameter(torch.full((channels,), float(slope)))
@@ -395,8 +414,9 @@ def set_epoch(model: nn.Module, epoch: int, epochs: int) -> int:
     """
     count = 0
     for module in model.modules():
-        if module is not model and callable(getattr(module, 'set_epoch', None)):
-            module.set_epoch(epoch, epochs)
+        set_module_epoch = getattr(module, 'set_epoch', None)
+        if module is not model and callable(set_module_epoch):
+            set_module_epoch(epoch, epochs)
             count += 1
     return count
 

@@ -13,6 +13,9 @@ XOR-popcount-add over them (AVX-512 VPOPCNTQ where the CPU has it).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 import numba
 import numpy as np
 from llvmlite import ir
@@ -23,10 +26,12 @@ from eva_ros.errors import ConfigError
 
 
 @intrinsic
-def _popcount64(typingctx, x):
+def _popcount64(typingctx: Any, x: Any) -> tuple[Any, Callable[..., Any]]:
+    """LLVM's ctpop on a uint64 (numba's typing context and types in, a signature and
+    its code generator out)."""
     sig = types.uint64(types.uint64)
 
-    def codegen(context, builder, signature, args):
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
         fn = builder.module.declare_intrinsic('llvm.ctpop', [ir.IntType(64)])
         return builder.call(fn, args)
 
@@ -34,7 +39,7 @@ def _popcount64(typingctx, x):
 
 
 @numba.njit(cache=True, nogil=True)
-def _pack_chw(x, out):
+def _pack_chw(x: np.ndarray, out: np.ndarray) -> None:
     """(C, H, W) float -> (H, W, words) uint64, bit c of word c // 64 set where x >= 0."""
     c_n, h_n, w_n = x.shape
     out[:] = 0
@@ -47,7 +52,8 @@ def _pack_chw(x, out):
 
 
 @numba.njit(cache=True, nogil=True)
-def _xnor_conv(a, wt, channels, kh, kw, out):
+def _xnor_conv(a: np.ndarray, wt: np.ndarray, channels: int, kh: int, kw: int,
+               out: np.ndarray) -> None:
     """a (H, W, words), wt (kh * kw * words, O) -> out (O, H - kh + 1, W - kw + 1)."""
     h_n, w_n, words = a.shape
     o_n = wt.shape[1]
@@ -63,7 +69,8 @@ def _xnor_conv(a, wt, channels, kh, kw, out):
                     for wd in range(words):
                         av = a[y + ky, x + kx, wd]
                         for o in range(o_n):
-                            mism[o] += _popcount64(av ^ wt[t, o])
+                            # numba supplies the typing context of an intrinsic itself
+                            mism[o] += _popcount64(av ^ wt[t, o])  # type: ignore[call-arg]
                         t += 1
             for o in range(o_n):
                 out[o, y, x] = full - 2 * np.int64(mism[o])

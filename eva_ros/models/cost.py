@@ -25,9 +25,17 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from typing import TYPE_CHECKING, Any
 
 from eva_ros.errors import ConfigError, EvaError, user_error
+from eva_ros.models.config import ModelConfig
+from eva_ros.models.spec import parse_compression
+
+if TYPE_CHECKING:
+    import torch
+    from torch import nn
 
 DEFAULT_SPECS = ('', 'lsq+:8', 'lsq+:6', 'lsq+:4', 'lsq+:3', 'lsq+:2', 'binary:dorefa',
                  'binary:irnet', 'binary:irnet*', 'binary:reactnet')
@@ -77,15 +85,19 @@ class ModelCost:
         """OPs = BOPs/64 + INT4_OPs/8 + INT8_OPs/4 + FLOPs."""
         return self.bops / 64 + self.int4_ops / 8 + self.int8_ops / 4 + self.flops
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d['ops'] = self.ops
         d['layers'] = [{'name': lc.name, 'macs': lc.macs, 'bits': lc.bits} for lc in self.layers]
         return d
 
 
-def layer_costs(model, inputs: tuple) -> list[LayerCost]:
-    """MACs and bit width of every Conv2d / Linear of ``model`` for one call on ``inputs``."""
+def layer_costs(model: nn.Module, inputs: tuple[torch.Tensor, ...]) -> list[LayerCost]:
+    """MACs and bit width of every Conv2d / Linear of ``model`` for one call on ``inputs``.
+
+    Raises:
+        ConfigError: ``model`` has no Conv2d or Linear layer.
+    """
     import torch
     from torch import nn
 
@@ -93,13 +105,15 @@ def layer_costs(model, inputs: tuple) -> list[LayerCost]:
 
     found: list[LayerCost] = []
 
-    def hook(name):
-        def record(module, args, out):
+    def hook(name: str) -> Callable[[nn.Module, object, torch.Tensor], None]:
+        def record(module: nn.Module, args: object, out: torch.Tensor) -> None:
             if isinstance(module, nn.Conv2d):
                 per_out = module.in_channels // module.groups * module.kernel_size[0] * \
                     module.kernel_size[1]
-            else:
+            elif isinstance(module, nn.Linear):
                 per_out = module.in_features
+            else:  # hooked on Conv2d and Linear only
+                return
             found.append(LayerCost(name, int(out.numel()) * per_out, layer_bits(module)))
         return record
 
@@ -119,7 +133,7 @@ def layer_costs(model, inputs: tuple) -> list[LayerCost]:
     return found
 
 
-def memory_bytes(model) -> float:
+def memory_bytes(model: nn.Module) -> float:
     """Bytes of the inference tensors of ``model`` at their real bit widths."""
     from torch import nn
 
@@ -137,13 +151,15 @@ def memory_bytes(model) -> float:
             bits += tensor.numel() * width
         quant = getattr(module, 'weight_quant', None)
         if isinstance(quant, q.IrNetWeight | q.ReActWeight):
-            bits += module.weight.shape[0] * 32  # per-channel scale of the binary weights
+            out_channels = module.get_parameter('weight').shape[0]
+            bits += out_channels * 32  # per-channel scale of the binary weights
         elif isinstance(quant, q.DoReFaWeight) and quant.bits == 1:
             bits += 32
     return bits / 8
 
 
-def model_cost(model, inputs: tuple, label: str = '') -> ModelCost:
+def model_cost(model: nn.Module, inputs: tuple[torch.Tensor, ...],
+               label: str = '') -> ModelCost:
     """The :class:`ModelCost` of ``model`` called on ``inputs`` (batch 1)."""
     layers = layer_costs(model, inputs)
     sums = {'flops': 0, 'int8_ops': 0, 'int4_ops': 0, 'bops': 0}
@@ -154,10 +170,11 @@ def model_cost(model, inputs: tuple, label: str = '') -> ModelCost:
                      layers=tuple(layers), **sums)
 
 
-def config_cost(cfg, spec: str = '', label: str = '') -> ModelCost:
+def config_cost(cfg: ModelConfig, spec: str = '', label: str = '') -> ModelCost:
     """Cost of the network of ``cfg`` compressed by ``spec`` ('' = as the config says)."""
+    from eva_ros.models.build import build_model
     from eva_ros.models.compress.models import compress_model
-    from eva_ros.models.nets import build_model, example_inputs
+    from eva_ros.models.nets import example_inputs
 
     model = build_model(cfg)
     if spec:
@@ -203,9 +220,6 @@ def main(argv: list[str] | None = None) -> int:
                 ckpt = load_checkpoint(path)
                 costs.append(model_cost(ckpt.build(), example_inputs(ckpt.config), path))
         else:
-            from eva_ros.models.compress.spec import parse_compression
-            from eva_ros.models.config import ModelConfig
-
             cfg = ModelConfig(modality=args.modality, windows_stacked=args.windows)
             specs = DEFAULT_SPECS if args.spec is None else args.spec
             costs = []

@@ -1,10 +1,11 @@
 """Integer (int8) ONNX graphs of the models (EVS, RGB, fusion), run by ONNX Runtime's
 integer kernels.
 
-``python -m eva_ros.models.compress.int8 CKPT -o OUT.onnx [--calib CACHE_OR_NPY]`` writes an
-ONNX file that the predictor loads like any exported model
-(``load_backend('OUT.onnx')``): same inputs and output, same ``eva_ros.*`` metadata,
-plus ``eva_ros.quantization`` saying how it was made.
+:func:`quantize_int8` makes an ONNX file that the predictor loads like any exported
+model (``load_backend('OUT.onnx')``): same inputs and output, same ``eva_ros.*``
+metadata, plus ``eva_ros.quantization`` saying how it was made. The command
+``eva_ros int8 CKPT -o OUT.onnx [--calib CACHE_OR_NPY]`` and the calibration on a
+dataset cache are in :mod:`eva_ros.learn.int8` (the cache is the learning stage's).
 
 How (static post-training quantization, :func:`onnxruntime.quantization.quantize_static`):
 
@@ -18,7 +19,8 @@ How (static post-training quantization, :func:`onnxruntime.quantization.quantize
 3. Static QDQ quantization: int8 weights per output channel, uint8 activations
    (u8 x s8 is what VNNI's vpdpbusd and AMX take), ranges calibrated (min-max) on
    the model's inputs (a dataset cache's training split; for the EVS model also an
-   ``.npy`` file of event frames or synthetic frames of a moving ball).
+   ``.npy`` file of event frames (:func:`calibration_frames`) or synthetic frames of a
+   moving ball (:func:`synthetic_event_frames`)).
 4. By default each branch's first block (the 1- or 3-channel convolution, its
    LeakyReLU and pool), the fusion model's self-attention over its two 16-d tokens and
    the output layer with the de-normalisation stay in float: a 9-deep int8 GEMM is
@@ -29,15 +31,26 @@ How (static post-training quantization, :func:`onnxruntime.quantization.quantize
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import os
-import sys
 import tempfile
+from collections.abc import Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from eva_ros.errors import ConfigError, EvaError, ModelLoadError, user_error
+from eva_ros.errors import ConfigError, ModelLoadError
+from eva_ros.models.checkpoint import Checkpoint, weights_digest
+from eva_ros.models.config import ModelConfig
+from eva_ros.models.spec import parse_compression
+
+if TYPE_CHECKING:
+    import onnx
+
+Frames = np.ndarray | Mapping[str, np.ndarray]
+"""Calibration or comparison inputs: event frames (N, k, s, s) of an events-only model,
+or {input name: (N, C, s, s) float32} for any model."""
 
 FORMATS = ('qdq', 'qoperator')
 QUANT_META_KEY = 'eva_ros.quantization'
@@ -58,7 +71,7 @@ def synthetic_event_frames(n: int, channels: int = 1, size: int = 80, seed: int 
     for i in range(n):
         c = rng.uniform(0, size, 2)
         v = rng.uniform(-1, 1, 2)
-        v *= rng.uniform(1, 6) / max(np.linalg.norm(v), 1e-6)
+        v *= rng.uniform(1, 6) / max(float(np.linalg.norm(v)), 1e-6)
         r = rng.uniform(3, 20)
         gain = rng.integers(4, 25) * rng.choice((-1, 1))
         for ch in range(channels):  # stacked windows: the ball moves on
@@ -72,51 +85,21 @@ def synthetic_event_frames(n: int, channels: int = 1, size: int = 80, seed: int 
     return out
 
 
-def calibration_frames(source: str | os.PathLike | None, cfg, n: int = 256,
+def calibration_frames(source: str | os.PathLike | None, cfg: ModelConfig, n: int = 256,
                        seed: int = 0) -> tuple[np.ndarray, str]:
     """(event frames (m, k, s, s) float32, description) for calibration, m <= n.
 
-    ``source``: a dataset cache folder (its ``train`` split, ``n`` windows evenly
-    spaced), an ``.npy`` file of frames (N, k, s, s) or (N, s, s), or None for
-    :func:`synthetic_event_frames`.
+    ``source``: an ``.npy`` file of frames (N, k, s, s) or (N, s, s), or None for
+    :func:`synthetic_event_frames`. (Windows of a dataset cache:
+    :func:`eva_ros.learn.int8.calibration_inputs`.)
 
     Raises:
-        ConfigError: unreadable source, wrong shape, or an empty training split.
+        ConfigError: unreadable file or wrong shape.
     """
-    inputs, what = calibration_inputs(source, cfg, n, seed, names=('events',))
-    return inputs['events'], what
-
-
-def calibration_inputs(source: str | os.PathLike | None, cfg, n: int = 256, seed: int = 0,
-                       names: tuple[str, ...] | None = None) -> tuple[dict, str]:
-    """({input name: (m, C, s, s) float32}, description) for calibration, m <= n: the
-    model's inputs (``cfg.input_names``, or ``names``). Sources as
-    :func:`calibration_frames`; a model with an RGB input needs a dataset cache (real
-    camera frames: synthetic ones would calibrate the RGB ranges wrongly).
-
-    Raises:
-        ConfigError: unreadable source, wrong shape, an empty training split, or an RGB
-            model without a cache.
-    """
-    names = tuple(cfg.input_names if names is None else names)
     k, s = cfg.windows_stacked, cfg.in_size
-    path = None if source is None else Path(source)
-    if path is not None and path.is_dir():
-        from eva_ros.learn.dataset import Cache
-
-        cache = Cache(path)
-        idx = cache.samples('train', k)
-        if not len(idx):
-            raise ConfigError(f'dataset cache {str(path)!r} has no train windows to calibrate on')
-        pick = idx[np.linspace(0, len(idx) - 1, min(n, len(idx))).astype(np.int64)]
-        batch = cache.gather(pick)
-        return ({name: batch[name].astype(np.float32) for name in names},
-                f'{len(pick)} train windows of {path.name}')
-    if 'rgb' in names:
-        raise ConfigError(f'{cfg.name} has an RGB input: calibrate it on a dataset cache '
-                          f'(--calib CACHE), got {"no source" if path is None else str(path)!r}')
-    if path is None:
-        return {'events': synthetic_event_frames(n, k, s, seed)}, f'{n} synthetic ball frames'
+    if source is None:
+        return synthetic_event_frames(n, k, s, seed), f'{n} synthetic ball frames'
+    path = Path(source)
     try:
         frames = np.load(path, mmap_mode='r')
     except (OSError, ValueError) as exc:
@@ -127,28 +110,24 @@ def calibration_inputs(source: str | os.PathLike | None, cfg, n: int = 256, seed
         raise ConfigError(f'calibration frames {str(path)!r} have shape {tuple(frames.shape)}; '
                           f'expected (N, {k}, {s}, {s})')
     frames = np.asarray(frames[:n], np.float32)
-    return {'events': frames}, f'{len(frames)} frames of {path.name}'
+    return frames, f'{len(frames)} frames of {path.name}'
 
 
 # ------------------------------------------------------------------------------ graph
-def float_checkpoint(ckpt):
+def float_checkpoint(ckpt: Checkpoint) -> Checkpoint:
     """``ckpt`` itself if it is a float model; an LSQ+ checkpoint baked to a float one
     (weights replaced by their quantized values, activation quantizers dropped).
 
     Raises:
         ConfigError: a binary or DoReFa checkpoint (no int8 form).
     """
-    import dataclasses
-
     import torch
 
-    from eva_ros.models.checkpoint import Checkpoint, weights_digest
+    from eva_ros.models.build import build_model
     from eva_ros.models.compress.layers import QuantConv2d, QuantLinear
     from eva_ros.models.compress.quantizers import LsqPlusQuantizer
-    from eva_ros.models.compress.spec import parse_compression
-    from eva_ros.models.nets import build_model
 
-    spec = parse_compression(getattr(ckpt.config, 'compression', ''))
+    spec = parse_compression(ckpt.config.compression)
     if spec is None:
         return ckpt
     if spec.method != 'lsq+':
@@ -171,7 +150,7 @@ def float_checkpoint(ckpt):
                       metrics=ckpt.metrics, info=ckpt.info, path=ckpt.path)
 
 
-def pools_to_depthwise(model):
+def pools_to_depthwise(model: onnx.ModelProto) -> onnx.ModelProto:
     """Rewrite every AveragePool (2x2, stride 2, no padding) of an ONNX model in place
     as a depthwise Conv with weights 1/4 (the same function, exactly)."""
     from onnx import helper, numpy_helper, shape_inference
@@ -200,7 +179,7 @@ def pools_to_depthwise(model):
     return model
 
 
-def _float_nodes(model) -> list[str]:
+def _float_nodes(model: onnx.ModelProto) -> list[str]:
     """Names of the nodes kept in float: each input's first block (its convolution, then
     everything up to the next real convolution of that branch) and, from the output
     layer (the last Gemm) or the attention (the first MatMul: 2 tokens of 16, no gain
@@ -230,17 +209,18 @@ def _float_nodes(model) -> list[str]:
     return [nodes[i].name for i in sorted(set(keep))]
 
 
-def _is_pool(node) -> bool:
+def _is_pool(node: onnx.NodeProto) -> bool:
     """A pool rewritten by :func:`pools_to_depthwise`."""
     return node.op_type == 'Conv' and node.input[1].endswith('_depthwise_weight')
 
 
-def quantize_int8(ckpt, frames, *, fmt: str = 'qdq', first_last_float: bool = True,
+def quantize_int8(ckpt: Checkpoint, frames: Frames, *, fmt: str = 'qdq',
+                  first_last_float: bool = True,
                   per_channel: bool = True, depthwise_pools: bool = True,
                   description: str = '') -> bytes:
     """The int8 ONNX model of ``ckpt`` as bytes, calibrated on ``frames``: event frames
     (N, k, s, s) for an events-only model, or {input name: (N, C, s, s)} for any model
-    (EVS, RGB, fusion; see :func:`calibration_inputs`).
+    (EVS, RGB, fusion; see :func:`eva_ros.learn.int8.calibration_inputs`).
 
     ``first_last_float``, ``depthwise_pools``: steps 4 and 2 of the module docstring.
 
@@ -276,10 +256,10 @@ def quantize_int8(ckpt, frames, *, fmt: str = 'qdq', first_last_float: bool = Tr
     exclude = _float_nodes(model) if first_last_float else []
 
     class Reader(CalibrationDataReader):
-        def __init__(self):
+        def __init__(self) -> None:
             self._i = 0
 
-        def get_next(self):
+        def get_next(self) -> dict[str, np.ndarray] | None:
             i, self._i = self._i, self._i + 1
             if i >= len(inputs[ckpt.config.input_names[0]]):
                 return None
@@ -309,12 +289,12 @@ def quantize_int8(ckpt, frames, *, fmt: str = 'qdq', first_last_float: bool = Tr
     return qmodel.SerializeToString()
 
 
-def _input_dict(frames) -> dict:
+def _input_dict(frames: Frames) -> Mapping[str, np.ndarray]:
     """{input name: array} from an events array (an events-only model) or a dict."""
-    return frames if isinstance(frames, dict) else {'events': frames}
+    return {'events': frames} if isinstance(frames, np.ndarray) else frames
 
 
-def _as_inputs(cfg, frames) -> dict[str, np.ndarray]:
+def _as_inputs(cfg: ModelConfig, frames: Frames) -> dict[str, np.ndarray]:
     """:func:`_input_dict` of ``frames``, checked to hold every input of the model."""
     inputs = _input_dict(frames)
     missing = [n for n in cfg.input_names if n not in inputs]
@@ -324,57 +304,22 @@ def _as_inputs(cfg, frames) -> dict[str, np.ndarray]:
     return {n: inputs[n] for n in cfg.input_names}
 
 
-def compare_outputs(float_model: bytes | str, int8_model: bytes | str,
-                    frames) -> dict[str, float]:
+def compare_outputs(float_model: bytes | str | os.PathLike, int8_model: bytes | str | os.PathLike,
+                    frames: Frames) -> dict[str, float]:
     """Max and mean |int8 - float| of the outputs over ``frames`` (y, z m; ttc s): event
     frames, or {input name: array} as for :func:`quantize_int8`."""
     import onnxruntime as ort
 
     feed = {n: np.asarray(v, np.float32) for n, v in _input_dict(frames).items()}
 
-    def run(model):
+    def run(model: bytes | str | os.PathLike) -> np.ndarray:
         src = model if isinstance(model, bytes) else str(model)
         sess = ort.InferenceSession(src, providers=['CPUExecutionProvider'])
         names = {i.name for i in sess.get_inputs()}
-        return sess.run(['prediction'], {n: v for n, v in feed.items() if n in names})[0]
+        out: np.ndarray = sess.run(['prediction'],
+                                   {n: v for n, v in feed.items() if n in names})[0]
+        return out
 
     diff = np.abs(run(float_model) - run(int8_model))
     return {'max_yz_m': float(diff[:, :2].max()), 'mean_yz_m': float(diff[:, :2].mean()),
             'max_ttc_s': float(diff[:, 2].max()), 'mean_ttc_s': float(diff[:, 2].mean())}
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='python -m eva_ros.models.compress.int8',
-                                     description=__doc__.split('\n')[0])
-    parser.add_argument('checkpoint', help='float or LSQ+ checkpoint (.pt): EVS, RGB or fusion')
-    parser.add_argument('-o', '--out', help='ONNX file to write (default: CHECKPOINT.int8.onnx)')
-    parser.add_argument('--calib', help='dataset cache folder, or for an EVS model .npy '
-                        'frames (default: synthetic ball frames; RGB and fusion need a cache)')
-    parser.add_argument('--frames', type=int, default=256, help='calibration frames')
-    parser.add_argument('--format', default='qdq', choices=FORMATS)
-    parser.add_argument('--all-int8', action='store_true',
-                        help='quantize the first block and the output layer too')
-    args = parser.parse_args(argv)
-    try:
-        from eva_ros.models.checkpoint import load_checkpoint
-        from eva_ros.models.export import export_bytes, write_atomic
-
-        if args.frames < 1:
-            raise ConfigError(f'--frames must be >= 1, got {args.frames}')
-        ckpt = load_checkpoint(args.checkpoint)
-        frames, what = calibration_inputs(args.calib, ckpt.config, args.frames)
-        data = quantize_int8(ckpt, frames, fmt=args.format, first_last_float=not args.all_int8,
-                             description=what)
-        out = Path(args.out) if args.out else Path(args.checkpoint).with_suffix('.int8.onnx')
-        write_atomic(data, out)
-        diff = compare_outputs(export_bytes(float_checkpoint(ckpt)), data, frames)
-        print(f'wrote {out} ({out.stat().st_size / 1e3:.0f} kB, calibrated on {what}); '
-              f'vs float: max |dy,dz| {diff["max_yz_m"] * 1e3:.1f} mm, '
-              f'max |dttc| {diff["max_ttc_s"] * 1e3:.1f} ms')
-    except EvaError as exc:
-        return user_error('eva_ros int8', exc)
-    return 0
-
-
-if __name__ == '__main__':
-    sys.exit(main())

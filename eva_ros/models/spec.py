@@ -47,7 +47,7 @@ class CompressionSpec:
     bits: int
     keep_first_last: bool = True
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ConfigError(f'unknown compression method {self.method!r}; expected one of '
                               f'{METHODS}')
