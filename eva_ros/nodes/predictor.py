@@ -27,7 +27,6 @@ import argparse
 import os
 import sys
 import threading
-from dataclasses import fields
 
 import rclpy
 from builtin_interfaces.msg import Duration as DurationMsg
@@ -35,14 +34,11 @@ from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from event_camera_msgs.msg import EventPacket
 from geometry_msgs.msg import PointStamped
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import Image, TimeReference
@@ -50,50 +46,30 @@ from visualization_msgs.msg import Marker
 
 from eva_ros.errors import EvaError, user_error
 from eva_ros.nodes.dds import use_large_shm_segments
+from eva_ros.nodes.declare import declare_parameters, overrides, qos_profile
 from eva_ros.nodes.intake import IntakeGroup, SensorIntake
 from eva_ros.runtime.engine import (
-    BACKENDS,
-    MISSING_POLICIES,
-    SHIPPED,
     Engine,
     Prediction,
     PredictorConfig,
+    Snapshot,
     diagnostics,
     load_model,
 )
+from eva_ros.runtime.params import Value, add_options, declarations, given_options
 from eva_ros.stream.cdr import OutputWriter
+from eva_ros.topics import (
+    COLLISION_POINT,
+    DIAGNOSTICS,
+    EVENTS,
+    IMAGES,
+    MARKER,
+    PREDICTOR_NODE,
+    TIME_TO_COLLISION,
+)
 
-EVENTS_TOPIC = '/event_camera/events'
-IMAGES_TOPIC = '/camera/image_raw'
-DEFAULTS = PredictorConfig()
-
-# name -> (description, range or choices) of every parameter; types from the defaults
-PARAMS = {
-    'model': ('checkpoint (.pt) or ONNX file, or a shipped model: ' + ', '.join(SHIPPED), None),
-    'backend': ('inference backend: ' + ', '.join(BACKENDS), None),
-    'threads': ('inference threads', (1, 64)),
-    'window_ms': ('window length (ms); 0 = the model\'s, else must equal it', (0.0, 1000.0)),
-    'windows_stacked': ('windows per sample (1: 50 Hz model, 2: 25 Hz); 0 = the model\'s',
-                        (0, 2)),
-    'max_image_age_ms': ('oldest RGB frame (ms before the window end) paired with a window '
-                         'that has none inside', (0.0, 10000.0)),
-    'image_wait_ms': ('how long (ms) past its end a window waits for its frame',
-                      (0.0, 10000.0)),
-    'missing_image_policy': ('no frame for a window: ' + ' | '.join(MISSING_POLICIES)
-                             + ' (zeros: predict with a zero image; skip: no prediction)', None),
-    'max_window_wait_ms': ('a window with no later event closes this long (ms, ROS clock) '
-                           'after its end (quiet scene)', (0.0, 10000.0)),
-    'stream_timeout_ms': ('no event packet for this long (ms): the stream stopped, no more '
-                          'windows until packets come back', (0.0, 10000.0)),
-    'drone_frame': ('frame_id of the outputs (REP 103: x forward, y left, z up)', None),
-    'publish_marker': ('publish ~/marker for RViz', None),
-    'event_queue': ('event packets buffered (DDS queue and worker queue, each); oldest '
-                    'dropped when full',
-                    (1, 100000)),
-    'image_queue': ('frames buffered for the worker; oldest dropped when full', (1, 1000)),
-    'pending_windows': ('closed windows waiting for inference; older ones dropped (counted)',
-                        (1, 1000)),
-}
+PARAMS = declarations(PredictorConfig)
+"""Every parameter: descriptor, option and validation come from these."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -102,35 +78,13 @@ def build_parser() -> argparse.ArgumentParser:
         prog='predictor',
         description='Predict where and when a thrown ball hits the drone, from an event camera '
         'and an RGB camera, one prediction per 20 ms window. Topics: in '
-        f'{EVENTS_TOPIC}, {IMAGES_TOPIC} (best_effort); out ~/collision_point, '
-        '~/time_to_collision, ~/marker, /diagnostics. Options set the ROS parameters of the '
-        'same names (--ros-args -p model:=evs works too; options given here win).',
+        f'{EVENTS.name}, {IMAGES.name} (best_effort); out {COLLISION_POINT.name}, '
+        f'{TIME_TO_COLLISION.name}, {MARKER.name}, {DIAGNOSTICS.name}. Options set the ROS '
+        'parameters of the same names (--ros-args -p model:=evs works too; options given '
+        'here win).',
         epilog='Exit codes: 0 stopped, 2 bad parameter, model or usage.')
-    for f in fields(PredictorConfig):
-        text, _ = PARAMS[f.name]
-        flag = '--' + f.name.replace('_', '-')
-        default = getattr(DEFAULTS, f.name)
-        if isinstance(default, bool):
-            p.add_argument(flag, action=argparse.BooleanOptionalAction, default=None,
-                           help=f'{text} (default {default})')
-        else:
-            p.add_argument(flag, type=type(default), default=None,
-                           metavar=f.name.upper(), help=f'{text} (default {default!r})')
+    add_options(p, PARAMS)
     return p
-
-
-def _descriptor(name: str, default) -> ParameterDescriptor:
-    text, bounds = PARAMS[name]
-    d = ParameterDescriptor(description=text, read_only=True)
-    if bounds is not None and isinstance(default, float):
-        d.floating_point_range = [FloatingPointRange(from_value=float(bounds[0]),
-                                                     to_value=float(bounds[1]), step=0.0)]
-    elif bounds is not None and isinstance(default, int) and not isinstance(default, bool):
-        d.integer_range = [IntegerRange(from_value=bounds[0], to_value=bounds[1], step=1)]
-    choices = {'backend': BACKENDS, 'missing_image_policy': MISSING_POLICIES}.get(name)
-    if choices:
-        d.additional_constraints = 'one of: ' + ', '.join(choices)
-    return d
 
 
 def _time_msg(ns: int) -> TimeMsg:
@@ -141,18 +95,12 @@ def _time_msg(ns: int) -> TimeMsg:
 class PredictorNode(Node):
     """Wires topics, parameters, clock and diagnostics around :class:`~eva_ros.runtime.Engine`."""
 
-    def __init__(self, overrides: dict):
-        super().__init__('predictor', parameter_overrides=[
-            Parameter(k, value=v) for k, v in overrides.items()])
-        for f in fields(PredictorConfig):
-            default = getattr(DEFAULTS, f.name)
-            self.declare_parameter(f.name, default, _descriptor(f.name, default))
-        self.config = PredictorConfig(**{
-            f.name: self.get_parameter(f.name).value for f in fields(PredictorConfig)
-        }).validate()
+    def __init__(self, given: dict[str, Value]):
+        super().__init__(PREDICTOR_NODE, parameter_overrides=overrides(given))
+        self.config = PredictorConfig(**declare_parameters(self, PARAMS)).validate()
         self.model = load_model(self.config)
         self.engine = Engine(self.config, self.model, self._publish, self._now_ns,
-                             log=self._warn, events_topic=EVENTS_TOPIC, images_topic=IMAGES_TOPIC)
+                             log=self._warn, events_topic=EVENTS.name, images_topic=IMAGES.name)
         warm = self.engine.warm_up()  # before subscribing: see Engine.warm_up
 
         overridable = QoSOverridingOptions.with_default_policies()
@@ -160,35 +108,34 @@ class PredictorNode(Node):
         # DDS queue is deep (event_queue packets, ~1 s): a burst after a publisher stall
         # arrives faster than the executor takes it, and a lost packet costs more than
         # its events (EVT3 times stay wrong until the next TIME_HIGH)
-        sensor = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.config.event_queue,
-                            reliability=ReliabilityPolicy.BEST_EFFORT)
-        frames = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
-                            reliability=ReliabilityPolicy.BEST_EFFORT)
+        sensor = qos_profile(EVENTS.qos, depth=self.config.event_queue)
         # served by the intake thread, not the executor (eva_ros.nodes.intake)
         group = IntakeGroup()
-        subs = [self.create_subscription(EventPacket, EVENTS_TOPIC, self._on_packet, sensor,
+        subs = [self.create_subscription(EventPacket, EVENTS.name, self._on_packet, sensor,
                                          raw=True, qos_overriding_options=overridable,
                                          callback_group=group),
-                self.create_subscription(Image, IMAGES_TOPIC, self._on_image, frames, raw=True,
+                self.create_subscription(Image, IMAGES.name, self._on_image,
+                                         qos_profile(IMAGES.qos), raw=True,
                                          qos_overriding_options=overridable,
                                          callback_group=group)]
         self._intake = SensorIntake(self, group, subs, self._warn)
         # predictions are few and matter: reliable, so a planner misses none
-        out = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                         reliability=ReliabilityPolicy.RELIABLE)
-        self._point_pub = self.create_publisher(PointStamped, '~/collision_point', out,
+        self._point_pub = self.create_publisher(PointStamped, COLLISION_POINT.name,
+                                                qos_profile(COLLISION_POINT.qos),
                                                 qos_overriding_options=overridable)
-        self._ttc_pub = self.create_publisher(TimeReference, '~/time_to_collision', out,
+        self._ttc_pub = self.create_publisher(TimeReference, TIME_TO_COLLISION.name,
+                                              qos_profile(TIME_TO_COLLISION.qos),
                                               qos_overriding_options=overridable)
-        self._marker_pub = (self.create_publisher(Marker, '~/marker', out)
+        self._marker_pub = (self.create_publisher(Marker, MARKER.name, qos_profile(MARKER.qos))
                             if self.config.publish_marker else None)
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS.name,
+                                               qos_profile(DIAGNOSTICS.qos))
         # the outputs go out as CDR bytes written directly: building and converting two
         # Python messages per prediction cost more than the int8 model's inference
         self._out = OutputWriter(self.config.drone_frame, self.model.name)
         self._marker = self._marker_template()
         self._diag_name = f'{self.get_name()}: collision prediction'
-        self._prev = None
+        self._prev: Snapshot | None = None
         # 1 Hz in wall time: diagnostics must go on when sim time stops
         self.create_timer(1.0, self._publish_diagnostics,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -198,8 +145,8 @@ class PredictorNode(Node):
         self._intake.start()
         self.get_logger().info(
             f'model {self.model.name} ({self.model.backend}, {self.config.threads} thread(s)) '
-            f'from {self.model.source}; {EVENTS_TOPIC}'
-            + (f' + {IMAGES_TOPIC}' if self.engine.uses_images else '')
+            f'from {self.model.source}; {EVENTS.name}'
+            + (f' + {IMAGES.name}' if self.engine.uses_images else '')
             + f' -> {self._point_pub.topic_name}, {self._ttc_pub.topic_name} (warm-up '
             f'{warm * 1e3:.0f} ms)')
 
@@ -246,7 +193,7 @@ class PredictorNode(Node):
     # -- diagnostics (executor, 1 Hz wall time) --------------------------------------------
     def _publish_diagnostics(self) -> None:
         cur = self.engine.snapshot()
-        level, message, values = diagnostics(self._prev, cur, IMAGES_TOPIC, EVENTS_TOPIC)
+        level, message, values = diagnostics(self._prev, cur, IMAGES.name, EVENTS.name)
         self._prev = cur
         status = DiagnosticStatus(level=bytes([level]), name=self._diag_name, message=message,
                                   hardware_id=self.model.name,
@@ -255,7 +202,7 @@ class PredictorNode(Node):
         array.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(array)
 
-    def destroy_node(self):
+    def destroy_node(self) -> None:
         intake = getattr(self, '_intake', None)
         if intake is not None:
             intake.stop()
@@ -264,12 +211,6 @@ class PredictorNode(Node):
             engine.stop()
             self._worker.join(timeout=5.0)
         return super().destroy_node()
-
-
-def overrides_from_args(ns: argparse.Namespace) -> dict:
-    """The parameters the command line sets (only those given)."""
-    return {f.name: getattr(ns, f.name) for f in fields(PredictorConfig)
-            if getattr(ns, f.name, None) is not None}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -285,7 +226,7 @@ def main(argv: list[str] | None = None) -> int:
     node = None
     code = 0
     try:
-        node = PredictorNode(overrides_from_args(ns))
+        node = PredictorNode(given_options(ns, PARAMS))
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()

@@ -27,75 +27,85 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 
 from eva_ros.errors import ConfigError, DecodeError, ModelLoadError
+from eva_ros.models import backend as _backend
+from eva_ros.runtime.params import check_all, param
+from eva_ros.stream.sync import MISSING_POLICIES
+from eva_ros.topics import EVENTS, IMAGES
+
+if TYPE_CHECKING:
+    from eva_ros.models.backend import Predictor
+    from eva_ros.models.config import ModelConfig
+    from eva_ros.stream.image import ImageConfig
+    from eva_ros.stream.windows import EventTensorConfig, Window
 
 SHIPPED = ('evs', 'evs-int8', 'rgb', 'fusion', 'fusion-int8')
 # the integer ONNX graphs of the EVS and fusion models
 _SHIPPED_STEM = {'evs-int8': 'evs.int8', 'fusion-int8': 'fusion.int8'}
-MISSING_POLICIES = ('zeros', 'skip')
-BACKENDS = ('auto', 'onnxruntime', 'torch')
+BACKENDS = _backend.BACKENDS  # written once, in eva_ros.models.backend
 
 
 @dataclasses.dataclass(frozen=True)
 class PredictorConfig:
-    """The predictor's parameters (ROS parameters of the same names), units in names."""
+    """The predictor's parameters (ROS parameters and options of the same names), each
+    declared once: default, unit, range or choices, description (see
+    :mod:`eva_ros.runtime.params`; the node makes its descriptors and ``--help`` from them).
+    """
 
-    model: str = 'fusion'  # checkpoint/.onnx path, or evs / rgb / fusion (shipped)
-    backend: str = 'auto'  # auto (ONNX Runtime if installed) / onnxruntime / torch
-    threads: int = 1  # inference threads
-    window_ms: float = 0.0  # 0: the model's; else must equal it
-    windows_stacked: int = 0  # 0: the model's; else must equal it
-    max_image_age_ms: float = 20.0  # oldest frame paired when none is inside (as the dataset)
-    image_wait_ms: float = 30.0  # how long past its end a window waits for its frame
-    missing_image_policy: str = 'zeros'  # zeros: zero image; skip: no prediction
-    max_window_wait_ms: float = 10.0  # a quiet window closes this long after its end
-    # No packet for this long (ms): the stream stopped (unplugged, bag ended, publisher
-    # stalled): no more quiet windows. Kept below max_window_wait_ms + 100 ms (the input's
-    # max_backstep_us) so that packets after a stall are late, not a time reset.
-    stream_timeout_ms: float = 50.0
-    drone_frame: str = 'base_link'
-    publish_marker: bool = False
-    event_queue: int = 1000  # packets buffered (DDS and worker queue each): ~1 s
-    image_queue: int = 4  # frames buffered between callback and worker
-    pending_windows: int = 8  # closed windows waiting for inference (160 ms); older dropped
+    model: str = param('fusion', 'checkpoint (.pt) or ONNX file, or a shipped model: '
+                       + ', '.join(SHIPPED))
+    backend: str = param('auto', 'inference backend (auto: ONNX Runtime if installed, else '
+                         'torch)', choices=BACKENDS)
+    threads: int = param(1, 'inference threads', min=1, max=64)
+    window_ms: float = param(0.0, "window length; other values must equal the model's",
+                             unit='ms', min=1.0, max=1000.0, special=(0.0, "the model's"))
+    windows_stacked: int = param(0, 'windows per sample (1: 50 Hz model, 2: 25 Hz); other '
+                                 "values must equal the model's", min=1, max=2,
+                                 special=(0, "the model's"))
+    max_image_age_ms: float = param(20.0, 'oldest RGB frame (before the window end) paired '
+                                    'with a window that has none inside (as the dataset)',
+                                    unit='ms', min=0.0, max=10_000.0)
+    image_wait_ms: float = param(30.0, 'how long past its end a window waits for its frame',
+                                 unit='ms', min=0.0, max=10_000.0)
+    missing_image_policy: str = param('zeros', 'no frame for a window: zeros = predict with a '
+                                      'zero image, skip = no prediction',
+                                      choices=MISSING_POLICIES)
+    max_window_wait_ms: float = param(10.0, 'a window with no later event closes this long '
+                                      'after its end (ROS clock; a quiet scene)', unit='ms',
+                                      min=0.0, max=10_000.0)
+    # Kept below max_window_wait_ms + 100 ms (the input's max_backstep_us) so that packets
+    # after a stall are late, not a time reset: checked in validate().
+    stream_timeout_ms: float = param(50.0, 'no event packet for this long: the stream stopped '
+                                     '(unplugged, bag ended), no more windows until packets '
+                                     'come back; less than max_window_wait_ms + 100',
+                                     unit='ms', min=0.0, max=10_000.0)
+    drone_frame: str = param('base_link', 'frame_id of the outputs (REP 103: x forward, y '
+                             'left, z up)')
+    publish_marker: bool = param(False, 'publish ~/marker for RViz')
+    event_queue: int = param(1000, 'event packets buffered (DDS queue and worker queue, each; '
+                             '~1 s); oldest dropped when full', min=1, max=100_000)
+    image_queue: int = param(4, 'frames buffered for the worker; oldest dropped when full',
+                             min=1, max=1000)
+    pending_windows: int = param(8, 'closed windows waiting for inference (8: 160 ms); older '
+                                 'ones dropped (counted)', min=1, max=1000)
 
     def validate(self) -> PredictorConfig:
-        """Return self, or raise ConfigError naming the first bad value."""
+        """Return self, or raise ConfigError naming the first bad value: a value outside
+        its declaration (type, range, choices), then what no single range can say."""
         if not self.model:
             raise ConfigError(f'model is empty: give a path or one of {SHIPPED}')
-        if self.backend not in BACKENDS:
-            raise ConfigError(f'unknown backend {self.backend!r}; expected one of {BACKENDS}')
-        if not 1 <= self.threads <= 64:
-            raise ConfigError(f'threads must be in [1, 64], got {self.threads!r}')
-        if self.window_ms != 0 and not 1.0 <= self.window_ms <= 1000.0:
-            raise ConfigError(f'window_ms must be 0 (the model\'s) or in [1, 1000], got '
-                              f'{self.window_ms!r}')
-        if self.windows_stacked not in (0, 1, 2):
-            raise ConfigError(f'windows_stacked must be 0 (the model\'s), 1 or 2, got '
-                              f'{self.windows_stacked!r}')
-        for name in ('max_image_age_ms', 'image_wait_ms', 'max_window_wait_ms',
-                     'stream_timeout_ms'):
-            value = getattr(self, name)
-            if not (0.0 <= value <= 10_000.0 and math.isfinite(value)):
-                raise ConfigError(f'{name} must be in [0, 10000], got {value!r}')
+        check_all(self)
         if self.stream_timeout_ms - self.max_window_wait_ms >= 100.0:
             raise ConfigError(f'stream_timeout_ms {self.stream_timeout_ms:g} must be less than '
                               f'max_window_wait_ms + 100 = {self.max_window_wait_ms + 100:g} '
                               '(else packets after a stall would restart the stream)')
-        if self.missing_image_policy not in MISSING_POLICIES:
-            raise ConfigError(f'unknown missing_image_policy {self.missing_image_policy!r}; '
-                              f'expected one of {MISSING_POLICIES}')
         if not self.drone_frame or self.drone_frame.startswith('/') or ' ' in self.drone_frame:
             raise ConfigError(f'drone_frame {self.drone_frame!r} is not a frame id (no leading '
                               "'/', no spaces)")
-        for name, hi in (('event_queue', 100_000), ('image_queue', 1000),
-                         ('pending_windows', 1000)):
-            value = getattr(self, name)
-            if not 1 <= value <= hi:
-                raise ConfigError(f'{name} must be in [1, {hi}], got {value!r}')
         return self
 
 
@@ -122,7 +132,7 @@ def resolve_model(model: str) -> Path:
     return path
 
 
-def input_configs(model_config):
+def input_configs(model_config: ModelConfig) -> tuple[EventTensorConfig, ImageConfig]:
     """(EventTensorConfig, ImageConfig) the model was trained on, from its config.
 
     The checkpoint records both contracts as JSON (``event_scaling``, ``rgb_scaling``);
@@ -155,7 +165,11 @@ def input_configs(model_config):
     return event, image
 
 
-def _contract(cls, text: str, name: str):
+_ContractT = TypeVar('_ContractT', 'EventTensorConfig', 'ImageConfig')
+
+
+def _contract(cls: type[_ContractT], text: str, name: str) -> _ContractT:
+    """``cls`` rebuilt from the JSON ``text`` of model ``name``'s config."""
     try:
         return cls.from_dict(json.loads(text))
     except (ValueError, TypeError, ConfigError) as exc:
@@ -163,21 +177,20 @@ def _contract(cls, text: str, name: str):
                              f'{exc}') from None
 
 
-def load_model(config: PredictorConfig):
+def load_model(config: PredictorConfig) -> Predictor:
     """Load the model named by ``config`` and check window_ms / windows_stacked.
 
     Raises:
         ModelLoadError: missing or bad file, or its windows differ from the parameters.
         ConfigError: bad backend or threads.
     """
-    from eva_ros.models.backend import load_backend
-
-    expect = {}
+    expect: dict[str, int] = {}
     if config.window_ms:
         expect['window_us'] = round(config.window_ms * 1000)
     if config.windows_stacked:
         expect['windows_stacked'] = config.windows_stacked
-    return load_backend(resolve_model(config.model), config.backend, config.threads, expect)
+    return _backend.load_backend(resolve_model(config.model), config.backend, config.threads,
+                                 expect)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -251,10 +264,10 @@ class Engine:
     LATENCY_KEPT = 1000
     CLOCK_MISMATCH_NS = 1_000_000_000  # ROS clock this far from the stamps: not their clock
 
-    def __init__(self, config: PredictorConfig, model, publish: Callable[[Prediction], None],
-                 now_ros_ns: Callable[[], int], log: Callable[[str], None] | None = None,
-                 events_topic: str = '/event_camera/events',
-                 images_topic: str = '/camera/image_raw'):
+    def __init__(self, config: PredictorConfig, model: Predictor,
+                 publish: Callable[[Prediction], None], now_ros_ns: Callable[[], int],
+                 log: Callable[[str], None] | None = None, events_topic: str = EVENTS.name,
+                 images_topic: str = IMAGES.name):
         from eva_ros.stream.input import EventInput, InputParams
 
         self.config = config
@@ -276,8 +289,9 @@ class Engine:
                                 log=self._log)
         self._input_args = (event_cfg, image_cfg, params)
         self.counters = EngineCounters()
-        self._packets: collections.deque = collections.deque()
-        self._images: collections.deque = collections.deque()
+        # (arrival number, receipt mono ns, serialized message)
+        self._packets: collections.deque[tuple[int, int, bytes]] = collections.deque()
+        self._images: collections.deque[tuple[int, int, bytes]] = collections.deque()
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._lock = threading.Lock()  # guards counters/latencies read by snapshot()
@@ -375,7 +389,7 @@ class Engine:
     def step(self) -> list[Prediction]:
         """Process what is queued, tick the input with the ROS clock, predict; return
         the predictions published (also used directly by tests and the benchmark)."""
-        pending: list[tuple] = []  # (window, release mono ns or None)
+        pending: list[tuple[Window, int | None]] = []  # (window, release mono ns or None)
         while True:
             item = self._next_item()
             if item is None:
@@ -418,28 +432,29 @@ class Engine:
         self.clock_source = f'packet stamps (ROS clock {off / 1e9:+.1f} s off)'
         return min(estimate, cap)
 
-    def _next_item(self):
-        """The oldest queued message of either kind (arrival order), or None."""
+    def _next_item(self) -> tuple[str, int, bytes] | None:
+        """The oldest queued message of either kind (arrival order): (kind, receipt mono
+        ns, bytes), or None."""
         with self._lock:
             p = self._packets[0] if self._packets else None
             i = self._images[0] if self._images else None
-            if p is None and i is None:
-                return None
-            if i is None or (p is not None and p[0] < i[0]):
+            if p is not None and (i is None or p[0] < i[0]):
                 self._packets.popleft()
                 return 'packet', p[1], p[2]
+            if i is None:
+                return None
             self._images.popleft()
             return 'image', i[1], i[2]
 
-    def _push(self, kind: str, raw, recv: int) -> list:
+    def _push(self, kind: str, raw: bytes, recv: int) -> list[Window]:
         from eva_ros.stream.cdr import read_event_packet, read_image
 
         try:
             if kind == 'packet':
-                f = read_event_packet(raw)
-                self._last_stamp = (f.stamp_ns, recv)
-                return self.input.push_packet(f.stamp_ns, f.seq, f.width, f.height, f.encoding,
-                                              f.time_base, f.is_bigendian, f.events)
+                p = read_event_packet(raw)
+                self._last_stamp = (p.stamp_ns, recv)
+                return self.input.push_packet(p.stamp_ns, p.seq, p.width, p.height, p.encoding,
+                                              p.time_base, p.is_bigendian, p.events)
             f = read_image(raw)
             return self.input.push_image(f.stamp_ns, f.encoding, f.width, f.height, f.step,
                                          f.is_bigendian, f.data)
@@ -451,7 +466,7 @@ class Engine:
                 self._log(f'dropped unreadable {kind} ({self.counters.garbage} so far): {exc}')
             return []
 
-    def _predict(self, window, recv_mono: int | None) -> Prediction | None:
+    def _predict(self, window: Window, recv_mono: int | None) -> Prediction | None:
         try:
             y, z, ttc = self.model.predict(events=window.frame, rgb=window.rgb)
         except Exception as exc:  # a model failure must not kill the node; counted
@@ -506,8 +521,8 @@ class Engine:
                         self.clock_source, self.uses_images, 1e6 / self.window_us)
 
 
-def diagnostics(prev: Snapshot | None, cur: Snapshot, images_topic: str = '/camera/image_raw',
-                events_topic: str = '/event_camera/events'):
+def diagnostics(prev: Snapshot | None, cur: Snapshot, images_topic: str = IMAGES.name,
+                events_topic: str = EVENTS.name) -> tuple[int, str, list[tuple[str, str]]]:
     """(level, message, [(key, value str)]) for the status of the period prev -> cur.
 
     level: 0 OK, 1 WARN (input missing or lost, windows dropped, predictions below the
@@ -521,7 +536,7 @@ def diagnostics(prev: Snapshot | None, cur: Snapshot, images_topic: str = '/came
         dt = (cur.mono_ns - prev.mono_ns) / 1e9
         pc, pinp, pmiss = prev.counters, prev.input, prev.missing_images
 
-    def rate(now, before):
+    def rate(now: int, before: int) -> float:
         return (now - before) / dt if dt > 0 else 0.0
 
     lat = cur.latency_ms

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 from eva_ros.bag.reader import Bag, Record
 from eva_ros.errors import ConfigError
+from eva_ros.runtime.params import check_all, param
 
 
 class PlaybackClock:
@@ -65,40 +66,39 @@ class PlaybackClock:
 
 @dataclass(frozen=True)
 class ReplayConfig:
-    """Playback options (the replayer's parameters), validated by :meth:`validate`."""
+    """Playback options (the replayer's parameters and options of the same names), each
+    declared once: default, unit, range, description (see :mod:`eva_ros.runtime.params`;
+    the node makes its descriptors and ``--help`` from them)."""
 
-    bag: str
-    rate: float = 1.0
-    loop: bool = False
-    start_offset: float = 0.0  # s of bag time skipped at the start (and at each loop)
-    topics: tuple[str, ...] = ()
-    exclude: tuple[str, ...] = ()
-    clock_hz: float = 1000.0  # /clock publish rate (wall Hz); 0 = no /clock
-    start_paused: bool = False
-    late_ms: float = 1.0  # a message published more than this after its due time is late
-    wait_for: tuple[str, ...] = ()  # topics that need a subscriber before playing
-    wait_count: int = 1  # subscribers each wait_for topic needs
-    wait_timeout: float = 10.0  # s
-    spin_us: float = 200.0  # busy-wait this long before a due time instead of sleeping
+    bag: str = param('', 'bag folder, or a .mcap/.db3 file')
+    rate: float = param(1.0, 'playback speed factor (bag s per wall s)', min=0.001,
+                        max=1000.0)
+    loop: bool = param(False, 'play again from the start when done; time jumps back')
+    start_offset: float = param(0.0, 'bag time skipped at the start (and at each loop)',
+                                unit='s', min=0.0)
+    topics: tuple[str, ...] = param((), 'play only these topics (names or patterns like '
+                                    '/vicon/*; not given: all)')
+    exclude: tuple[str, ...] = param((), 'do not play these topics (names or patterns)')
+    clock_hz: float = param(1000.0, '/clock publish rate in wall time', unit='Hz', min=0.0,
+                            max=10_000.0, special=(0.0, 'no /clock'))
+    start_paused: bool = param(False, 'start paused; call ~/resume to play')
+    late_ms: float = param(1.0, 'a message published more than this after its due time '
+                           'counts as late', unit='ms', min=0.001, max=1e6)
+    wait_for: tuple[str, ...] = param((), 'before playing, wait until each of these topics '
+                                      'has wait_count subscribers (then a moment more, for '
+                                      'them to match this publisher)')
+    wait_count: int = param(1, 'subscribers each wait_for topic needs (e.g. 2 when a monitor '
+                            'subscribes besides the node under test)', min=1, max=1000)
+    wait_timeout: float = param(10.0, 'give up waiting for subscribers after this long and '
+                                'play', unit='s', min=0.0, max=3600.0)
+    spin_us: float = param(200.0, 'busy-wait this long before each due time instead of '
+                           'sleeping (timer wake-up jitter)', unit='us', min=0.0, max=5000.0)
 
     def validate(self) -> ReplayConfig:
         """Return self, or raise ConfigError naming the first bad value."""
         if not self.bag:
             raise ConfigError('bag is empty: give the path of a bag folder')
-        if not (0.001 <= self.rate <= 1000.0):
-            raise ConfigError(f'rate must be in [0.001, 1000], got {self.rate!r}')
-        if not (self.start_offset >= 0.0 and math.isfinite(self.start_offset)):
-            raise ConfigError(f'start_offset must be >= 0 s, got {self.start_offset!r}')
-        if not (0.0 <= self.clock_hz <= 10000.0):
-            raise ConfigError(f'clock_hz must be in [0, 10000] (0 = off), got {self.clock_hz!r}')
-        if not (self.late_ms > 0.0):
-            raise ConfigError(f'late_ms must be > 0, got {self.late_ms!r}')
-        if not (1 <= self.wait_count <= 1000):
-            raise ConfigError(f'wait_count must be in [1, 1000], got {self.wait_count!r}')
-        if not (0.0 <= self.wait_timeout <= 3600.0):
-            raise ConfigError(f'wait_timeout must be in [0, 3600] s, got {self.wait_timeout!r}')
-        if not (0.0 <= self.spin_us <= 5000.0):
-            raise ConfigError(f'spin_us must be in [0, 5000], got {self.spin_us!r}')
+        check_all(self)
         return self
 
 
@@ -274,7 +274,7 @@ class Player:
                 # (/clock ticks need no such precision).
                 while self._now() < wake:
                     pass
-            if clock_ns is not None:
+            if clock_ns is not None and self._publish_clock is not None:
                 self._publish_clock(clock_ns)
                 self.stats.clock_ticks += 1
 
