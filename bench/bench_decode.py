@@ -34,6 +34,7 @@ import numba
 import numpy as np
 
 from eva_ros.events import EVENT_DTYPE
+from eva_ros.stream.decode import StreamDecoder
 from eva_ros.stream.evt3 import Evt3Decoder, Evt3Encoder, payload_words
 from eva_ros.stream.input import EventInput
 from eva_ros.stream.windows import (
@@ -243,6 +244,13 @@ def timed_all(fns, repeats):
     return [(min(ts), statistics.median(ts)) for ts in times]
 
 
+def evt3_stream(width=320, height=320):
+    """A StreamDecoder started on an EVT3 stream (as its first packet would)."""
+    dec = StreamDecoder()
+    dec.check('evt3', width, height, b'')
+    return dec
+
+
 def windows_of(packets):
     """Consecutive 20 packets = one 20 ms window's bytes."""
     k = WINDOW_US // PACKET_US
@@ -297,14 +305,14 @@ def main(argv=None) -> int:
                 seq += 1
 
     def fused_per_packet():
-        dec, wb = Evt3Decoder(320, 320), WindowBuilder(cfg, 320, 320)
+        dec, wb = evt3_stream(), WindowBuilder(cfg, 320, 320)
         for win in per_window:
             for w in win:
                 for raw in wb.push_evt3(dec, w):
                     scale_counts(raw.counts, cfg)
 
     def fused_per_window():
-        dec, wb = Evt3Decoder(320, 320), WindowBuilder(cfg, 320, 320)
+        dec, wb = evt3_stream(), WindowBuilder(cfg, 320, 320)
         for w in joined:
             for raw in wb.push_evt3(dec, w):
                 scale_counts(raw.counts, cfg)
@@ -464,7 +472,7 @@ def main(argv=None) -> int:
     whole = payload_words(b''.join(win))
 
     def one_window(pieces):
-        dec, wb = Evt3Decoder(320, 320), WindowBuilder(cfg, 320, 320)
+        dec, wb = evt3_stream(), WindowBuilder(cfg, 320, 320)
         wb.push_evt3(dec, head)
         t0 = time.perf_counter()
         for w in pieces:

@@ -18,7 +18,15 @@ from __future__ import annotations
 import struct
 from typing import NamedTuple
 
+import numpy as np
+
 from eva_ros.errors import DecodeError
+
+Payload = bytes | bytearray | memoryview | np.ndarray
+"""The bytes of a field (an event payload, image data) as the core takes them: a
+message's bytes, a zero-copy memoryview of the received buffer (as read here), or a
+numpy array (uint8 bytes, or words already viewed). (numpy's stubs make an ndarray a
+buffer for Python >= 3.12 only: ``memoryview(payload)`` needs a narrow type: ignore.)"""
 
 
 class EventPacketFields(NamedTuple):
@@ -51,8 +59,9 @@ class ImageFields(NamedTuple):
 class _Reader:
     __slots__ = ('buf', 'end', 'pos', 'prefix', 'what')
 
-    def __init__(self, buf, what: str):
-        self.buf = memoryview(buf).cast('B') if not isinstance(buf, memoryview) else buf
+    def __init__(self, buf: Payload, what: str) -> None:
+        self.buf = (memoryview(buf).cast('B')  # type: ignore[arg-type]  # ndarray: see Payload
+                    if not isinstance(buf, memoryview) else buf)  # fmt: skip
         if self.buf.format != 'B':
             self.buf = self.buf.cast('B')
         self.what = what
@@ -69,7 +78,7 @@ class _Reader:
                               '(0000 or 0001)')
         self.pos = 4
 
-    def _take(self, size: int, align: int):
+    def _take(self, size: int, align: int) -> int:
         pos = self.pos
         if align > 1:
             pos += -(pos - 4) % align
@@ -119,7 +128,7 @@ class _Reader:
         return sec * 1_000_000_000 + nanosec
 
 
-def read_event_packet(buf) -> EventPacketFields:
+def read_event_packet(buf: Payload) -> EventPacketFields:
     """The fields of a serialized EventPacket; ``events`` is a view into ``buf``.
 
     Raises:
@@ -139,7 +148,7 @@ def read_event_packet(buf) -> EventPacketFields:
                              is_bigendian, events)
 
 
-def read_image(buf) -> ImageFields:
+def read_image(buf: Payload) -> ImageFields:
     """The fields of a serialized sensor_msgs/Image; ``data`` is a view into ``buf``.
 
     Raises:

@@ -16,27 +16,57 @@ deserialises them) are turned into the same event arrays by :func:`decode_legacy
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from eva_ros.errors import DecodeError
 from eva_ros.events import EVENT_DTYPE, TRIGGER_DTYPE
-from eva_ros.stream.evt3 import Evt3Counters, Evt3Decoder
+from eva_ros.stream.cdr import Payload
+from eva_ros.stream.evt3 import Evt3Counters, Evt3Decoder, payload_words
 
 ENCODINGS = ('evt3', 'mono')
 """Encodings :class:`StreamDecoder` decodes."""
 
 
+class UnknownEncodingError(DecodeError):
+    """A packet's encoding is not one of :data:`ENCODINGS`."""
+
+
+class GeometryError(DecodeError):
+    """A packet's sensor size is unusable (0, or above 2048)."""
+
+
+class StreamChangedError(DecodeError):
+    """A packet's encoding or sensor size differs from its stream's (a camera change,
+    or a stray packet: the caller decides)."""
+
+
 def check_geometry(width: int, height: int) -> None:
-    """Raise DecodeError unless the sensor size is usable (1..2048 px each side)."""
+    """Raise GeometryError unless the sensor size is usable (1..2048 px each side)."""
     if not (0 < width <= 2048 and 0 < height <= 2048):
-        raise DecodeError(f'sensor size {width}x{height} is out of 1..2048')
+        raise GeometryError(f'sensor size {width}x{height} is out of 1..2048')
 
 
-def decode_mono(payload, width: int, height: int, time_base: int) -> np.ndarray:
+def mono_words(payload: Payload) -> np.ndarray:
+    """View a ``mono`` payload as its little-endian uint64 words (one per event).
+
+    Raises:
+        DecodeError: the byte count is not a multiple of 8, naming the count.
+    """
+    if isinstance(payload, np.ndarray) and payload.dtype == np.dtype('<u8'):
+        return payload
+    view = memoryview(payload).cast('B')  # type: ignore[arg-type]  # ndarray: see cdr.Payload
+    if view.nbytes % 8:
+        raise DecodeError(f'mono payload byte count {view.nbytes} is not a multiple of 8')
+    return np.frombuffer(view, dtype='<u8')
+
+
+def decode_mono(payload: Payload, width: int, height: int, time_base: int) -> np.ndarray:
     """Decode a ``mono`` payload; events outside width x height are dropped.
 
     Args:
-        payload: bytes-like, little-endian uint64 per event.
+        payload: bytes-like, little-endian uint64 per event (or :func:`mono_words`).
         time_base: ns; sensor time of an event = time_base + dt (ns).
 
     Returns:
@@ -45,10 +75,7 @@ def decode_mono(payload, width: int, height: int, time_base: int) -> np.ndarray:
     Raises:
         DecodeError: the byte count is not a multiple of 8, naming the count.
     """
-    view = memoryview(payload).cast('B')
-    if view.nbytes % 8:
-        raise DecodeError(f'mono payload byte count {view.nbytes} is not a multiple of 8')
-    raw = np.frombuffer(view, dtype='<u8')
+    raw = mono_words(payload)
     x = ((raw >> np.uint64(32)) & np.uint64(0xFFFF)).astype(np.int64)
     y = ((raw >> np.uint64(48)) & np.uint64(0x7FFF)).astype(np.int64)
     keep = (x < width) & (y < height)
@@ -65,8 +92,12 @@ def decode_mono(payload, width: int, height: int, time_base: int) -> np.ndarray:
 class StreamDecoder:
     """Decode the packets of one event stream (one topic), in order.
 
-    Keeps the per-stream state (the EVT3 decoder) and checks that encoding and sensor
-    size stay the same; :meth:`reset` when the stream restarts.
+    The one owner of the per-stream state (the EVT3 decoder): it checks each packet
+    against the stream (:meth:`check`: encoding and sensor size stay the same), then
+    decodes it to events (:meth:`decode`) or, the node's fast path, bins its EVT3 words
+    straight into a window builder's histogram (:meth:`bin_evt3`, which
+    :meth:`eva_ros.stream.windows.WindowBuilder.push_evt3` calls). :meth:`resync`
+    after lost packets, :meth:`reset` when the stream restarts.
     """
 
     def __init__(self) -> None:
@@ -78,32 +109,57 @@ class StreamDecoder:
 
     def reset(self) -> None:
         """Forget the stream (encoding, size, decoder state and counters)."""
-        self.__init__()
+        self.encoding, self.width, self.height = None, 0, 0
+        self.evt3 = None
+        self.dropped_mono = 0
 
-    def check(self, encoding: str, width: int, height: int) -> None:
-        """Check a packet's encoding and size against the stream; set them up on first use.
+    def check(self, encoding: str, width: int, height: int, payload: Payload) -> np.ndarray:
+        """Check one packet against the stream; return its payload as words.
+
+        The first packet (after construction or :meth:`reset`) starts the stream: its
+        encoding and size become the stream's. Raising changes nothing.
+
+        Args:
+            encoding: 'evt3' or 'mono'.
+            width, height: sensor size (px).
+            payload: the packet's payload.
+
+        Returns:
+            The payload as the encoding's words, zero-copy where it can be: uint16 EVT3
+            words (:func:`eva_ros.stream.evt3.payload_words`) or one uint64 per 'mono'
+            event (:func:`mono_words`).
 
         Raises:
-            DecodeError: unknown encoding, unusable size, or a change of either
-                (naming the old and new values); the stream state is unchanged.
+            UnknownEncodingError: an encoding not in ENCODINGS (named).
+            GeometryError: width or height out of 1..2048 (named).
+            StreamChangedError: the encoding or size differs from the stream's (the old
+                and new values named).
+            DecodeError: the payload's byte count does not fit the encoding (named).
         """
+        if encoding == self.encoding and width == self.width and height == self.height:
+            # Every packet but a stream's first: nothing else to check.
+            return payload_words(payload) if encoding == 'evt3' else mono_words(payload)
         if encoding not in ENCODINGS:
-            raise DecodeError(f'unknown encoding {encoding!r} (known: {", ".join(ENCODINGS)})')
+            raise UnknownEncodingError(
+                f'unknown encoding {encoding!r} (known: {", ".join(ENCODINGS)})'
+            )
         check_geometry(width, height)
-        if self.encoding is None:
-            self.encoding, self.width, self.height = encoding, int(width), int(height)
-            if encoding == 'evt3':
-                self.evt3 = Evt3Decoder(width, height)
-            return
-        if encoding != self.encoding:
-            raise DecodeError(f'encoding changed from {self.encoding!r} to {encoding!r}')
-        if (width, height) != (self.width, self.height):
-            raise DecodeError(
+        if self.encoding is not None:
+            if encoding != self.encoding:
+                raise StreamChangedError(
+                    f'encoding changed from {self.encoding!r} to {encoding!r}'
+                )
+            raise StreamChangedError(
                 f'sensor size changed from {self.width}x{self.height} to {width}x{height}'
             )
+        words = payload_words(payload) if encoding == 'evt3' else mono_words(payload)
+        self.encoding, self.width, self.height = encoding, int(width), int(height)
+        if encoding == 'evt3':
+            self.evt3 = Evt3Decoder(width, height)
+        return words
 
     def decode(
-        self, encoding: str, width: int, height: int, time_base: int, payload
+        self, encoding: str, width: int, height: int, time_base: int, payload: Payload
     ) -> tuple[np.ndarray, np.ndarray]:
         """Decode one packet.
 
@@ -117,14 +173,37 @@ class StreamDecoder:
             (events EVENT_DTYPE with t in us, triggers TRIGGER_DTYPE).
 
         Raises:
-            DecodeError: see :meth:`check`, and a truncated payload (byte count named).
+            DecodeError: see :meth:`check` (the stream state is then unchanged).
         """
-        self.check(encoding, width, height)
-        if encoding == 'evt3':
-            return self.evt3.decode(payload)
-        events = decode_mono(payload, width, height, time_base)
-        self.dropped_mono += memoryview(payload).nbytes // 8 - events.size
+        words = self.check(encoding, width, height, payload)
+        if self.evt3 is not None:  # an evt3 stream (check keeps the encoding the stream's)
+            return self.evt3.decode(words)
+        events = decode_mono(words, width, height, time_base)
+        self.dropped_mono += words.size - events.size
         return events, np.empty(0, dtype=TRIGGER_DTYPE)
+
+    def bin_evt3(
+        self, words: np.ndarray, start: int, table: np.ndarray, hist: np.ndarray,
+        t_end: int, t_late: int, t_reset: int, info: np.ndarray,
+    ) -> tuple[int, int, int]:  # fmt: skip
+        """Decode EVT3 ``words[start:]`` (from :meth:`check`) with the stream's state
+        straight into a window builder's histogram (the fast path; arguments and
+        result as :meth:`eva_ros.stream.evt3.Evt3Decoder.bin_into`).
+
+        Raises:
+            DecodeError: the stream is not an EVT3 stream (no EVT3 packet checked).
+        """
+        evt3 = self.evt3
+        if evt3 is None:
+            raise DecodeError(f'bin_evt3 on a stream of encoding {self.encoding!r}, not evt3')
+        return evt3.bin_into(words, start, table, hist, t_end, t_late, t_reset, info)
+
+    def resync(self) -> None:
+        """After lost or dropped packets: the EVT3 decoder forgets address and time
+        high until they are seen again (:meth:`eva_ros.stream.evt3.Evt3Decoder.resync`);
+        'mono' packets are self-contained, nothing to do."""
+        if self.evt3 is not None:
+            self.evt3.resync()
 
     @property
     def counters(self) -> Evt3Counters:
@@ -134,7 +213,7 @@ class StreamDecoder:
         return Evt3Counters(dropped_out_of_range=self.dropped_mono)
 
 
-def decode_legacy_array(msg) -> np.ndarray:
+def decode_legacy_array(msg: Any) -> np.ndarray:
     """Events of a legacy ``dvs_msgs`` / ``prophesee_event_msgs`` EventArray.
 
     Args:

@@ -37,6 +37,8 @@ pays only for loading them.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
+from typing import Any
 
 import numba
 import numpy as np
@@ -44,6 +46,11 @@ from numba.extending import intrinsic
 
 from eva_ros.errors import DecodeError
 from eva_ros.events import EVENT_DTYPE, TRIGGER_DTYPE
+from eva_ros.stream.cdr import Payload
+
+ScalarInt = int | np.integer[Any]
+"""A scalar integer as the kernels take it: Python or numpy (numba compiles both as int64;
+the kernels' annotations are for mypy, numba infers its own types)."""
 
 # Word types (bits 15-12).
 ADDR_Y = 0x0
@@ -108,18 +115,23 @@ class Evt3Counters:
 
 
 @intrinsic
-def _popcount(typingctx, x):
+def _ctpop(typingctx: Any, x: Any) -> tuple[Any, Callable[..., Any]]:
     """Number of set bits of an integer: LLVM's ctpop (one POPCNT instruction)."""
 
-    def codegen(context, builder, signature, args):
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
         fn = builder.module.declare_intrinsic('llvm.ctpop', [args[0].type])
         return builder.call(fn, args)
 
     return x(x), codegen
 
 
+# numba's stub types a call of an intrinsic as its definition, (typingctx, x); in a
+# kernel it takes x alone. The same object under the type its kernels call it with:
+_popcount: Callable[[ScalarInt], int] = _ctpop  # type: ignore[assignment]
+
+
 @numba.njit(cache=True)
-def _set_high(state, h12):
+def _set_high(state: np.ndarray, h12: ScalarInt) -> int:
     """Apply a TIME_HIGH payload to ``state`` (wrap detection); return the high time."""
     if state[_FLAGS] & (_HAVE_HIGH | _HAD_HIGH):
         last = state[_HIGH12]
@@ -135,7 +147,11 @@ def _set_high(state, h12):
 
 
 @numba.njit(cache=True, nogil=True)
-def _decode_kernel(words, state, width, height, ex, ey, ep, et, tt, tc, te):
+def _decode_kernel(
+    words: np.ndarray, state: np.ndarray, width: int, height: int,
+    ex: np.ndarray, ey: np.ndarray, ep: np.ndarray, et: np.ndarray,
+    tt: np.ndarray, tc: np.ndarray, te: np.ndarray,
+) -> tuple[int, int]:  # fmt: skip
     """Decode ``words`` into the preallocated event and trigger columns.
 
     Returns (number of CD events written, number of triggers written).
@@ -227,7 +243,7 @@ def _decode_kernel(words, state, width, height, ex, ey, ep, et, tt, tc, te):
 
 
 @numba.njit(cache=True, nogil=True)
-def _count_kernel(words):
+def _count_kernel(words: np.ndarray) -> tuple[int, int]:
     """Upper bounds on the CD events and triggers ``words`` can hold."""
     n = 0
     m = 0
@@ -245,7 +261,7 @@ def _count_kernel(words):
     return n, m
 
 
-def payload_words(payload, what: str = 'evt3 payload') -> np.ndarray:
+def payload_words(payload: Payload, what: str = 'evt3 payload') -> np.ndarray:
     """View a byte payload (bytes, bytearray, memoryview, uint8 array) as EVT3 words.
 
     Raises:
@@ -259,7 +275,7 @@ def payload_words(payload, what: str = 'evt3 payload') -> np.ndarray:
         return np.frombuffer(payload, dtype='<u2')
     if isinstance(payload, np.ndarray) and payload.dtype == np.uint16:
         return payload
-    view = memoryview(payload)
+    view = memoryview(payload)  # type: ignore[arg-type]  # ndarray: see cdr.Payload
     nbytes = view.nbytes
     if nbytes % 2:
         raise DecodeError(f'{what} has an odd byte count {nbytes}; EVT3 words are 2 bytes')
@@ -338,7 +354,7 @@ class Evt3Decoder:
             triggers_no_time=int(s[_C_TRIG_NO_TIME]),
         )
 
-    def decode(self, payload) -> tuple[np.ndarray, np.ndarray]:
+    def decode(self, payload: Payload) -> tuple[np.ndarray, np.ndarray]:
         """Decode one payload of the stream.
 
         Args:
@@ -363,18 +379,18 @@ class Evt3Decoder:
         )  # fmt: skip
         return events[:n], triggers[:m]
 
-    def bin_into(self, words, start, table, hist, t_end, t_late, t_reset, info):
+    def bin_into(
+        self, words: np.ndarray, start: int, table: np.ndarray, hist: np.ndarray,
+        t_end: int, t_late: int, t_reset: int, info: np.ndarray,
+    ) -> tuple[int, int, int]:  # fmt: skip
         """Decode ``words[start:]`` straight into an ON-OFF histogram (fast path).
 
         Args:
             words: uint16 EVT3 words (see :func:`payload_words`).
             start: index of the first word to decode.
-            table: int32 binning table of TABLE_SIZE (``Binning.table`` in
-                eva_ros.stream.windows): xlut at 0 (bin column per sensor x), ylut at TABLE_Y
-                (bin row * size per sensor y), both LUT_OUT_CROP or LUT_OUT_SENSOR
-                outside; the shift (x - x0) % factor per x at TABLE_SHIFT; (factor, x0,
-                x_lo, x_hi) at TABLE_GEOM: column = (x - x0) // factor, binned sensor
-                columns [x_lo, x_hi).
+            table: int32 binning table made by :func:`bin_table` (``Binning.table`` in
+                eva_ros.stream.windows): per sensor x the bin column, per sensor y the
+                bin row * size, both LUT_OUT_CROP or LUT_OUT_SENSOR outside.
             hist: flat int32 histogram, += 1 per ON and -= 1 per OFF event, with
                 HIST_PAD scratch elements after the size * size bins (vector words
                 add zeros there).
@@ -384,21 +400,35 @@ class Evt3Decoder:
                 the first timed event seen while it is < 0.
 
         Returns:
-            (next word index, status): BIN_DONE, or BIN_PAST_END / BIN_BACKWARD when it
-            stopped before an event word at time >= t_end / < t_reset, leaving that word
-            and its time in the state for the caller (:attr:`time_us`).
+            (next word index, status, stop time): status BIN_DONE, or BIN_PAST_END /
+            BIN_BACKWARD when it stopped before an event word at time >= t_end / < t_reset,
+            leaving that word for the next call; the stop time is that word's sensor
+            time (us, :attr:`time_us`), 0 with BIN_DONE.
         """
-        return _bin_kernel(words, start, self._state, table, hist, t_end, t_late, t_reset, info)
+        pos, status = _bin_kernel(
+            words, start, self._state, table, hist, t_end, t_late, t_reset, info
+        )
+        if status == BIN_DONE:  # most calls: a packet inside the open window
+            return pos, status, 0
+        return pos, status, self.time_us
 
 
-def decode_evt3(payload, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+def decode_evt3(payload: Payload, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
     """Decode one self-contained EVT3 payload (a fresh decoder); see Evt3Decoder."""
     return Evt3Decoder(width, height).decode(payload)
 
 
 # ----------------------------------------------------------------------------- binning
-# Fused decode + binning, the fast path of eva_ros.stream.windows: words go straight into an
-# int32 ON-OFF histogram through per-axis lookup tables, without an event array.
+# Fused decode + binning, the fast path of the node (WindowBuilder.push_evt3, through
+# StreamDecoder.bin_evt3 and Evt3Decoder.bin_into): words go straight into an int32
+# ON-OFF histogram through per-axis lookup tables, without an event array.
+#
+# The kernel lives here, with the decoder, not in windows.py: it is EVT3 decoding (the
+# decoder's private state array, its word rules and counters, kept equal to
+# _decode_kernel's by test_fused_binning_equals_decode_then_bin) that writes events into
+# a histogram instead of an array. Windows only hand it a lookup table and a histogram
+# and cut windows where it stops; its table layout is defined and built here
+# (bin_table), beside the one function that reads it.
 
 BIN_DONE = 0
 """Binning status: all words consumed."""
@@ -426,8 +456,35 @@ LUT_OUT_SENSOR = -2
 """Lookup value: outside the sensor (dropped, counted as out of range)."""
 
 
+def bin_table(
+    xlut: np.ndarray, ylut: np.ndarray, factor: int, x0: int, x_lo: int, x_hi: int
+) -> np.ndarray:
+    """The fused kernel's int32 binning table, in one array (one argument per call:
+    numba's dispatch costs ~0.15 us per array argument).
+
+    Args:
+        xlut, ylut: LUT_SIZE lookups: per sensor x the bin column, per sensor y the bin
+            row * size; LUT_OUT_CROP or LUT_OUT_SENSOR outside.
+        factor, x0: bin column = (x - x0) // factor (x0 < 0: the grid is padded).
+        x_lo, x_hi: the binned sensor columns are [x_lo, x_hi).
+
+    Returns:
+        int32 of TABLE_SIZE: xlut at 0, ylut at TABLE_Y, the shift (x - x0) % factor per
+        sensor x at TABLE_SHIFT, and (factor, x0, x_lo, x_hi) at TABLE_GEOM.
+    """
+    table = np.zeros(TABLE_SIZE, dtype=np.int32)
+    table[:LUT_SIZE] = xlut
+    table[TABLE_Y : TABLE_Y + LUT_SIZE] = ylut
+    table[TABLE_SHIFT : TABLE_SHIFT + LUT_SIZE] = (np.arange(LUT_SIZE) - x0) % factor
+    table[TABLE_GEOM:] = (factor, x0, x_lo, x_hi)
+    return table
+
+
 @numba.njit(cache=True, nogil=True, error_model='numpy', boundscheck=False)
-def _bin_kernel(words, start, state, table, hist, t_end, t_late, t_reset, info):
+def _bin_kernel(
+    words: np.ndarray, start: int, state: np.ndarray, table: np.ndarray, hist: np.ndarray,
+    t_end: int, t_late: int, t_reset: int, info: np.ndarray,
+) -> tuple[int, int]:  # fmt: skip
     """Decode EVT3 words[start:] straight into the int32 histogram ``hist`` (flat).
 
     Same state and decoding rules as ``_decode_kernel``; each CD event adds +1 (ON) or
@@ -469,9 +526,9 @@ def _bin_kernel(words, start, state, table, hist, t_end, t_late, t_reset, info):
     low = state[_LOW]
     t = (epoch << 24) + (high << 12) + low
     row = table[TABLE_Y + y]
-    n_on = 0
+    n_on: ScalarInt = 0
     n_fast = 0  # events binned by the fast loop
-    n_net = 0  # their ON - OFF
+    n_net: ScalarInt = 0  # their ON - OFF
     n_all = 0
     n_oor = 0
     have_first = info[INFO_FIRST_T] >= 0
@@ -505,7 +562,7 @@ def _bin_kernel(words, start, state, table, hist, t_end, t_late, t_reset, info):
                     if base < x_lo or base + 12 > x_hi:
                         break
                     if typ == VECT_12:
-                        mask = w & 0xFFF
+                        mask: ScalarInt = w & 0xFFF
                         nbits = 12
                     else:
                         mask = w & 0xFF
@@ -692,7 +749,7 @@ _E_STARTED, _E_T, _E_Y, _E_BASE, _E_POL = range(5)
 
 
 @numba.njit(cache=True)
-def _emit_time(out, k, state, t):
+def _emit_time(out: np.ndarray, k: int, state: np.ndarray, t: int) -> int:
     """Write the time words needed to move the stream's time to ``t`` (us)."""
     if state[_E_STARTED] == 0:
         out[k] = (TIME_HIGH << 12) | ((t >> 12) & 0xFFF)
@@ -722,7 +779,11 @@ def _emit_time(out, k, state, t):
 
 
 @numba.njit(cache=True)
-def _encode_kernel(xs, ys, ps, ts, trig_t, trig_c, trig_e, state, out):
+def _encode_kernel(
+    xs: np.ndarray, ys: np.ndarray, ps: np.ndarray, ts: np.ndarray,
+    trig_t: np.ndarray, trig_c: np.ndarray, trig_e: np.ndarray,
+    state: np.ndarray, out: np.ndarray,
+) -> int:  # fmt: skip
     """Encode events sorted by (t, y, p, x) and triggers sorted by t into ``out``.
 
     Returns the number of words written.
@@ -806,12 +867,13 @@ class Evt3Encoder:
 
     def __init__(self) -> None:
         self._state = np.zeros(5, dtype=np.int64)
-        self._state[_E_Y] = -1
-        self._state[_E_BASE] = -1
+        self.reset()
 
     def reset(self) -> None:
         """Start a new stream: the next payload begins with TIME_HIGH + TIME_LOW."""
-        self.__init__()
+        self._state[:] = 0
+        self._state[_E_Y] = -1
+        self._state[_E_BASE] = -1
 
     def encode(self, events: np.ndarray, triggers: np.ndarray | None = None) -> bytes:
         """Encode CD events (EVENT_DTYPE, sorted by t) and optional triggers (TRIGGER_DTYPE).

@@ -19,10 +19,12 @@ match width and height, raises :class:`eva_ros.errors.DecodeError` naming the va
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 
 from eva_ros.errors import ConfigError, DecodeError
+from eva_ros.stream.cdr import Payload
 
 # encoding -> (channels in the message, bytes per channel)
 ENCODINGS = {
@@ -58,12 +60,12 @@ class ImageConfig:
         if not (8 <= self.bits16 <= 16):
             raise ConfigError(f'bits16 {self.bits16} is out of 8..16')
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         """Plain dict, for a checkpoint."""
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict) -> ImageConfig:
+    def from_dict(cls, d: dict[str, Any]) -> ImageConfig:
         """Rebuild from :meth:`to_dict` output; unknown or missing keys raise ConfigError."""
         names = {f.name for f in dataclasses.fields(cls)}
         if set(d) != names:
@@ -72,7 +74,7 @@ class ImageConfig:
 
 
 def image_array(
-    encoding: str, width: int, height: int, step: int, is_bigendian: bool, data
+    encoding: str, width: int, height: int, step: int, is_bigendian: bool, data: Payload
 ) -> np.ndarray:
     """The pixels of an Image message as an (height, width, 3) RGB uint8/uint16 array.
 
@@ -94,7 +96,7 @@ def image_array(
         raise DecodeError(f'image step {step} is less than width * pixel size = {row}')
     if step % nbytes:
         raise DecodeError(f'image step {step} is not a multiple of {nbytes} ({encoding})')
-    buf = memoryview(data).cast('B')
+    buf = memoryview(data).cast('B')  # type: ignore[arg-type]  # ndarray: see cdr.Payload
     if buf.nbytes != step * height:
         raise DecodeError(
             f'image data size {buf.nbytes} does not match step * height = {step * height}'
@@ -121,7 +123,7 @@ def image_to_tensor(
     height: int,
     step: int,
     is_bigendian: bool,
-    data,
+    data: Payload,
     config: ImageConfig | None = None,
 ) -> np.ndarray:
     """An Image message's fields to float32 (3, size, size) in [-1, 1] (see module doc).
@@ -141,6 +143,6 @@ def image_to_tensor(
         gains = means.mean() / np.maximum(means, 1e-6)
         x *= gains.astype(np.float32)
         np.clip(x, 0.0, 1.0, out=x)
-    x = cv2.resize(x, (config.size, config.size), interpolation=cv2.INTER_AREA)
-    x = x * np.float32(2.0) - np.float32(1.0)
-    return np.ascontiguousarray(x.transpose(2, 0, 1), dtype=np.float32)
+    small = cv2.resize(x, (config.size, config.size), interpolation=cv2.INTER_AREA)
+    small = small * np.float32(2.0) - np.float32(1.0)
+    return np.ascontiguousarray(small.transpose(2, 0, 1), dtype=np.float32)

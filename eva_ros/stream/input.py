@@ -4,10 +4,14 @@
 takes raw message fields (never messages), and for one event stream (one topic):
 
 1. checks each packet: sequence number (gaps = lost packets, older = out of order,
-   dropped; far older = the stream restarted), encoding, sensor size (0, or changed),
-   header stamp going backwards, payload size;
-2. decodes it (EVT3 straight into the 80x80 histogram, 'mono' through an event
-   array) into windows on the sensor-time grid (:class:`eva_ros.stream.windows.WindowBuilder`);
+   dropped; far older = the stream restarted) and header stamp going backwards here;
+   encoding, sensor size (0, or changed) and payload size in one call of
+   :meth:`eva_ros.stream.decode.StreamDecoder.check` (the stream decoder owns the
+   per-stream decoding state);
+2. decodes it into windows on the sensor-time grid
+   (:class:`eva_ros.stream.windows.WindowBuilder`): EVT3 straight into the 80x80
+   histogram (``push_evt3``, through the decoder's one fast-path call), 'mono' through
+   an event array;
 3. estimates the sensor -> ROS clock offset from the packet stamps
    (:class:`eva_ros.stream.windows.OffsetEstimator`) and stamps each window's end in ROS time;
 4. scales and stacks the event tensor (:class:`eva_ros.stream.windows.EventTensorConfig`);
@@ -34,8 +38,16 @@ import numpy as np
 
 from eva_ros.errors import ConfigError, DecodeError, EvaError
 from eva_ros.events import EVENT_DTYPE
-from eva_ros.stream.decode import ENCODINGS, StreamDecoder, check_geometry, decode_mono
-from eva_ros.stream.evt3 import Evt3Counters, payload_words
+from eva_ros.stream.cdr import Payload
+from eva_ros.stream.decode import (
+    GeometryError,
+    StreamChangedError,
+    StreamDecoder,
+    UnknownEncodingError,
+    check_geometry,
+    decode_mono,
+)
+from eva_ros.stream.evt3 import Evt3Counters
 from eva_ros.stream.image import ImageConfig, image_to_tensor
 from eva_ros.stream.sync import Pair, Synchronizer
 from eva_ros.stream.windows import (
@@ -48,6 +60,7 @@ from eva_ros.stream.windows import (
     WindowStats,
     scale_counts,
 )
+from eva_ros.topics import EVENTS, IMAGES
 
 
 @dataclasses.dataclass(frozen=True)
@@ -139,7 +152,12 @@ class RateLimitedLog:
     """Calls ``log(message)`` at most once per ``interval_s`` per key (monotonic time),
     appending how many messages of that key were suppressed meanwhile."""
 
-    def __init__(self, log: Callable[[str], None] | None, interval_s: float, clock=time.monotonic):
+    def __init__(
+        self,
+        log: Callable[[str], None] | None,
+        interval_s: float,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self._log = log
         self._interval = float(interval_s)
         self._clock = clock
@@ -179,10 +197,10 @@ class EventInput:
         config: EventTensorConfig | None = None,
         image_config: ImageConfig | None = None,
         params: InputParams | None = None,
-        topic: str = '/event_camera/events',
-        image_topic: str = '/camera/image_raw',
+        topic: str = EVENTS.name,
+        image_topic: str = IMAGES.name,
         log: Callable[[str], None] | None = None,
-        clock=time.monotonic,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.config = config or EventTensorConfig()
         self.image_config = image_config or ImageConfig(size=self.config.size)
@@ -214,8 +232,7 @@ class EventInput:
         self.builder: WindowBuilder | None = None
         self._last_seq: int | None = None
         self._last_stamp: int | None = None
-        self._resync = False
-        self._pending_geometry: tuple[int, int] | None = None
+        self._pending_geometry: tuple[int, int, str] | None = None
         self._pending_count = 0
         self._stack = FrameStack(self.config.stack, s)
         self._rgb_stack = FrameStack(self.config.stack, s, channels=3)
@@ -268,7 +285,7 @@ class EventInput:
     def _drop(self, counter: str, message: str) -> list[Window]:
         setattr(self.stats, counter, getattr(self.stats, counter) + 1)
         self._log(counter, f'{self.topic}: dropped packet: {message}')
-        self._resync = True  # the decoder lost words: its y / x are stale
+        self.decoder.resync()  # the decoder lost words: its y / x are stale
         return []
 
     def push_packet(
@@ -280,7 +297,7 @@ class EventInput:
         encoding: str,
         time_base: int,
         is_bigendian: bool,
-        payload,
+        payload: Payload,
     ) -> list[Window]:
         """Add one EventPacket (its fields; stamp in ns); return the windows it closed.
 
@@ -295,8 +312,14 @@ class EventInput:
         except Exception as e:  # the node must not die of one packet; counted, logged
             return self._drop('internal_errors', f'seq {seq}: {type(e).__name__}: {e}')
 
-    def _push_packet(self, stamp_ns, seq, width, height, encoding, time_base, is_bigendian,
-                     payload) -> list[Window]:  # fmt: skip
+    def _push_packet(
+        self, stamp_ns: int, seq: int, width: int, height: int, encoding: str,
+        time_base: int, is_bigendian: bool, payload: Payload,
+    ) -> list[Window]:  # fmt: skip
+        # One EVT3 packet's way: seq and stamp checked here, then the stream decoder
+        # checks it (check: encoding, size, payload) and the window builder bins its
+        # words through the decoder's state (push_evt3 -> StreamDecoder.bin_evt3); the
+        # windows it closes are stamped, scaled and stacked here (_after_push).
         p = self.params
         if self._last_seq is not None:
             if seq <= self._last_seq:
@@ -312,7 +335,7 @@ class EventInput:
             elif seq > self._last_seq + 1:
                 lost = seq - self._last_seq - 1
                 self.stats.lost_packets += lost
-                self._resync = True
+                self.decoder.resync()
                 self._log('lost', f'{self.topic}: {lost} packets lost before seq {seq}')
         if self._last_stamp is not None and stamp_ns < self._last_stamp:
             back = self._last_stamp - stamp_ns
@@ -324,58 +347,61 @@ class EventInput:
                     f'{self.topic}: dropped packet: seq {seq} stamp {stamp_ns} ns is '
                     f'{back} ns before the previous one',
                 )
-                self._resync = True
+                self.decoder.resync()
                 return []
             self._restart(f'header stamp went back by {back / 1e9:.3f} s')
         self._last_seq = seq
-        d = self.decoder
-        # The common case, a packet like the last ones, skips the checks below.
-        same = encoding == d.encoding and width == d.width and height == d.height
-        if not same:
-            if encoding not in ENCODINGS:
-                return self._drop('unknown_encoding', f'seq {seq}: unknown encoding {encoding!r}')
-            try:
-                check_geometry(width, height)
-            except DecodeError as e:
-                return self._drop('bad_geometry', f'seq {seq}: {e}')
-            if d.encoding is not None:
-                new = (width, height, encoding)
-                if new != self._pending_geometry:
-                    self._pending_geometry, self._pending_count = new, 0
-                self._pending_count += 1
-                if self._pending_count < p.geometry_confirm:
-                    return self._drop(
-                        'geometry_changes',
-                        f'seq {seq}: sensor {width}x{height} {encoding!r}, stream is '
-                        f'{d.width}x{d.height} {d.encoding!r}',
-                    )
-                self._restart(f'sensor changed to {width}x{height} {encoding!r}')
-                d = self.decoder
-        elif self._pending_geometry is not None:
-            self._pending_geometry, self._pending_count = None, 0
-        try:
-            if encoding == 'evt3':
-                words = payload_words(payload)
-            else:
-                events = decode_mono(payload, width, height, time_base)
-        except DecodeError as e:
-            return self._drop('truncated', f'seq {seq}: {e}')
+        words = self._check(seq, encoding, width, height, payload)
+        if words is None:
+            return []
         self._last_stamp = stamp_ns
-        if not same:
-            d.check(encoding, width, height)
-            self._pending_geometry, self._pending_count = None, 0
-            if self.builder is None:
-                self.builder = WindowBuilder(
-                    self.config, width, height, p.max_backstep_us, p.max_gap_windows
-                )
-        if self._resync:
-            if d.evt3 is not None:
-                d.evt3.resync()
-            self._resync = False
+        if self.builder is None:  # the stream's first packet
+            self.builder = WindowBuilder(
+                self.config, width, height, p.max_backstep_us, p.max_gap_windows
+            )
         self.stats.packets += 1
         b = self.builder
-        raws = b.push_evt3(d.evt3, words) if encoding == 'evt3' else b.push_events(events)
-        return self._after_push(stamp_ns, raws)
+        if encoding == 'evt3':
+            raws = b.push_evt3(self.decoder, words)
+        else:
+            raws = b.push_events(decode_mono(words, width, height, time_base))
+        return self._after_push(b, stamp_ns, raws)
+
+    def _check(
+        self, seq: int, encoding: str, width: int, height: int, payload: Payload
+    ) -> np.ndarray | None:
+        """The packet's words (:meth:`StreamDecoder.check`), or None if it was dropped
+        (counted by reason and logged). A new sensor size or encoding is taken after
+        ``geometry_confirm`` packets in a row (the stream restarts); before, dropped."""
+        d = self.decoder
+        try:
+            words = d.check(encoding, width, height, payload)
+        except UnknownEncodingError as e:
+            self._drop('unknown_encoding', f'seq {seq}: {e}')
+            return None
+        except GeometryError as e:
+            self._drop('bad_geometry', f'seq {seq}: {e}')
+            return None
+        except StreamChangedError:
+            new = (width, height, encoding)
+            if new != self._pending_geometry:
+                self._pending_geometry, self._pending_count = new, 0
+            self._pending_count += 1
+            if self._pending_count < self.params.geometry_confirm:
+                self._drop(
+                    'geometry_changes',
+                    f'seq {seq}: sensor {width}x{height} {encoding!r}, stream is '
+                    f'{d.width}x{d.height} {d.encoding!r}',
+                )
+                return None
+            self._restart(f'sensor changed to {width}x{height} {encoding!r}')
+            return self._check(seq, encoding, width, height, payload)  # starts the stream
+        except DecodeError as e:  # the payload does not fit the encoding
+            self._pending_geometry, self._pending_count = None, 0  # not a new size
+            self._drop('truncated', f'seq {seq}: {e}')
+            return None
+        self._pending_geometry, self._pending_count = None, 0
+        return words
 
     def push_events(
         self, stamp_ns: int, events: np.ndarray, width: int, height: int
@@ -393,17 +419,17 @@ class EventInput:
                     self.config, width, height, self.params.max_backstep_us,
                     self.params.max_gap_windows,
                 )  # fmt: skip
-            if (width, height) != (self.builder.grid.width, self.builder.grid.height):
+            b = self.builder
+            if (width, height) != (b.grid.width, b.grid.height):
                 return self._drop('geometry_changes', f'sensor {width}x{height} changed')
             self.stats.packets += 1
-            return self._after_push(stamp_ns, self.builder.push_events(events))
+            return self._after_push(b, stamp_ns, b.push_events(events))
         except DecodeError as e:
             return self._drop('bad_geometry', str(e))
         except Exception as e:  # the node must not die of one message; counted, logged
             return self._drop('internal_errors', f'{type(e).__name__}: {e}')
 
-    def _after_push(self, stamp_ns: int, raws: list[RawWindow]) -> list[Window]:
-        b = self.builder
+    def _after_push(self, b: WindowBuilder, stamp_ns: int, raws: list[RawWindow]) -> list[Window]:
         out: list[Window] = []
         if b.reset_flag:
             # Sensor time went back (a loop): windows before the restart carry the old
@@ -448,7 +474,7 @@ class EventInput:
         return out
 
     def _pairs_to_windows(self, pairs: list[Pair]) -> list[Window]:
-        out = []
+        out: list[Window] = []
         for pair in pairs:
             w = pair.window
             if self._last_rgb_index is not None and w.index != self._last_rgb_index + 1:
@@ -459,7 +485,7 @@ class EventInput:
         return out
 
     def push_image(self, stamp_ns: int, encoding: str, width: int, height: int, step: int,
-                   is_bigendian: bool, data) -> list[Window]:  # fmt: skip
+                   is_bigendian: bool, data: Payload) -> list[Window]:  # fmt: skip
         """Add one sensor_msgs/Image (its fields; stamp in ns); return windows it paired.
 
         Ignored (returns []) when images are not used. Never raises: a bad frame is

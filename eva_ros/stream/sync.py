@@ -134,7 +134,7 @@ class Synchronizer:
     def push_window(self, window: Window) -> list[Pair]:
         """Add a closed window; return the pairs this decided (in window order)."""
         self._windows.append(window)
-        out = []
+        out: list[Pair] = []
         while len(self._windows) > self.max_windows:
             self.stats.forced += 1
             self._decide(self._windows.popleft(), out)

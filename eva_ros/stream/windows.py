@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from typing import TYPE_CHECKING, Any
 
 import numba
 import numpy as np
@@ -47,12 +48,12 @@ from eva_ros.stream.evt3 import (
     LUT_OUT_CROP,
     LUT_OUT_SENSOR,
     LUT_SIZE,
-    TABLE_GEOM,
-    TABLE_SHIFT,
-    TABLE_SIZE,
-    TABLE_Y,
-    Evt3Decoder,
+    ScalarInt,
+    bin_table,
 )
+
+if TYPE_CHECKING:  # the decoder is only called (push_evt3), never built, here
+    from eva_ros.stream.decode import StreamDecoder
 
 # ----------------------------------------------------------------------------- config
 
@@ -87,12 +88,12 @@ class EventTensorConfig:
         if not (1 <= self.stack <= 8):
             raise ConfigError(f'stack {self.stack} is out of 1..8')
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         """Plain dict, for a checkpoint."""
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict) -> EventTensorConfig:
+    def from_dict(cls, d: dict[str, Any]) -> EventTensorConfig:
         """Rebuild from :meth:`to_dict` output; unknown or missing keys raise ConfigError."""
         names = {f.name for f in dataclasses.fields(cls)}
         if set(d) != names:
@@ -133,24 +134,13 @@ class Binning:
         return xlut.astype(np.int32), ylut.astype(np.int32)
 
     @functools.cached_property
-    def geom(self) -> np.ndarray:
-        """int64 (factor, x0, x_lo, x_hi): [x_lo, x_hi) the binned sensor columns."""
+    def table(self) -> np.ndarray:
+        """This binning as the fused EVT3 kernel's table (:func:`eva_ros.stream.evt3.bin_table`):
+        :attr:`luts` and the binned sensor columns [max(0, x0), min(width, x0 + size * factor))."""
+        xlut, ylut = self.luts
         x_lo = max(0, self.x0)
         x_hi = min(self.width, self.x0 + self.size * self.factor)
-        return np.array([self.factor, self.x0, x_lo, x_hi], dtype=np.int64)
-
-    @functools.cached_property
-    def table(self) -> np.ndarray:
-        """The fused EVT3 kernel's int32 binning table (see Evt3Decoder.bin_into):
-        xlut, ylut, the shift (x - x0) % factor per sensor x, and :attr:`geom`, in one
-        array (one argument per call: numba's dispatch costs ~0.15 us per array)."""
-        xlut, ylut = self.luts
-        table = np.zeros(TABLE_SIZE, dtype=np.int32)
-        table[:LUT_SIZE] = xlut
-        table[TABLE_Y : TABLE_Y + LUT_SIZE] = ylut
-        table[TABLE_SHIFT : TABLE_SHIFT + LUT_SIZE] = (np.arange(LUT_SIZE) - self.x0) % self.factor
-        table[TABLE_GEOM:] = self.geom
-        return table
+        return bin_table(xlut, ylut, self.factor, self.x0, x_lo, x_hi)
 
 
 @functools.cache
@@ -164,10 +154,14 @@ def binning(width: int, height: int, size: int = 80) -> Binning:
 
 
 @numba.njit(cache=True, nogil=True)
-def _bin_arrays(x, y, p, t, start, width, height, xlut, ylut, hist, t_end, t_late, t_reset, info):
+def _bin_arrays(
+    x: np.ndarray, y: np.ndarray, p: np.ndarray, t: np.ndarray, start: int,
+    width: int, height: int, xlut: np.ndarray, ylut: np.ndarray, hist: np.ndarray,
+    t_end: ScalarInt, t_late: ScalarInt, t_reset: ScalarInt, info: np.ndarray,
+) -> tuple[int, int]:  # fmt: skip
     """Bin events[start:] into ``hist`` until one at/past t_end or before t_reset.
 
-    Returns (position, status) as :func:`_bin_evt3`.
+    Returns (position, status) as the fused EVT3 kernel (``evt3._bin_kernel``).
     """
     for i in range(start, x.size):
         ti = t[i]
@@ -215,7 +209,7 @@ def bin_events(events: np.ndarray, grid: Binning) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True)
-def _scale_int32(counts, scale, frame):
+def _scale_int32(counts: np.ndarray, scale: np.float32, frame: np.ndarray) -> None:
     """frame = clip(float32(counts) * scale, -1, 1), flat, in one pass."""
     for i in range(counts.size):
         v = np.float32(counts[i]) * scale
@@ -388,14 +382,15 @@ class WindowBuilder:
             t0 = index * self.config.window_us
             self._bounds = (t0 + self.config.window_us, t0, t0 - self.max_backstep_us)
 
-    def _emit(self, out: list[RawWindow]) -> None:
+    def _emit(self, index: int, out: list[RawWindow]) -> None:
+        """Close window ``index`` (the open one) into ``out``."""
         info = self._info
         w = self.config.window_us
         n = self.config.size
         n_on, n_off = int(info[INFO_ON]), int(info[INFO_OFF])
         out.append(
             RawWindow(
-                index=self._index, t_start_us=self._index * w, t_end_us=(self._index + 1) * w,
+                index=index, t_start_us=index * w, t_end_us=(index + 1) * w,
                 counts=self._hist[: n * n].reshape(n, n).copy(),
                 n_on=n_on, n_off=n_off,
             )  # fmt: skip
@@ -410,18 +405,19 @@ class WindowBuilder:
     def _advance(self, index: int, out: list[RawWindow]) -> None:
         """Close the open window and the ones up to ``index`` (exclusive); open ``index``."""
         if self._index is not None:
-            self._emit(out)
+            self._emit(self._index, out)
             gap = index - self._index - 1
             if gap > self.max_gap_windows:
                 self._stats.skipped_windows += gap
             else:
                 for k in range(self._index + 1, index):
                     self._index = k
-                    self._emit(out)
+                    self._emit(k, out)
         self._open(index)
 
     def _restart(self, t_us: int, out: list[RawWindow]) -> None:
-        self._emit(out)
+        if self._index is not None:  # always: with none open, kernels stop past its end
+            self._emit(self._index, out)
         self.restart_split = len(out)
         self.restart_t_us = t_us
         self._stats.time_resets += 1
@@ -438,9 +434,14 @@ class WindowBuilder:
         first = int(self._info[INFO_FIRST_T])
         self.first_t_us = first if first >= 0 else None
 
-    def push_evt3(self, decoder: Evt3Decoder, words: np.ndarray) -> list[RawWindow]:
-        """Decode EVT3 ``words`` (uint16, see evt3.payload_words) with ``decoder``'s
-        state straight into windows; return the windows this closed, oldest first."""
+    def push_evt3(self, decoder: StreamDecoder, words: np.ndarray) -> list[RawWindow]:
+        """Decode EVT3 ``words`` (uint16, as :meth:`StreamDecoder.check` gives them) with
+        the stream's decoder straight into windows; return the windows this closed,
+        oldest first.
+
+        The one call into the decoder is :meth:`StreamDecoder.bin_evt3`, again after
+        each window this closes (it stops at the first event past the open window).
+        """
         # The per-packet path: kept to one kernel call and a few attribute reads
         # (a packet per ms; its Python overhead is a few us).
         out: list[RawWindow] = []
@@ -448,11 +449,12 @@ class WindowBuilder:
         info[INFO_FIRST_T] = -1
         table, hist = self._table, self._hist
         t_end, t_late, t_reset = self._bounds
-        pos, status = decoder.bin_into(words, 0, table, hist, t_end, t_late, t_reset, info)
+        pos, status, t = decoder.bin_evt3(words, 0, table, hist, t_end, t_late, t_reset, info)
         while status != BIN_DONE:
-            self._stopped(status, decoder.time_us, out)
+            self._stopped(status, t, out)
             t_end, t_late, t_reset = self._bounds
-            pos, status = decoder.bin_into(words, pos, table, hist, t_end, t_late, t_reset, info)
+            pos, status, t = decoder.bin_evt3(words, pos, table, hist, t_end, t_late, t_reset,
+                                              info)  # fmt: skip
         self._first()
         return out
 
@@ -546,7 +548,9 @@ class OffsetEstimator:
     - a replayer that re-stamps packets with its own clock gives its scheduling jitter.
     """
 
-    def __init__(self, alpha: float = 0.01, jump_ns: int = 100_000_000, confirm: int = 3):
+    def __init__(
+        self, alpha: float = 0.01, jump_ns: int = 100_000_000, confirm: int = 3
+    ) -> None:
         if not (0 < alpha <= 1):
             raise ConfigError(f'offset alpha {alpha} is out of (0, 1]')
         self.alpha = float(alpha)

@@ -6,8 +6,16 @@ import pytest
 from eva_ros.bag.types import typestore
 from eva_ros.errors import DecodeError
 from eva_ros.events import EVENT_DTYPE
-from eva_ros.stream.decode import StreamDecoder, decode_legacy_array, decode_mono
-from eva_ros.stream.evt3 import encode_evt3
+from eva_ros.stream.decode import (
+    GeometryError,
+    StreamChangedError,
+    StreamDecoder,
+    UnknownEncodingError,
+    decode_legacy_array,
+    decode_mono,
+)
+from eva_ros.stream.evt3 import INFO_SIZE, encode_evt3
+from eva_ros.stream.windows import binning
 
 
 def mono_word(p, y, x, dt_ns):
@@ -65,6 +73,40 @@ def test_stream_decoder_errors():
         dec.decode('evt3', 320, 320, 0, bytes(5))
     dec.reset()
     dec.decode('mono', 640, 480, 0, b'')
+
+
+def test_stream_decoder_check_kinds_and_words():
+    dec = StreamDecoder()
+    known = r"unknown encoding 'evt4' \(known: evt3, mono\)"
+    with pytest.raises(UnknownEncodingError, match=known):
+        dec.check('evt4', 320, 320, b'')
+    with pytest.raises(GeometryError, match='sensor size 320x4096 is out of 1..2048'):
+        dec.check('evt3', 320, 4096, b'')
+    with pytest.raises(DecodeError, match='odd byte count 3'):
+        dec.check('evt3', 320, 320, bytes(3))
+    assert dec.encoding is None and dec.evt3 is None  # a bad first packet starts nothing
+    words = dec.check('evt3', 320, 320, np.array([0x8001, 0x6002], '<u2').tobytes())
+    assert words.dtype == np.dtype('<u2') and words.tolist() == [0x8001, 0x6002]
+    assert (dec.encoding, dec.width, dec.height) == ('evt3', 320, 320)
+    with pytest.raises(StreamChangedError, match='sensor size changed from 320x320 to 640x480'):
+        dec.check('evt3', 640, 480, b'')
+    with pytest.raises(StreamChangedError, match="encoding changed from 'evt3' to 'mono'"):
+        dec.check('mono', 320, 320, b'')
+    mono = StreamDecoder()
+    assert mono.check('mono', 320, 320, bytes(16)).dtype == np.dtype('<u8')
+    with pytest.raises(DecodeError, match='mono payload byte count 12 is not a multiple of 8'):
+        mono.check('mono', 320, 320, bytes(12))
+
+
+def test_stream_decoder_bins_evt3_only():
+    grid = binning(320, 320)
+    hist = np.zeros(80 * 80 + 16, np.int32)
+    info = np.zeros(INFO_SIZE, np.int64)
+    mono = StreamDecoder()
+    words = mono.check('mono', 320, 320, b'')
+    with pytest.raises(DecodeError, match="bin_evt3 on a stream of encoding 'mono', not evt3"):
+        mono.bin_evt3(words, 0, grid.table, hist, 1 << 62, 0, 0, info)
+    mono.resync()  # nothing to forget in a 'mono' stream
 
 
 @pytest.mark.parametrize('pkg', ['dvs_msgs', 'prophesee_event_msgs'])

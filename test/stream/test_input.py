@@ -119,6 +119,30 @@ def test_unknown_encoding_and_bad_geometry(log):
     assert 'sensor size 0x320' in log[1]
 
 
+def test_truncated_first_packet_starts_no_stream(rng, log):
+    # A first packet that is dropped (truncated) fixes neither encoding nor size: a
+    # good packet of another size right after it starts the stream, no confirmation.
+    events = make_events(rng, 0, 30_000, 1000)
+    pkts = packets(events)
+    stamp, seq, payload = pkts[0]
+    inp = make_input(log)
+    assert inp.push_packet(stamp, seq, 320, 320, 'evt3', 0, False, payload[:-1]) == []
+    assert inp.stats.truncated == 1
+    assert inp.decoder.encoding is None and inp.builder is None
+    push(inp, pkts[1:], width=640, height=480)
+    assert inp.decoder.width == 640 and inp.stats.geometry_changes == 0
+    assert inp.stats.packets == len(pkts) - 1
+
+
+def test_default_topic_names_are_the_sensor_topics(log):
+    from eva_ros.topics import EVENTS, IMAGES
+
+    inp = EventInput(log=log.append)
+    assert (inp.topic, inp.image_topic) == (EVENTS.name, IMAGES.name)
+    inp.push_packet(1, 0, 320, 320, 'evt4', 0, False, b'')
+    assert log[0].startswith(f'{EVENTS.name}: dropped packet: seq 0: unknown encoding')
+
+
 def test_geometry_change_dropped_then_confirmed(rng, log):
     events = make_events(rng, 0, 40_000, 2000)
     pkts = packets(events)

@@ -7,6 +7,7 @@ import pytest
 
 from eva_ros.errors import ConfigError
 from eva_ros.events import EVENT_DTYPE
+from eva_ros.stream.decode import StreamDecoder
 from eva_ros.stream.evt3 import (
     HIST_PAD,
     INFO_OFF,
@@ -154,8 +155,8 @@ def test_fused_binning_equals_decode_then_bin(rng, width, height):
         expected = bin_events(events, grid)
         hist = np.zeros(80 * 80 + HIST_PAD, dtype=np.int32)
         info = np.zeros(INFO_SIZE, dtype=np.int64)
-        pos, status = b.bin_into(words, 0, grid.table, hist, BIG, -BIG, -BIG, info)
-        assert (pos, status) == (words.size, 0)
+        pos, status, t_stop = b.bin_into(words, 0, grid.table, hist, BIG, -BIG, -BIG, info)
+        assert (pos, status, t_stop) == (words.size, 0, 0)
         np.testing.assert_array_equal(hist[: 80 * 80].reshape(80, 80), expected)
         assert not hist[80 * 80 :].any()  # the scratch tail only ever gets zeros
         assert info[INFO_ON] == np.count_nonzero(events['p'] == 1)
@@ -203,11 +204,11 @@ def test_fused_windows_equal_decode_then_array_windows(rng, width, height, high_
         events, _ = ref.decode(words)
         wb_arr = WindowBuilder(cfg, width, height)
         expected = wb_arr.push_events(events)
-        dec, wb = Evt3Decoder(width, height), WindowBuilder(cfg, width, height)
+        dec, wb = StreamDecoder(), WindowBuilder(cfg, width, height)
         got = []
         cuts = np.sort(rng.integers(0, words.size, 30))
         for part in np.split(words, cuts):
-            got += wb.push_evt3(dec, part)
+            got += wb.push_evt3(dec, dec.check('evt3', width, height, part))
         assert len(expected) > 20, trial
         assert [w.index for w in got] == [w.index for w in expected]
         for a, b in zip(expected, got, strict=True):
@@ -216,7 +217,7 @@ def test_fused_windows_equal_decode_then_array_windows(rng, width, height, high_
         assert not wb._hist[cfg.size * cfg.size :].any()  # the scratch tail stays zero
         assert dataclasses.replace(wb.stats, out_of_range_events=0) == wb_arr.stats
         assert dec.counters == ref.counters
-        assert dec.time_us == ref.time_us
+        assert dec.evt3.time_us == ref.time_us
 
 
 def encoded_packets(events, packet_us=1000):
@@ -235,10 +236,10 @@ def test_evt3_and_array_paths_give_the_same_windows(rng):
     cfg = EventTensorConfig()
     wb_arr = WindowBuilder(cfg, 320, 320)
     wb_evt = WindowBuilder(cfg, 320, 320)
-    dec = Evt3Decoder(320, 320)
+    dec = StreamDecoder()
     got_arr, got_evt = [], []
     for words in encoded_packets(events, 700):
-        got_evt += wb_evt.push_evt3(dec, words)
+        got_evt += wb_evt.push_evt3(dec, dec.check('evt3', 320, 320, words))
     for chunk in np.array_split(events, 37):
         got_arr += wb_arr.push_events(chunk)
     assert [w.index for w in got_evt] == list(range(10))
@@ -310,13 +311,13 @@ def test_evt3_window_split_inside_a_packet_and_backward_jump():
     events = random_events(np.random.default_rng(5), 3000, 1_000_000, 1_060_000)
     enc = Evt3Encoder()
     payload = enc.encode(events)
-    dec = Evt3Decoder(320, 320)
+    dec = StreamDecoder()
     wb = WindowBuilder(EventTensorConfig(), 320, 320)
-    out = wb.push_evt3(dec, payload_words(payload))
+    out = wb.push_evt3(dec, dec.check('evt3', 320, 320, payload))
     assert [w.index for w in out] == [50, 51]
     assert wb.first_t_us == int(events['t'][0])
     enc2 = Evt3Encoder()  # a restarted stream: time goes back to 0.1 s
-    out = wb.push_evt3(dec, payload_words(enc2.encode(ev((1, 1, 1, 100_000)))))
+    out = wb.push_evt3(dec, dec.check('evt3', 320, 320, enc2.encode(ev((1, 1, 1, 100_000)))))
     assert [w.index for w in out] == [52]
     assert wb.stats.time_resets == 1 and wb.open_index == 5
 
