@@ -42,9 +42,16 @@ from pathlib import Path
 
 import numpy as np
 
+from eva_ros.topics import (
+    COLLISION_POINT,
+    DIAGNOSTICS,
+    EVENTS,
+    IMAGES,
+    TIME_TO_COLLISION,
+    resolved,
+)
+
 ROOT = Path(__file__).resolve().parents[1]
-EVENTS = '/event_camera/events'
-IMAGES = '/camera/image_raw'
 PACKET_US = 1024  # 4 packets per TIME_HIGH step: blocks of whole steps repeat exactly
 BLOCK_PACKETS = 4000  # 4.096 s of sensor time, encoded once
 T0 = 1_800_000_000 * 10**9  # header stamps: T0 + sensor time
@@ -138,21 +145,21 @@ def model_paths(names, folder: Path) -> tuple[dict, bool]:
         except ModelLoadError:
             if name not in ('evs', 'rgb', 'fusion', 'evs-int8'):
                 raise
-        if name == 'evs-int8':  # made from the EVS model (eva_ros.models.compress.int8)
+        if name == 'evs-int8':  # made from the EVS model (eva_ros int8)
             base, was_untrained = model_paths(['evs'], folder)
             untrained |= was_untrained
             path = folder / 'evs.int8.onnx'
-            subprocess.run([sys.executable, '-m', 'eva_ros.models.compress.int8', str(base['evs']),
+            subprocess.run([sys.executable, '-m', 'eva_ros.learn.int8', str(base['evs']),
                             '-o', str(path)], check=True, cwd=ROOT, capture_output=True)
             out[name] = path
             continue
         import torch
 
         from eva_ros.learn.train import event_scaling, rgb_scaling
+        from eva_ros.models.build import build_model
         from eva_ros.models.checkpoint import load_checkpoint, save_checkpoint
         from eva_ros.models.config import ModelConfig, TargetNorm
         from eva_ros.models.export import export_onnx
-        from eva_ros.models.nets import build_model
 
         torch.manual_seed(0)
         cfg = ModelConfig(modality=name, event_scaling=event_scaling(16.0, 20_000, 1),
@@ -225,21 +232,21 @@ class Bench:
         rclpy.init()
         self.node = rclpy.create_node('eva_bench')
         sensor = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
-        self.pub = self.node.create_publisher(EventPacket, EVENTS, sensor)
-        self.img_pub = self.node.create_publisher(Image, IMAGES, QoSProfile(
+        self.pub = self.node.create_publisher(EventPacket, EVENTS.name, sensor)
+        self.img_pub = self.node.create_publisher(Image, IMAGES.name, QoSProfile(
             depth=5, reliability=ReliabilityPolicy.BEST_EFFORT))
         reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         self.received: list[tuple[int, int]] = []  # (stamp ns, receipt mono ns)
         # raw: the receipt time is taken before any Python message is built (the stamp is
         # read from the CDR bytes), so this process's deserialisation is not counted
-        self.sub = self.node.create_subscription(TimeReference, '/predictor/time_to_collision',
+        self.sub = self.node.create_subscription(TimeReference, resolved(TIME_TO_COLLISION),
                                                  self._on_ttc, reliable, raw=True)
-        self.node.create_subscription(PointStamped, '/predictor/collision_point',
+        self.node.create_subscription(PointStamped, resolved(COLLISION_POINT),
                                       lambda _m: None, reliable, raw=True)
         from diagnostic_msgs.msg import DiagnosticArray
 
         self.diag: dict = {}
-        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, reliable)
+        self.node.create_subscription(DiagnosticArray, DIAGNOSTICS.name, self._on_diag, reliable)
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
         self._running = True

@@ -310,10 +310,10 @@ def tiny_model(folder: Path, modality: str = 'evs', seed: int = 0) -> Path:
 
     import torch
 
+    from eva_ros.models.build import build_model
     from eva_ros.models.checkpoint import load_checkpoint, save_checkpoint
     from eva_ros.models.config import ModelConfig, TargetNorm
     from eva_ros.models.export import export_onnx
-    from eva_ros.models.nets import build_model
 
     torch.manual_seed(seed)
     scaling = json.dumps({'full_scale': 16.0, 'size': 80, 'stack': 1, 'window_us': 20000},

@@ -4,7 +4,9 @@ from eva_ros._exports import lazy_exports
 
 __all__, __getattr__ = lazy_exports(__name__, {
     'typestore': 'types', 'EVENT_PACKET': 'types',
-    'Bag': 'reader', 'Record': 'reader', 'TopicInfo': 'reader', 'TopicQos': 'reader',
-    'select_topics': 'reader',
+    'Bag': 'reader', 'Message': 'reader', 'Record': 'reader', 'TopicInfo': 'reader',
+    'TopicQos': 'reader', 'select_topics': 'reader',
+    'Poses': 'poses', 'PoseSeries': 'poses', 'read_poses': 'poses',
+    'read_pose_series': 'poses',
     'summarise': 'inspect',
 })

@@ -16,12 +16,14 @@ import argparse
 import json
 import sys
 from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 
-from eva_ros.bag.reader import check_bag_path
-from eva_ros.bag.types import EVENT_PACKET, LEGACY_ARRAYS, typestore
+from eva_ros.bag.reader import Bag
+from eva_ros.bag.types import EVENT_PACKET, LEGACY_ARRAYS, stamp_ns
 from eva_ros.errors import BagError, DecodeError, EvaError, user_error
+from eva_ros.stream.cdr import EventPacketFields
 from eva_ros.stream.decode import StreamDecoder, decode_legacy_array
 
 IMAGE_TYPES = ('sensor_msgs/msg/Image',)
@@ -89,7 +91,7 @@ class BagSummary:
     events: list[EventTopic] = field(default_factory=list)
     images: list[ImageTopic] = field(default_factory=list)
     poses: list[PoseTopic] = field(default_factory=list)
-    other: list[dict] = field(default_factory=list)
+    other: list[dict[str, Any]] = field(default_factory=list)
 
 
 def _rate(stamps: list[int]) -> float:
@@ -100,19 +102,15 @@ def _rate(stamps: list[int]) -> float:
     return (len(stamps) - 1) / span if span > 0 else 0.0
 
 
-def _stamp_ns(header) -> int:
-    return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
-
-
 class _EventAccumulator:
-    def __init__(self, topic: str, msgtype: str):
+    def __init__(self, topic: str, msgtype: str) -> None:
         self.s = EventTopic(topic, msgtype)
         self.decoder = StreamDecoder()
         self.last_seq: int | None = None
         self.t_min: int | None = None
         self.t_max: int | None = None
 
-    def _events(self, events, triggers=None) -> None:
+    def _events(self, events: np.ndarray, triggers: np.ndarray | None = None) -> None:
         s = self.s
         if events.size:
             on = int(np.count_nonzero(events['p']))
@@ -126,7 +124,7 @@ class _EventAccumulator:
             s.rising_triggers += rising
             s.falling_triggers += triggers.size - rising
 
-    def packet(self, f) -> None:
+    def packet(self, f: EventPacketFields) -> None:
         s = self.s
         if f.encoding not in s.encodings:
             s.encodings.append(f.encoding)
@@ -146,7 +144,7 @@ class _EventAccumulator:
         s.packets += 1
         self._events(events, triggers)
 
-    def legacy(self, msg) -> None:
+    def legacy(self, msg: Any) -> None:
         s = self.s
         if s.sensor is None:
             s.sensor = [msg.width, msg.height]
@@ -158,7 +156,7 @@ class _EventAccumulator:
         s = self.s
         if self.decoder.encoding is not None:
             s.dropped_events = self.decoder.counters.dropped_events
-        if self.t_min is not None:
+        if self.t_min is not None and self.t_max is not None:
             s.t_first_s = self.t_min / 1e6
             s.t_last_s = self.t_max / 1e6
             s.span_s = (self.t_max - self.t_min) / 1e6
@@ -168,68 +166,65 @@ class _EventAccumulator:
 
 
 def summarise(path: str) -> BagSummary:
-    """Read the bag at ``path`` once and summarise it.
+    """Read the bag at ``path`` (a bag folder or one .mcap / .db3 file) once and
+    summarise it.
 
     Raises:
         BagError: the bag is missing or cannot be read.
     """
-    from rosbags.rosbag2 import Reader
-
     from eva_ros.stream.cdr import read_event_packet, read_image
 
-    bag = check_bag_path(path)
-    store = typestore()
-    try:
-        with Reader(bag) as reader:
-            summary = BagSummary(str(bag), reader.duration / 1e9, reader.message_count)
-            events: dict[str, _EventAccumulator] = {}
-            images: dict[str, tuple[ImageTopic, list[int]]] = {}
-            poses: dict[str, tuple[PoseTopic, list[int]]] = {}
-            other: dict[str, dict] = {}
-            for conn, _timestamp, raw in reader.messages():
-                topic, msgtype = conn.topic, conn.msgtype
+    events: dict[str, _EventAccumulator] = {}
+    images: dict[str, tuple[ImageTopic, list[int]]] = {}
+    poses: dict[str, tuple[PoseTopic, list[int]]] = {}
+    other: dict[str, dict[str, Any]] = {}
+    with Bag(path) as bag:
+        summary = BagSummary(str(bag.path), bag.duration_ns / 1e9, bag.message_count)
+        try:
+            for r in bag.records():
+                topic, msgtype = r.topic, r.msgtype
                 if msgtype == EVENT_PACKET:
                     acc = events.setdefault(topic, _EventAccumulator(topic, msgtype))
                     try:
-                        acc.packet(read_event_packet(raw))
+                        acc.packet(read_event_packet(r.data))
                     except DecodeError as e:
                         acc.s.bad_packets += 1
                         acc.s.first_error = acc.s.first_error or str(e)
                 elif msgtype in LEGACY_ARRAYS:
                     acc = events.setdefault(topic, _EventAccumulator(topic, msgtype))
-                    acc.legacy(store.deserialize_cdr(raw, msgtype))
+                    acc.legacy(bag.deserialize(r))
                 elif msgtype in IMAGE_TYPES:
-                    s, stamps = images.setdefault(topic, (ImageTopic(topic, msgtype), []))
+                    im, im_stamps = images.setdefault(topic, (ImageTopic(topic, msgtype), []))
                     try:
-                        f = read_image(raw)
+                        f = read_image(r.data)
                     except DecodeError:
-                        s.bad_frames += 1
+                        im.bad_frames += 1
                         continue
-                    s.frames += 1
-                    stamps.append(f.stamp_ns)
-                    if f.encoding not in s.encodings:
-                        s.encodings.append(f.encoding)
-                    if [f.width, f.height] not in s.sizes:
-                        s.sizes.append([f.width, f.height])
+                    im.frames += 1
+                    im_stamps.append(f.stamp_ns)
+                    if f.encoding not in im.encodings:
+                        im.encodings.append(f.encoding)
+                    if [f.width, f.height] not in im.sizes:
+                        im.sizes.append([f.width, f.height])
                 elif msgtype in POSE_TYPES:
-                    s, stamps = poses.setdefault(topic, (PoseTopic(topic, msgtype), []))
-                    s.samples += 1
-                    stamps.append(_stamp_ns(store.deserialize_cdr(raw, msgtype).header))
+                    pose, stamps = poses.setdefault(topic, (PoseTopic(topic, msgtype), []))
+                    pose.samples += 1
+                    stamps.append(stamp_ns(bag.deserialize(r).header.stamp))
                 else:
                     entry = other.setdefault(topic, {'topic': topic, 'type': msgtype,
                                                      'messages': 0})  # fmt: skip
                     entry['messages'] += 1
-    except EvaError:
-        raise
-    except Exception as e:  # rosbags' errors (ReaderError, bad CDR...) at the boundary
-        raise BagError(f'cannot read bag {str(bag)!r}: {type(e).__name__}: {e}') from e
+        except EvaError:
+            raise
+        except Exception as e:  # a corrupt storage file fails in many ways inside rosbags
+            raise BagError(f'cannot read bag {str(bag.path)!r}: {type(e).__name__}: {e}') from e
     summary.events = [acc.finish() for acc in events.values()]
-    for s, stamps in images.values():
-        s.rate = _rate(stamps)
-        summary.images.append(s)
-    for s, stamps in poses.values():
-        s.rate = _rate(stamps)
-        summary.poses.append(s)
+    for im, im_stamps in images.values():
+        im.rate = _rate(im_stamps)
+        summary.images.append(im)
+    for pose, stamps in poses.values():
+        pose.rate = _rate(stamps)
+        summary.poses.append(pose)
     summary.other = list(other.values())
     return summary
 
@@ -276,7 +271,7 @@ def format_text(s: BagSummary) -> str:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``eva_ros inspect``; returns the exit code."""
     parser = argparse.ArgumentParser(prog='eva_ros inspect', description=__doc__.split('\n')[0])
-    parser.add_argument('bag', help='ROS 2 bag folder')
+    parser.add_argument('bag', help='ROS 2 bag folder, or a single .mcap / .db3 file')
     parser.add_argument('--json', action='store_true', help='print JSON instead of text')
     args = parser.parse_args(argv)
     try:

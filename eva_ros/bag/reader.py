@@ -1,25 +1,31 @@
 """The one way eva_ros opens a ROS 2 bag: :class:`Bag`, over rosbags.
 
 :class:`Bag` opens a bag folder (mcap or sqlite3, any metadata version rosbags reads; a
-bag whose metadata lacks ``storage_identifier`` gets it inferred from its file
-extensions) or a single ``.mcap`` / ``.db3`` file, and yields :class:`Record` tuples:
-topic, type, playback QoS (from the recorded offers), receive time (ns) and the
-serialized CDR bytes, untouched. Every command (inspect, dataset, demo, evaluate, the
-replayer) opens bags through it, so each opens what the replayer plays and reports
-what none can open in the same one-line :class:`~eva_ros.errors.BagError`.
+bag whose metadata lacks ``storage_identifier`` or leaves it empty, as the ROS event
+camera tools' recordings do, gets it inferred from its file extensions) or a single
+``.mcap`` / ``.db3`` file. It yields :class:`Record` tuples (topic, type, playback QoS
+from the recorded offers, receive time in ns, the serialized CDR bytes untouched) or
+:class:`Message` tuples (the same, deserialised with the shared typestore). Every
+command (inspect, dataset, render, demo, the replayer) opens bags through it, so each
+opens what the replayer plays and reports what none can open in the same one-line
+:class:`~eva_ros.errors.BagError`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import fnmatch
 import os
 import tempfile
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 from eva_ros.errors import BagError, ConfigError
+
+if TYPE_CHECKING:
+    from rosbags.interfaces import Qos
 
 STORAGE_BY_SUFFIX = {'.mcap': 'mcap', '.db3': 'sqlite3'}
 
@@ -41,7 +47,7 @@ class TopicQos:
 DEFAULT_QOS = TopicQos()
 
 
-def playback_qos(offers: Sequence) -> TopicQos:
+def playback_qos(offers: Sequence[Qos]) -> TopicQos:
     """Return the QoS to publish with, from a topic's recorded offered profiles.
 
     Follows ``ros2 bag play``: when every recorded publisher offered the same
@@ -72,11 +78,12 @@ def playback_qos(offers: Sequence) -> TopicQos:
     return TopicQos(reliability, durability, depth, note)
 
 
-def _enum_name(value) -> str:
+def _enum_name(value: object) -> str:
     return getattr(value, 'name', str(value)).lower()
 
 
-class TopicInfo(NamedTuple):
+@dataclass(frozen=True)
+class TopicInfo:
     """A topic of the bag: name, type (``pkg/msg/Name``), message count, playback QoS."""
 
     name: str
@@ -93,6 +100,18 @@ class Record(NamedTuple):
     qos: TopicQos
     timestamp: int
     data: bytes
+
+
+class Message(NamedTuple):
+    """One recorded message, deserialised: topic, type, receive time (ns), message.
+
+    ``msg`` is the rosbags dataclass of the type (fields as in the ``.msg`` file).
+    """
+
+    topic: str
+    msgtype: str
+    timestamp: int
+    msg: Any
 
 
 def select_topics(names: Sequence[str], include: Sequence[str] = (),
@@ -113,17 +132,17 @@ def select_topics(names: Sequence[str], include: Sequence[str] = (),
 
 
 class Bag:
-    """A ROS 2 bag opened for playback (a context manager).
+    """A ROS 2 bag opened for reading (a context manager).
 
     Accepts a bag folder (metadata.yaml + storage files) or a single ``.mcap`` /
     ``.db3`` file. Raises BagError, naming the path, for anything rosbags cannot read.
     """
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | os.PathLike[str]):
         from rosbags.rosbag2 import Reader, ReaderError
 
         self.path = Path(path)
-        self._tmp: tempfile.TemporaryDirectory | None = None
+        self._tmp: tempfile.TemporaryDirectory[str] | None = None
         self.storage = ''
         if not self.path.exists():
             raise BagError(f'bag {str(self.path)!r} does not exist')
@@ -148,7 +167,8 @@ class Bag:
             known = self.topics.get(conn.topic)
             if known is not None:
                 # Several connections on one topic (e.g. after a split): one entry.
-                self.topics[conn.topic] = known._replace(count=known.count + conn.msgcount)
+                self.topics[conn.topic] = dataclasses.replace(
+                    known, count=known.count + conn.msgcount)
                 continue
             self.topics[conn.topic] = TopicInfo(conn.topic, conn.msgtype, conn.msgcount,
                                                 playback_qos(offers))
@@ -168,7 +188,8 @@ class Bag:
             info = meta['rosbag2_bagfile_information']
             files = [str(f) for f in info.get('relative_file_paths', [])]
         except (OSError, YAMLError, KeyError, TypeError, AttributeError) as exc:
-            raise BagError(f'bag {str(path)!r} has unreadable metadata.yaml: {exc}') from None
+            raise BagError(f'cannot read bag {str(path)!r}: metadata.yaml is not rosbag2 '
+                           f'metadata ({type(exc).__name__}: {exc})') from None
         storage = info.get('storage_identifier')
         if storage:
             self.storage = str(storage)
@@ -176,10 +197,11 @@ class Bag:
         if not files:
             files = [p.name for p in sorted(path.iterdir()) if _storage_of(p.name)]
         kinds = {_storage_of(f) for f in files}
-        if len(kinds) != 1 or None in kinds:
+        kind = kinds.pop() if len(kinds) == 1 else None
+        if kind is None:
             raise BagError(f'bag {str(path)!r} metadata has no storage_identifier and its files '
                            f'{files!r} do not say it (.mcap or .db3 expected)')
-        self.storage = kinds.pop()
+        self.storage = kind
         info['storage_identifier'] = self.storage
         info['relative_file_paths'] = files
         self._tmp = tempfile.TemporaryDirectory(prefix='eva_replay_')
@@ -201,8 +223,13 @@ class Bag:
         return max(self._reader.end_time - 1, self.start_ns)
 
     @property
+    def duration_ns(self) -> int:
+        """Receive time span (ns) as rosbags reports it (0 for an empty bag)."""
+        return int(self._reader.duration)
+
+    @property
     def message_count(self) -> int:
-        return self._reader.message_count
+        return int(self._reader.message_count)
 
     def records(self, topics: Sequence[str] | None = None,
                 start_ns: int | None = None) -> Iterator[Record]:
@@ -220,8 +247,33 @@ class Bag:
             for conn, stamp, data in self._reader.messages(conns, start=start_ns):
                 info = self.topics[conn.topic]
                 yield Record(conn.topic, conn.msgtype, info.qos, stamp, bytes(data))
-        except ReaderError as exc:
+        except (ReaderError, OSError) as exc:
             raise BagError(f'cannot read bag {str(self.path)!r}: {exc}') from None
+
+    def deserialize(self, record: Record) -> Any:
+        """The message of ``record``, deserialised with the shared typestore.
+
+        Raises BagError (naming the bag, topic and type) for bytes that are not a valid
+        CDR message of the recorded type, or a type the typestore does not know.
+        """
+        from rosbags.serde import SerdeError
+
+        from eva_ros.bag.types import typestore
+
+        try:
+            return typestore().deserialize_cdr(record.data, record.msgtype)
+        except (SerdeError, KeyError) as exc:
+            raise BagError(f'cannot read bag {str(self.path)!r}: bad {record.msgtype} message on '
+                           f'{record.topic}: {exc}') from None
+
+    def messages(self, topics: Sequence[str] | None = None,
+                 start_ns: int | None = None) -> Iterator[Message]:
+        """Yield the messages of ``topics`` (default all), deserialised, in time order.
+
+        Raises BagError as :meth:`records` and :meth:`deserialize` do.
+        """
+        for r in self.records(topics, start_ns):
+            yield Message(r.topic, r.msgtype, r.timestamp, self.deserialize(r))
 
     def close(self) -> None:
         try:
@@ -237,7 +289,7 @@ class Bag:
     def __enter__(self) -> Bag:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
 
@@ -245,14 +297,3 @@ def _storage_of(name: str) -> str | None:
     base = name[:-5] if name.endswith('.zstd') else name
     return STORAGE_BY_SUFFIX.get(Path(base).suffix)
 
-
-def check_bag_path(path: str | Path) -> Path:
-    """Return ``path`` as a Path if it looks like a ROS 2 bag folder, else raise BagError."""
-    path = Path(path)
-    if not path.exists():
-        raise BagError(f'bag {str(path)!r} does not exist')
-    if path.is_file():
-        raise BagError(f'bag {str(path)!r} is a file; a ROS 2 bag is a folder with metadata.yaml')
-    if not (path / 'metadata.yaml').exists():
-        raise BagError(f'bag {str(path)!r} has no metadata.yaml')
-    return path

@@ -10,6 +10,10 @@ into :class:`eva_ros.errors.BagError` here, at the module boundary.
 from __future__ import annotations
 
 import functools
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from rosbags.typesys.store import Typestore
 
 EVENT_PACKET = 'event_camera_msgs/msg/EventPacket'
 
@@ -45,8 +49,13 @@ uint32 width
 LEGACY_ARRAYS = ('dvs_msgs/msg/EventArray', 'prophesee_event_msgs/msg/EventArray')
 
 
+def stamp_ns(stamp: Any) -> int:
+    """A ``builtin_interfaces/msg/Time`` (``header.stamp``) in ns."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
 @functools.cache
-def typestore():
+def typestore() -> Typestore:
     """Return the shared rosbags typestore (Jazzy + event camera types)."""
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 

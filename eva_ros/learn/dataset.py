@@ -45,7 +45,10 @@ from pathlib import Path
 
 import numpy as np
 
+from eva_ros.bag.poses import read_poses
+from eva_ros.bag.reader import Bag
 from eva_ros.errors import ConfigError, EvaError, user_error
+from eva_ros.topics import EVENTS, IMAGES, SCENARIO
 
 CACHE_FORMAT = 'eva_ros.cache'
 CACHE_VERSION = 1
@@ -204,7 +207,8 @@ def _files_of(rec: Recording) -> list[Path]:
 
 # The modules whose code shapes the cached tensors and labels: a change rebuilds the cache.
 CODE_MODULES = ('learn/dataset', 'stream/input', 'stream/windows', 'stream/evt3',
-                'stream/decode', 'stream/image', 'stream/sync', 'stream/cdr', 'learn/labels')
+                'stream/decode', 'stream/image', 'stream/sync', 'stream/cdr', 'learn/labels',
+                'bag/poses')
 
 
 def code_fingerprint() -> str:
@@ -382,36 +386,16 @@ def build_cache(recordings: list[Recording], out: str | os.PathLike,
 # ----------------------------------------------------------------------------- bags
 
 
-EVENT_TYPES = ('event_camera_msgs/msg/EventPacket',)
-IMAGE_TYPE = 'sensor_msgs/msg/Image'
-POSE_TYPE = 'geometry_msgs/msg/PoseStamped'
-BALL_TOPIC, DRONE_TOPIC, SCENARIO_TOPIC = '/vicon/ball', '/vicon/drone', '/eva/scenario'
+# Event and image topics are found by type: a bag from elsewhere may name them otherwise.
+EVENT_TYPES = (EVENTS.msgtype,)
+IMAGE_TYPE = IMAGES.msgtype
 
 
-def _poses(bag, topic: str):
-    """(stamps ns (n,), positions (n, 3), quaternions xyzw (n, 4)) of a PoseStamped topic."""
-    from eva_ros.bag.types import typestore
-
-    store = typestore()
-    t, xyz, q = [], [], []
-    for r in bag.records([topic]):
-        m = store.deserialize_cdr(r.data, r.msgtype)
-        t.append(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)
-        p, o = m.pose.position, m.pose.orientation
-        xyz.append((p.x, p.y, p.z))
-        q.append((o.x, o.y, o.z, o.w))
-    order = np.argsort(np.asarray(t, np.int64), kind='stable')
-    return (np.asarray(t, np.int64)[order], np.asarray(xyz, np.float64).reshape(-1, 3)[order],
-            np.asarray(q, np.float64).reshape(-1, 4)[order])
-
-
-def scenario_meta(bag) -> dict:
+def scenario_meta(bag: Bag) -> dict:
     """What the dataset keeps of a simulated bag's /eva/scenario: the event camera
     (intrinsics, mounting pose), the release time (host ns) and throw category."""
-    from eva_ros.bag.types import typestore
-
-    for r in bag.records([SCENARIO_TOPIC]) if SCENARIO_TOPIC in bag.topics else ():
-        doc = json.loads(typestore().deserialize_cdr(r.data, r.msgtype).data)
+    for m in bag.messages([SCENARIO.name]):
+        doc = json.loads(m.msg.data)
         sc = doc.get('scenario', {})
         meta = {'seed': doc.get('seed')}
         cam = sc.get('event_camera')
@@ -438,7 +422,6 @@ def bag_windows(rec: Recording, params: BuildParams) -> Iterator[Window]:
     Raises:
         BagError: the bag cannot be read, lacks an event topic or the poses.
     """
-    from eva_ros.bag.reader import Bag
     from eva_ros.errors import BagError
     from eva_ros.learn.labels import label_windows
     from eva_ros.stream.cdr import read_event_packet, read_image
@@ -450,11 +433,7 @@ def bag_windows(rec: Recording, params: BuildParams) -> Iterator[Window]:
         im_topics = [t for t, i in bag.topics.items() if i.msgtype == IMAGE_TYPE]
         if not ev_topics:
             raise BagError(f'bag {str(rec.path)!r} has no EventPacket topic')
-        for topic in (BALL_TOPIC, DRONE_TOPIC):
-            if topic not in bag.topics:
-                raise BagError(f'bag {str(rec.path)!r} has no {topic} poses to label it with')
-        tb, ball, _ = _poses(bag, BALL_TOPIC)
-        td, drone, dq = _poses(bag, DRONE_TOPIC)
+        poses = read_poses(bag)
         rec.meta.update(scenario_meta(bag))
         cfg = EventTensorConfig(window_us=params.window_us, full_scale=params.full_scale)
         inp = EventInput(cfg, params=InputParams(
@@ -478,16 +457,15 @@ def bag_windows(rec: Recording, params: BuildParams) -> Iterator[Window]:
         windows += inp.flush()
     if not windows:
         return
-    # drone poses on the ball's clock (the labels module wants one time base)
-    t0 = int(tb[0])
-    t = (tb - t0) * 1e-9
-    drone_on_ball = np.stack([np.interp(tb, td, drone[:, a]) for a in range(3)], axis=1)
-    quat = dq[np.clip(np.searchsorted(td, tb), 0, len(td) - 1)]
+    # the labels module wants one time base: the drone on the ball's clock (read_poses)
+    t0 = poses.t0_ns
     stamps = np.array([w.stamp_ns for w in windows], np.int64)
-    labels = label_windows(t, ball, drone_on_ball, (stamps - t0) * 1e-9, drone_quat=quat)
+    labels = label_windows(poses.t, poses.ball, poses.drone, (stamps - t0) * 1e-9,
+                           drone_quat=poses.drone_quat)
     release = rec.meta.get('release_ns')
+    b, d = poses.ball_samples, poses.drone_samples
     visible = _ball_visible(rec.meta.get('event_camera'), stamps - windows[0].duration_ns // 2,
-                            tb, ball, td, drone)
+                            b.stamp_ns, b.position, d.stamp_ns, d.position)
     for w, target, dist, vis in zip(windows, labels.targets, labels.distance, visible):
         ttc = float(target[2])
         if not params.min_ttc_s < ttc <= params.max_ttc_s:
@@ -518,18 +496,24 @@ def _ball_visible(camera: dict | None, t_ns, tb, ball, td, drone) -> np.ndarray:
 
 
 def find_recordings(paths: list[str], splits_file: str | None = None) -> list[Recording]:
-    """Bags named on the command line, or found (metadata.yaml) under given folders.
+    """Bags named on the command line (folders or single .mcap / .db3 files), or found
+    (metadata.yaml) under given folders.
 
     The split of each bag comes from ``splits_file`` (JSON ``{name: split}`` or
     ``{split: [names]}``), else from a parent folder named like a split, else 'train'.
+    A single-file bag is named by its file name without the extension.
 
     Raises:
-        ConfigError: a path does not exist or holds no bag.
+        BagError: a path that is not a folder does not exist or is no bag file.
+        ConfigError: a folder holds no bag.
     """
     found: list[Path] = []
     for p in map(Path, paths):
-        if not p.exists():
-            raise ConfigError(f'{str(p)!r} does not exist')
+        if not p.is_dir():
+            with Bag(p):  # a missing path or a file: the bag opener says what is wrong
+                pass
+            found.append(p)
+            continue
         if (p / 'metadata.yaml').is_file():
             found.append(p)
             continue
@@ -547,15 +531,17 @@ def find_recordings(paths: list[str], splits_file: str | None = None) -> list[Re
                 split_of[key] = value
     recs = []
     for bag in found:
-        split = split_of.get(bag.name) or next((q.name for q in bag.parents if q.name in SPLITS),
-                                                'train')
-        recs.append(Recording(name=bag.name, path=bag, split=split))
+        name = bag.name if bag.is_dir() else bag.stem
+        split = split_of.get(name) or next((q.name for q in bag.parents if q.name in SPLITS),
+                                           'train')
+        recs.append(Recording(name=name, path=bag, split=split))
     return recs
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='eva_ros dataset', description=__doc__.split('\n')[0])
-    parser.add_argument('bags', nargs='+', help='bag folders, or folders holding bags')
+    parser.add_argument('bags', nargs='+', help='bag folders or single .mcap / .db3 files, '
+                        'or folders holding bags')
     parser.add_argument('--out', required=True, help='cache folder to write')
     parser.add_argument('--splits', help='JSON file: {bag name: split} or {split: [names]}')
     parser.add_argument('--window-us', type=int, default=BuildParams.window_us)

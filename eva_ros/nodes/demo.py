@@ -29,11 +29,20 @@ from pathlib import Path
 
 import numpy as np
 
-from eva_ros.errors import EvaError, user_error
+from eva_ros.bag.reader import Bag
+from eva_ros.errors import BagError, EvaError, user_error
+from eva_ros.topics import (
+    BALL,
+    COLLISION_POINT,
+    DIAGNOSTICS,
+    EVENTS,
+    IMAGES,
+    PREDICTOR_NODE,
+    REPLAYER_NODE,
+    TIME_TO_COLLISION,
+    resolved,
+)
 
-EVENTS = '/event_camera/events'
-IMAGES = '/camera/image_raw'
-BALL, DRONE = '/vicon/ball', '/vicon/drone'
 RANGES = ((0.0, 0.5), (0.5, 1.0), (1.0, 1.5), (1.5, 2.0), (2.0, math.inf))
 
 
@@ -41,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog='eva_ros demo', description=__doc__.split('\n')[0]
                                 + '. Two processes over DDS (replayer, predictor); predictions '
                                 'shown against the Vicon ground truth.')
-    p.add_argument('bag', help='bag folder (e.g. bags/throw_000)')
+    p.add_argument('bag', help='bag folder (e.g. bags/throw_000), or a single .mcap / .db3 file')
     p.add_argument('--model', default='fusion', help='evs, rgb, fusion (shipped) or a path '
                    '(default fusion)')
     p.add_argument('--backend', default='auto', help='auto, onnxruntime or torch')
@@ -55,34 +64,16 @@ def build_parser() -> argparse.ArgumentParser:
 class Truth:
     """Ground truth of a bag from its Vicon poses: target (y, z, TTC) of a window end."""
 
-    def __init__(self, bag_path: Path):
-        from eva_ros.bag.reader import Bag
-        from eva_ros.bag.types import typestore
+    def __init__(self, bag: Bag):
+        """Raises BagError when the bag's poses cannot be read or are too few."""
+        from eva_ros.bag.poses import read_poses
         from eva_ros.learn.labels import find_collision
 
-        store = typestore()
-        series = {BALL: ([], [], []), DRONE: ([], [], [])}
-        with Bag(bag_path) as bag:
-            missing = [t for t in series if t not in bag.topics]
-            if missing:
-                raise EvaError(f'bag has no {missing} poses: no ground truth')
-            for r in bag.records(list(series)):
-                m = store.deserialize_cdr(r.data, r.msgtype)
-                t, xyz, q = series[r.topic]
-                t.append(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)
-                p, o = m.pose.position, m.pose.orientation
-                xyz.append((p.x, p.y, p.z))
-                q.append((o.x, o.y, o.z, o.w))
-        tb, ball, _ = (np.asarray(v) for v in series[BALL])
-        td, drone, dq = (np.asarray(v) for v in series[DRONE])
-        ob, od = np.argsort(tb, kind='stable'), np.argsort(td, kind='stable')
-        tb, ball, td, drone, dq = tb[ob], ball[ob], td[od], drone[od], dq[od]
-        self.t0 = int(tb[0])
-        self.t = (tb - self.t0) * 1e-9
-        self.ball = ball
-        drone_b = np.stack([np.interp(tb, td, drone[:, a]) for a in range(3)], axis=1)
-        quat = dq[np.clip(np.searchsorted(td, tb), 0, len(td) - 1)]
-        self.collision = find_collision(self.t, ball, drone_b, quat)
+        poses = read_poses(bag)
+        self.t0 = poses.t0_ns
+        self.t = poses.t
+        self.ball = poses.ball
+        self.collision = find_collision(poses.t, poses.ball, poses.drone, poses.drone_quat)
 
     def at(self, stamp_ns: int) -> tuple[float, float, float, float]:
         """(y m, z m, TTC s, true ball distance m) for a window ending at stamp_ns."""
@@ -97,7 +88,7 @@ class Truth:
 class Listener:
     """The demo's own node: predictions (paired by stamp), diagnostics, topic counts."""
 
-    def __init__(self, node_name: str = 'predictor'):
+    def __init__(self, node_name: str = PREDICTOR_NODE):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PointStamped
@@ -114,13 +105,13 @@ class Listener:
         self.ttcs: dict[int, float] = {}
         self.ready: list[int] = []
         self.diag: dict = {}
-        self.counts = {EVENTS: 0, IMAGES: 0}
+        self.counts = {EVENTS.name: 0, IMAGES.name: 0}
         self.subs = [
-            self.node.create_subscription(PointStamped, f'/{node_name}/collision_point',
+            self.node.create_subscription(PointStamped, resolved(COLLISION_POINT, node_name),
                                           self._on_point, reliable),
-            self.node.create_subscription(TimeReference, f'/{node_name}/time_to_collision',
+            self.node.create_subscription(TimeReference, resolved(TIME_TO_COLLISION, node_name),
                                           self._on_ttc, reliable),
-            self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag,
+            self.node.create_subscription(DiagnosticArray, DIAGNOSTICS.name, self._on_diag,
                                           reliable),
         ]
         from rclpy.qos import qos_profile_sensor_data
@@ -189,7 +180,7 @@ class Listener:
         ~/resume; False if it died or the deadline passed."""
         from std_srvs.srv import Trigger
 
-        client = self.node.create_client(Trigger, '/replayer/resume')
+        client = self.node.create_client(Trigger, f'/{REPLAYER_NODE}/resume')
         while not (all(s.get_publisher_count() for s in self.subs[3:])
                    and client.service_is_ready()):
             if replayer.poll() is not None or time.monotonic() > deadline:
@@ -211,7 +202,7 @@ class Listener:
 
 
 def _msg_class(topic: str):
-    if topic == EVENTS:
+    if topic == EVENTS.name:
         from event_camera_msgs.msg import EventPacket
 
         return EventPacket
@@ -247,25 +238,29 @@ def _tail(path: Path, n: int = 5) -> str:
 def run(args) -> int:
     import tempfile
 
-    from eva_ros.bag.reader import check_bag_path
     from eva_ros.runtime.engine import resolve_model
 
-    bag = check_bag_path(args.bag)
+    bag = Path(args.bag)
+    # Opened here as the replayer will open it: what it cannot play fails now, in one line.
+    no_truth = ''
+    with Bag(bag) as opened:
+        try:
+            truth: Truth | None = Truth(opened)
+        except BagError as exc:
+            truth, no_truth = None, str(exc)
     try:
         model = str(resolve_model(args.model))
     except EvaError as exc:
         model = None
         print(f'demo: {exc}\ndemo: no model, so replay only: showing what the sensors publish, '
               'no predictions', flush=True)
-    try:
-        truth = Truth(bag)
+    if truth is None:
+        print(f'demo: {no_truth}: no ground truth', flush=True)
+    else:
         c = truth.collision
-        print(f'demo: ground truth from {BALL}: collision at y={c.point[1]:+.3f} m '
+        print(f'demo: ground truth from {BALL.name}: collision at y={c.point[1]:+.3f} m '
               f'z={c.point[2]:+.3f} m, t={c.t:.3f} s after the first pose'
               + (' (at the barrier)' if c.at_barrier else ''), flush=True)
-    except EvaError as exc:
-        truth = None
-        print(f'demo: {exc}', flush=True)
 
     # A domain of its own (the user's other nodes are not disturbed), discovery on
     # this host only.
@@ -302,7 +297,7 @@ def run(args) -> int:
         # this one, and the predictor would miss the start of the throw).
         replayer = _start('eva_ros.nodes.replayer',
                           [str(bag), '--rate', str(args.rate), '--start-paused',
-                           '--wait-for', EVENTS, IMAGES,
+                           '--wait-for', EVENTS.name, IMAGES.name,
                            '--wait-count', '2' if model is not None else '1'],
                           env, logs / 'replayer.log')
         if not listener.resume_when_matched(replayer, deadline):
@@ -363,7 +358,7 @@ def _summary(rows, truth, listener, replay_line: str, model) -> None:
     with listener.lock:
         counts = dict(listener.counts)
         diag = dict(listener.diag)
-    print(f'received here: {counts[EVENTS]} event packets, {counts[IMAGES]} images')
+    print(f'received here: {counts[EVENTS.name]} event packets, {counts[IMAGES.name]} images')
     if model is None:
         print('(replay only: no model, no predictions)')
         return

@@ -1,23 +1,9 @@
 """Write a simulated recording as a ROS 2 bag, the way the drone's drivers would record it.
 
-Topics (contract: ``msg_docs/scenario.md``):
-
-=========================  ==================================  =========================
-topic                      type                                offered QoS
-=========================  ==================================  =========================
-/event_camera/events       event_camera_msgs/msg/EventPacket   best_effort, volatile,
-                                                               keep_last 1000
-/camera/image_raw          sensor_msgs/msg/Image               best_effort, volatile,
-                                                               keep_last 5
-/camera/camera_info        sensor_msgs/msg/CameraInfo          best_effort, volatile,
-                                                               keep_last 5
-/vicon/ball, /vicon/drone  geometry_msgs/msg/PoseStamped       reliable, volatile,
-                                                               keep_last 10
-/tf_static                 tf2_msgs/msg/TFMessage              reliable, transient_local,
-                                                               keep_last 1
-/eva/scenario              std_msgs/msg/String                 reliable, transient_local,
-                                                               keep_last 1
-=========================  ==================================  =========================
+Topics (contract: ``msg_docs/scenario.md``): :data:`RECORDED`, with the names, types and
+offered QoS of :mod:`eva_ros.topics` (events ``/event_camera/events`` and images
+``/camera/image_raw`` best_effort as the drivers offer them; poses, ``/tf_static`` and
+``/eva/scenario`` reliable, the last two transient_local).
 
 Event packets: one per ``packet_us`` (1 ms) of sensor time holding events, EVT 3.0
 (one stateful encoder per stream), ``seq`` from 0, ``time_base`` 0, ``frame_id``
@@ -37,19 +23,18 @@ from pathlib import Path
 import numpy as np
 
 import eva_ros
+from eva_ros import topics
+from eva_ros.bag import poses
+from eva_ros.bag.reader import Bag
 from eva_ros.bag.types import typestore
 from eva_ros.errors import BagError, ConfigError
 from eva_ros.sim.geometry import quaternion_from_matrix
 from eva_ros.sim.recording import Recording
 from eva_ros.sim.scenario import to_dict
 
-TOPIC_EVENTS = '/event_camera/events'
-TOPIC_IMAGE = '/camera/image_raw'
-TOPIC_CAMERA_INFO = '/camera/camera_info'
-TOPIC_BALL = '/vicon/ball'
-TOPIC_DRONE = '/vicon/drone'
-TOPIC_TF_STATIC = '/tf_static'
-TOPIC_SCENARIO = '/eva/scenario'
+RECORDED = (topics.EVENTS, topics.IMAGES, topics.CAMERA_INFO, topics.BALL, topics.DRONE,
+            topics.TF_STATIC, topics.SCENARIO)
+"""The topics of a simulated bag, in the order their connections are written."""
 
 WORLD_FRAME = 'world'
 DRONE_FRAME = 'base_link'
@@ -58,7 +43,8 @@ CUSTOM_KEY = 'eva_ros.scenario'
 """Key of the scenario JSON in the bag's metadata.yaml ``custom_data``."""
 
 
-def _qos(reliable: bool, transient: bool, depth: int):
+def _qos(qos: topics.Qos):
+    """The rosbags profile of ``qos``, as rosbag2 records an offer."""
     from rosbags.interfaces import (
         Qos,
         QosDurability,
@@ -72,9 +58,9 @@ def _qos(reliable: bool, transient: bool, depth: int):
     infinite = QosTime(9223372036, 854775807)
     return Qos(
         QosHistory.KEEP_LAST,
-        depth,
-        QosReliability.RELIABLE if reliable else QosReliability.BEST_EFFORT,
-        QosDurability.TRANSIENT_LOCAL if transient else QosDurability.VOLATILE,
+        qos.depth,
+        QosReliability.RELIABLE if qos.reliable else QosReliability.BEST_EFFORT,
+        QosDurability.TRANSIENT_LOCAL if qos.transient_local else QosDurability.VOLATILE,
         infinite,
         infinite,
         QosLiveliness.AUTOMATIC,
@@ -149,7 +135,7 @@ def _messages(rec: Recording):
     msgs = []
 
     text = scenario_message(rec)
-    msgs.append((t0_ns, TOPIC_SCENARIO, types['std_msgs/msg/String'](data=text),
+    msgs.append((t0_ns, topics.SCENARIO.name, types['std_msgs/msg/String'](data=text),
                  'std_msgs/msg/String'))  # fmt: skip
     transforms = []
     for cam in (ev_cam, rgb_cam):
@@ -164,7 +150,8 @@ def _messages(rec: Recording):
                 ),
             )
         )
-    msgs.append((t0_ns, TOPIC_TF_STATIC, types['tf2_msgs/msg/TFMessage'](transforms=transforms),
+    msgs.append((t0_ns, topics.TF_STATIC.name,
+                 types['tf2_msgs/msg/TFMessage'](transforms=transforms),
                  'tf2_msgs/msg/TFMessage'))  # fmt: skip
 
     packet = types['event_camera_msgs/msg/EventPacket']
@@ -179,7 +166,7 @@ def _messages(rec: Recording):
             is_bigendian=False,
             events=np.frombuffer(payload, dtype=np.uint8),
         )
-        msgs.append((recv, TOPIC_EVENTS, msg, packet.__msgtype__))
+        msgs.append((recv, topics.EVENTS.name, msg, packet.__msgtype__))
 
     image = types['sensor_msgs/msg/Image']
     info = types['sensor_msgs/msg/CameraInfo']
@@ -193,12 +180,12 @@ def _messages(rec: Recording):
         )
         header = _header(types, stamp, rgb_cam.frame_id)
         channels = 3 if frame.encoding == 'rgb8' else 1
-        msgs.append((recv, TOPIC_IMAGE, image(
+        msgs.append((recv, topics.IMAGES.name, image(
             header=header, height=rgb_cam.height, width=rgb_cam.width,
             encoding=frame.encoding, is_bigendian=0, step=rgb_cam.width * channels,
             data=np.ascontiguousarray(frame.data).reshape(-1),
         ), image.__msgtype__))  # fmt: skip
-        msgs.append((recv, TOPIC_CAMERA_INFO, info(
+        msgs.append((recv, topics.CAMERA_INFO.name, info(
             header=header, height=rgb_cam.height, width=rgb_cam.width,
             distortion_model='plumb_bob', d=np.zeros(5), k=k.reshape(-1),
             r=np.eye(3).reshape(-1), p=p.reshape(-1), binning_x=0, binning_y=0,
@@ -213,7 +200,7 @@ def _messages(rec: Recording):
     stamps = rec.host_ns(rec.vicon_t)
     for i, stamp in enumerate(stamps):
         for j, (topic, xyz) in enumerate(
-            ((TOPIC_BALL, rec.ball_world[i]), (TOPIC_DRONE, rec.drone_world[i]))
+            ((topics.BALL.name, rec.ball_world[i]), (topics.DRONE.name, rec.drone_world[i]))
         ):
             msg = pose_t(
                 header=_header(types, int(stamp), WORLD_FRAME),
@@ -223,16 +210,8 @@ def _messages(rec: Recording):
     return msgs
 
 
-TOPIC_QOS = {
-    TOPIC_EVENTS: (False, False, 1000),
-    TOPIC_IMAGE: (False, False, 5),
-    TOPIC_CAMERA_INFO: (False, False, 5),
-    TOPIC_BALL: (True, False, 10),
-    TOPIC_DRONE: (True, False, 10),
-    TOPIC_TF_STATIC: (True, True, 1),
-    TOPIC_SCENARIO: (True, True, 1),
-}
-"""Offered QoS per topic: (reliable, transient_local, depth)."""
+TOPIC_QOS = {t.name: t.qos for t in RECORDED}
+"""Offered QoS per topic name (the topics' own, from :mod:`eva_ros.topics`)."""
 
 
 def write_bag(
@@ -274,12 +253,12 @@ def write_bag(
         writer.set_custom_data('eva_ros.seed', str(rec.scenario.seed))
         with writer:
             conns = {}
-            for topic in TOPIC_QOS:
+            for topic, qos in TOPIC_QOS.items():
                 if not any(m[1] == topic for m in msgs):
                     continue
                 msgtype = next(m[3] for m in msgs if m[1] == topic)
                 conns[topic] = writer.add_connection(
-                    topic, msgtype, typestore=store, offered_qos_profiles=[_qos(*TOPIC_QOS[topic])]
+                    topic, msgtype, typestore=store, offered_qos_profiles=[_qos(qos)]
                 )
             for i in order:
                 recv, topic, msg, msgtype = msgs[i]
@@ -295,68 +274,20 @@ def write_bag(
 # ------------------------------------------------------------------------ reading
 
 
-@dataclasses.dataclass(frozen=True)
-class Poses:
-    """Vicon samples of a bag: header stamps as ``t0_ns + t * 1e9`` (t in s), ball and
-    drone positions (n, 3) in the world frame (m)."""
+def read_poses(path: str | Path) -> poses.Poses:
+    """The /vicon/ball and /vicon/drone samples of the bag at ``path`` (drone interpolated
+    at the ball's stamps): :func:`eva_ros.bag.poses.read_poses`.
 
-    t0_ns: int
-    t: np.ndarray
-    ball: np.ndarray
-    drone: np.ndarray
-
-
-def iter_messages(path: str | Path, topics: tuple[str, ...]):
-    """Yield (topic, receive ns, message) of ``topics`` from a bag, in receive order.
-
-    Raises BagError for a missing or unreadable bag.
+    Raises BagError when the bag cannot be read or has too few poses.
     """
-    from rosbags.rosbag2 import Reader
-    from rosbags.rosbag2.errors import ReaderError
-
-    from eva_ros.bag.reader import check_bag_path
-
-    path = check_bag_path(path)
-    store = typestore()
-    try:
-        with Reader(path) as reader:
-            conns = [c for c in reader.connections if c.topic in topics]
-            if not conns:  # rosbags reads every topic for an empty selection
-                return
-            for conn, stamp, raw in reader.messages(connections=conns):
-                yield conn.topic, stamp, store.deserialize_cdr(raw, conn.msgtype)
-    except ReaderError as exc:
-        raise BagError(f'cannot read bag {str(path)!r}: {exc}') from None
-
-
-def _ns(stamp) -> int:
-    return int(stamp.sec) * 10**9 + int(stamp.nanosec)
-
-
-def read_poses(path: str | Path) -> Poses:
-    """The /vicon/ball and /vicon/drone samples of a bag (drone interpolated at the
-    ball's stamps). Raises BagError when the bag has no ball poses."""
-    series = {TOPIC_BALL: ([], []), TOPIC_DRONE: ([], [])}
-    for topic, _, msg in iter_messages(path, (TOPIC_BALL, TOPIC_DRONE)):
-        p = msg.pose.position
-        series[topic][0].append(_ns(msg.header.stamp))
-        series[topic][1].append((p.x, p.y, p.z))
-    if len(series[TOPIC_BALL][0]) < 5 or not series[TOPIC_DRONE][0]:
-        raise BagError(f'bag {str(path)!r} has too few {TOPIC_BALL} / {TOPIC_DRONE} poses')
-    t_ball = np.asarray(series[TOPIC_BALL][0], dtype=np.int64)
-    order = np.argsort(t_ball, kind='stable')
-    t0 = int(t_ball[order[0]])
-    t = (t_ball[order] - t0) * 1e-9
-    ball = np.asarray(series[TOPIC_BALL][1])[order]
-    t_drone = (np.asarray(series[TOPIC_DRONE][0], dtype=np.int64) - t0) * 1e-9
-    d = np.asarray(series[TOPIC_DRONE][1])
-    od = np.argsort(t_drone, kind='stable')
-    drone = np.stack([np.interp(t, t_drone[od], d[od, a]) for a in range(3)], axis=1)
-    return Poses(t0, t, ball, drone)
+    with Bag(path) as bag:
+        return poses.read_poses(bag)
 
 
 def read_scenario_json(path: str | Path) -> dict:
     """The /eva/scenario document of a simulated bag. Raises BagError if it has none."""
-    for _, _, msg in iter_messages(path, (TOPIC_SCENARIO,)):
-        return json.loads(msg.data)
-    raise BagError(f'bag {str(path)!r} has no {TOPIC_SCENARIO} message')
+    name = topics.SCENARIO.name
+    with Bag(path) as bag:
+        for m in bag.messages([name]):
+            return json.loads(m.msg.data)
+    raise BagError(f'bag {str(path)!r} has no {name} message')

@@ -45,9 +45,15 @@ def _cameras(doc: dict | None):
 def load(bag: str | Path) -> dict:
     """Everything the sheet shows, read from ``bag``: events (EVENT_DTYPE, sensor us),
     the sensor->ROS offset (ns), images (stamp ns, RGB array), poses, scenario doc."""
-    from eva_ros.sim import bagio
+    import json
+
+    from eva_ros.bag.poses import read_poses
+    from eva_ros.bag.reader import Bag
+    from eva_ros.bag.types import stamp_ns
+    from eva_ros.events import empty_events
     from eva_ros.stream.evt3 import Evt3Decoder
     from eva_ros.stream.image import image_array
+    from eva_ros.topics import EVENTS, IMAGES, SCENARIO
 
     chunks = []
     offsets = []
@@ -55,35 +61,32 @@ def load(bag: str | Path) -> dict:
     decoder = None
     doc = None
     size = (320, 320)
-    topics = (bagio.TOPIC_EVENTS, bagio.TOPIC_IMAGE, bagio.TOPIC_SCENARIO)
-    for topic, _, msg in bagio.iter_messages(bag, topics):
-        if topic == bagio.TOPIC_EVENTS:
-            if msg.encoding != 'evt3':
-                raise ConfigError(f'event encoding {msg.encoding!r} is not evt3')
-            if decoder is None:
-                size = (int(msg.width), int(msg.height))
-                decoder = Evt3Decoder(*size)
-            ev, _ = decoder.decode(msg.events)
-            if ev.size:
-                chunks.append(ev)
-                offsets.append(bagio._ns(msg.header.stamp) - int(ev['t'][0]) * 1000)
-        elif topic == bagio.TOPIC_IMAGE:
-            rgb = image_array(msg.encoding, msg.width, msg.height, msg.step, msg.is_bigendian,
-                              msg.data)  # fmt: skip
-            images.append((bagio._ns(msg.header.stamp), rgb))
-        else:
-            import json
-
-            doc = json.loads(msg.data)
-    from eva_ros.events import empty_events
-
+    with Bag(bag) as b:
+        for topic, _, _, msg in b.messages([EVENTS.name, IMAGES.name, SCENARIO.name]):
+            if topic == EVENTS.name:
+                if msg.encoding != 'evt3':
+                    raise ConfigError(f'event encoding {msg.encoding!r} is not evt3')
+                if decoder is None:
+                    size = (int(msg.width), int(msg.height))
+                    decoder = Evt3Decoder(*size)
+                ev, _ = decoder.decode(msg.events)
+                if ev.size:
+                    chunks.append(ev)
+                    offsets.append(stamp_ns(msg.header.stamp) - int(ev['t'][0]) * 1000)
+            elif topic == IMAGES.name:
+                rgb = image_array(msg.encoding, msg.width, msg.height, msg.step,
+                                  msg.is_bigendian, msg.data)  # fmt: skip
+                images.append((stamp_ns(msg.header.stamp), rgb))
+            else:
+                doc = json.loads(msg.data)
+        poses = read_poses(b)
     events = np.concatenate(chunks) if chunks else empty_events()
     return {
         'events': events,
         'offset_ns': min(offsets) if offsets else 0,
         'size': size,
         'images': images,
-        'poses': bagio.read_poses(bag),
+        'poses': poses,
         'scenario': doc,
     }
 
@@ -233,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog='eva_ros render', description='render one recording as a PNG contact sheet'
     )
-    parser.add_argument('bag', help='bag folder')
+    parser.add_argument('bag', help='bag folder, or a single .mcap / .db3 file')
     parser.add_argument('--out', required=True, help='PNG file to write')
     parser.add_argument('--columns', type=int, default=5, help='instants shown (default 5)')
     parser.add_argument('--span', type=float, default=0.5,

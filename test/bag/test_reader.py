@@ -81,6 +81,48 @@ def test_bag_errors_name_the_path(tmp_path):
         Bag(bad)
 
 
+def test_messages_are_deserialised_and_bad_bytes_name_the_topic(tmp_path):
+    from eva_ros.bag.reader import Record
+
+    bag_path = sensor_bag(tmp_path / 'b', seconds=0.05)
+    with Bag(bag_path) as bag:
+        (m,) = list(bag.messages([SCENARIO]))
+        assert (m.topic, m.msgtype, m.timestamp, m.msg.data) == (
+            SCENARIO, 'std_msgs/msg/String', T0, 'test')
+        assert list(bag.messages([])) == [] and list(bag.messages(['/absent'])) == []
+        assert bag.duration_ns == bag.end_ns - bag.start_ns + 1 > 0
+        bad = Record(SCENARIO, 'std_msgs/msg/String', bag.topics[SCENARIO].qos, T0, b'\0\1')
+        with pytest.raises(BagError, match=r"cannot read bag '.*b': bad std_msgs/msg/String "
+                                           r'message on /eva/scenario'):
+            bag.deserialize(bad)
+
+
+def test_empty_storage_identifier_and_single_files(tmp_path):
+    """Recordings of the ROS event camera tools leave storage_identifier empty."""
+    for storage, suffix in (('mcap', '.mcap'), ('sqlite3', '.db3')):
+        bag_path = sensor_bag(tmp_path / storage, seconds=0.05, storage=storage)
+        meta_path = bag_path / 'metadata.yaml'
+        yaml = YAML(typ='safe')
+        meta = yaml.load(meta_path.read_text())
+        meta['rosbag2_bagfile_information']['storage_identifier'] = ''
+        with meta_path.open('w') as out:
+            yaml.dump(meta, out)
+        with Bag(bag_path) as bag:
+            assert bag.storage == storage
+            n = len(list(bag.records()))
+        (single,) = bag_path.glob(f'*{suffix}')
+        with Bag(single) as bag:
+            assert bag.storage == storage and len(list(bag.records())) == n > 0
+
+
+def test_metadata_that_is_not_rosbag2(tmp_path):
+    (tmp_path / 'm').mkdir()
+    (tmp_path / 'm' / 'metadata.yaml').write_text('not: a bag\n')
+    with pytest.raises(BagError, match=r"cannot read bag '.*m': metadata.yaml is not rosbag2 "
+                                       r"metadata \(KeyError: 'rosbag2_bagfile_information'\)"):
+        Bag(tmp_path / 'm')
+
+
 def test_select_topics_include_exclude_patterns():
     names = ['/a', '/vicon/ball', '/vicon/drone', '/b']
     assert select_topics(names) == names

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from cache_helpers import make_cache, synthetic_windows
 
-from eva_ros.errors import ConfigError
+from eva_ros.errors import BagError, ConfigError
 from eva_ros.learn.dataset import (
     BuildParams,
     Cache,
@@ -89,8 +89,11 @@ def test_errors(tmp_path):
         build_cache(recs, tmp_path / 'c', source=lambda r, p: iter(()))
     with pytest.raises(ConfigError, match="recording 'a' has unknown split 'dev'"):
         build_cache([Recording('a', tmp_path, split='dev')], tmp_path / 'c')
-    with pytest.raises(ConfigError, match="'.*nope' does not exist"):
+    with pytest.raises(BagError, match="bag '.*nope' does not exist"):
         find_recordings([str(tmp_path / 'nope')])
+    (tmp_path / 'notes.txt').write_text('x')
+    with pytest.raises(BagError, match=r'neither a bag folder nor a \.mcap/\.db3 file'):
+        find_recordings([str(tmp_path / 'notes.txt')])
     with pytest.raises(ConfigError, match='holds no bag'):
         find_recordings([str(tmp_path)])
 

@@ -15,6 +15,7 @@ from eva_ros.sim import bagio
 from eva_ros.sim.recording import simulate
 from eva_ros.sim.scenario import SimConfig, from_dict, sample_scenario
 from eva_ros.stream.evt3 import Evt3Decoder
+from eva_ros.topics import BALL, DRONE, EVENTS, IMAGES, SCENARIO
 
 
 @pytest.fixture(scope='module')
@@ -42,21 +43,28 @@ def read_all(path):
 
 def test_bag_topics_types_and_qos(bag, recording):
     conns, msgs, _ = read_all(bag)
-    assert conns[bagio.TOPIC_EVENTS].msgtype == EVENT_PACKET
-    assert conns[bagio.TOPIC_EVENTS].digest == EVENT_PACKET_RIHS01
-    assert conns[bagio.TOPIC_IMAGE].msgtype == 'sensor_msgs/msg/Image'
-    assert conns[bagio.TOPIC_BALL].msgtype == 'geometry_msgs/msg/PoseStamped'
-    assert conns[bagio.TOPIC_SCENARIO].msgtype == 'std_msgs/msg/String'
-    (qos,) = conns[bagio.TOPIC_EVENTS].ext.offered_qos_profiles
+    assert conns[EVENTS.name].msgtype == EVENT_PACKET
+    assert conns[EVENTS.name].digest == EVENT_PACKET_RIHS01
+    assert conns[IMAGES.name].msgtype == 'sensor_msgs/msg/Image'
+    assert conns[BALL.name].msgtype == 'geometry_msgs/msg/PoseStamped'
+    assert conns[SCENARIO.name].msgtype == 'std_msgs/msg/String'
+    (qos,) = conns[EVENTS.name].ext.offered_qos_profiles
     assert qos.reliability == QosReliability.BEST_EFFORT
     assert qos.durability == QosDurability.VOLATILE
-    (qos,) = conns[bagio.TOPIC_SCENARIO].ext.offered_qos_profiles
+    (qos,) = conns[SCENARIO.name].ext.offered_qos_profiles
     assert qos.reliability == QosReliability.RELIABLE
     assert qos.durability == QosDurability.TRANSIENT_LOCAL
-    assert len(msgs[bagio.TOPIC_IMAGE]) == len(recording.frames) >= 10
-    n_poses = len(msgs[bagio.TOPIC_BALL])
-    assert n_poses == len(msgs[bagio.TOPIC_DRONE]) == recording.vicon_t.size
+    assert len(msgs[IMAGES.name]) == len(recording.frames) >= 10
+    n_poses = len(msgs[BALL.name])
+    assert n_poses == len(msgs[DRONE.name]) == recording.vicon_t.size
     assert n_poses in (50, 51)  # 0.25 s at 200 Hz
+    # Every topic as eva_ros.topics declares it: type and offered QoS.
+    for topic in bagio.RECORDED:
+        (qos,) = conns[topic.name].ext.offered_qos_profiles
+        assert conns[topic.name].msgtype == topic.msgtype
+        assert qos.depth == topic.qos.depth
+        assert (qos.reliability == QosReliability.RELIABLE) == topic.qos.reliable
+        assert (qos.durability == QosDurability.TRANSIENT_LOCAL) == topic.qos.transient_local
 
 
 def ns(stamp):
@@ -65,7 +73,7 @@ def ns(stamp):
 
 def test_event_packets_like_metavision_driver(bag, recording):
     _, msgs, _ = read_all(bag)
-    packets = [m for _, m in msgs[bagio.TOPIC_EVENTS]]
+    packets = [m for _, m in msgs[EVENTS.name]]
     assert [p.seq for p in packets] == list(range(len(packets)))
     fields = {(p.width, p.height, p.encoding, p.time_base) for p in packets}
     assert fields == {(320, 320, 'evt3', 0)}
@@ -73,7 +81,7 @@ def test_event_packets_like_metavision_driver(bag, recording):
     decoder = Evt3Decoder(320, 320)
     decoded = []
     offsets = []
-    for recv, p in msgs[bagio.TOPIC_EVENTS]:
+    for recv, p in msgs[EVENTS.name]:
         ev, trig = decoder.decode(p.events)
         assert trig.size == 0
         decoded.append(ev)
@@ -93,7 +101,7 @@ def test_event_packets_like_metavision_driver(bag, recording):
 
 def test_images_vicon_and_scenario(bag, recording):
     _, msgs, meta = read_all(bag)
-    images = [m for _, m in msgs[bagio.TOPIC_IMAGE]]
+    images = [m for _, m in msgs[IMAGES.name]]
     first = images[0]
     assert (first.width, first.height, first.encoding, first.step) == (640, 480, 'rgb8', 1920)
     assert first.header.frame_id == 'camera_optical_frame'
@@ -101,12 +109,12 @@ def test_images_vicon_and_scenario(bag, recording):
     stamps = np.array([ns(m.header.stamp) for m in images])
     period = np.diff(stamps) / 1e6
     assert period == pytest.approx(20.0, abs=1.5)  # 50 fps with a little jitter
-    balls = [m for _, m in msgs[bagio.TOPIC_BALL]]
+    balls = [m for _, m in msgs[BALL.name]]
     assert balls[0].header.frame_id == 'world'
     assert np.diff([ns(m.header.stamp) for m in balls]) == pytest.approx(5e6, abs=1)
     p = balls[0].pose.position
     assert (p.x, p.y, p.z) == pytest.approx(tuple(recording.ball_world[0]))
-    ((_, text),) = msgs[bagio.TOPIC_SCENARIO]
+    ((_, text),) = msgs[SCENARIO.name]
     doc = json.loads(text.data)
     assert doc['seed'] == recording.scenario.seed
     assert from_dict(doc['scenario']) == recording.scenario
@@ -135,9 +143,9 @@ def test_sqlite3_and_bayer(tmp_path):
     path = bagio.write_bag(rec, tmp_path / 'throw', storage='sqlite3')
     assert (path / 'throw.db3').is_file()
     _, msgs, _ = read_all(path)
-    img = msgs[bagio.TOPIC_IMAGE][0][1]
+    img = msgs[IMAGES.name][0][1]
     assert (img.encoding, img.step, img.data.size) == ('bayer_rggb8', 640, 640 * 480)
-    assert len(msgs[bagio.TOPIC_EVENTS]) > 100
+    assert len(msgs[EVENTS.name]) > 100
 
 
 def test_write_errors(recording, tmp_path):
@@ -177,7 +185,7 @@ def foreign_bag(path, encoding='mono'):
         events=np.zeros(8, np.uint8),
     )  # fmt: skip
     with Writer(path, version=9) as writer:
-        conn = writer.add_connection(bagio.TOPIC_EVENTS, EVENT_PACKET, typestore=store)
+        conn = writer.add_connection(EVENTS.name, EVENT_PACKET, typestore=store)
         writer.write(conn, 10**9, store.serialize_cdr(msg, EVENT_PACKET))
     return path
 
@@ -196,6 +204,7 @@ def test_foreign_bag_errors(tmp_path, capsys):
 
 def test_corrupt_bag(tmp_path):
     (tmp_path / 'bad').mkdir()
-    (tmp_path / 'bad' / 'metadata.yaml').write_text('rosbag2_bagfile_information: {version: 99}')
+    (tmp_path / 'bad' / 'metadata.yaml').write_text(
+        'rosbag2_bagfile_information: {version: 99, storage_identifier: mcap}')
     with pytest.raises(BagError, match="cannot read bag '.*bad'"):
         bagio.read_poses(tmp_path / 'bad')

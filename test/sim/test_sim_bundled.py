@@ -1,6 +1,8 @@
 """The bundled bags: present, readable by rosbags and the replayer, labelled as documented."""
 
 import json
+import re
+import shlex
 from pathlib import Path
 
 import pytest
@@ -8,6 +10,7 @@ import pytest
 from eva_ros.bag.reader import Bag
 from eva_ros.learn.labels import find_collision
 from eva_ros.sim import bagio
+from eva_ros.topics import EVENTS, IMAGES
 
 BAGS = Path(__file__).resolve().parents[2] / 'bags'
 NAMES = ('throw_000', 'throw_001', 'throw_002')
@@ -23,8 +26,8 @@ def test_bundled_bag(name, manifest):
     path = BAGS / name
     assert (path / f'{name}.mcap').stat().st_size < 4_000_000
     with Bag(path) as bag:
-        assert bag.topics[bagio.TOPIC_EVENTS].qos.reliability == 'best_effort'
-        assert bag.topics[bagio.TOPIC_IMAGE].count in (11, 12)  # 0.24 s at 50 fps
+        assert bag.topics[EVENTS.name].qos.reliability == 'best_effort'
+        assert bag.topics[IMAGES.name].count in (11, 12)  # 0.24 s at 50 fps
     poses = bagio.read_poses(path)
     col = find_collision(poses.t, poses.ball, poses.drone)
     entry = manifest[name]
@@ -42,3 +45,24 @@ def test_one_of_each_kind(manifest):
     assert [manifest[n]['category'] for n in NAMES] == ['inside', 'outside', 'miss']
     assert [manifest[n]['inside'] for n in NAMES] == [True, False, False]
     assert [manifest[n]['collision']['at_barrier'] for n in NAMES] == [True, True, False]
+
+
+def readme_command() -> list[str]:
+    """The arguments of the ``eva_ros simulate`` line of bags/README.md (the documented way
+    to regenerate the bags), so the test checks what the README tells people to run."""
+    text = (BAGS / 'README.md').read_text().replace('\\\n', ' ')
+    (line,) = re.findall(r'eva_ros simulate (.*)', text)
+    return shlex.split(line)
+
+
+def test_bundled_bags_regenerate_byte_for_byte(tmp_path):
+    from eva_ros import cli
+
+    args = readme_command()
+    args[args.index('--out') + 1] = str(tmp_path)
+    assert cli.main(['simulate', *args, '--jobs', '2', '--no-progress']) == 0
+    files = sorted(f.relative_to(BAGS) for f in BAGS.rglob('*') if f.name != 'README.md')
+    assert sorted(f.relative_to(tmp_path) for f in tmp_path.rglob('*')) == files
+    for f in files:
+        if (BAGS / f).is_file():
+            assert (tmp_path / f).read_bytes() == (BAGS / f).read_bytes(), f
