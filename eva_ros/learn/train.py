@@ -42,17 +42,23 @@ import queue
 import sys
 import threading
 import time
+from collections.abc import Callable
 from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
 from torch.nn import functional
 
 from eva_ros.errors import ConfigError, EvaError, user_error
-from eva_ros.models.compress.spec import CompressionSpec
 from eva_ros.models.config import MODALITIES, ModelConfig, TargetNorm
+from eva_ros.models.spec import CompressionSpec
+
+if TYPE_CHECKING:
+    from eva_ros.learn.dataset import Cache
+    from eva_ros.models.checkpoint import Checkpoint
 
 
 @dataclass(frozen=True)
@@ -89,7 +95,7 @@ class TrainConfig:
     device: str = 'auto'  # 'auto' (cuda if present), 'cpu', 'cuda'
     max_minutes: float = 0.0  # wall-time budget; 0: none
     progress: bool = True
-    # a spec string of eva_ros.models.compress.spec ('lsq+:4', 'binary:irnet'); '': float
+    # a spec string of eva_ros.models.spec ('lsq+:4', 'binary:irnet'); '': float
     compression: str = ''
     init: str = ''  # float checkpoint to start from (ReActNet: also the teacher)
     init_events: str = ''  # fusion: EVS checkpoint whose encoder starts the event branch
@@ -110,7 +116,7 @@ class TrainConfig:
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ConfigError(f'{name} must be in [0, 1], got {getattr(self, name)!r}')
         if self.compression:
-            from eva_ros.models.compress.spec import CompressionSpec
+            from eva_ros.models.spec import CompressionSpec
 
             spec = CompressionSpec.parse(self.compression)
             if spec.method == 'reactnet' and not self.init:
@@ -343,7 +349,8 @@ def measure_bf16(cfg: ModelConfig, batch: int, device: torch.device, steps: int 
     round of each counts, so that a burst of load from other processes does not decide.
     Runs under a forked RNG, on its own models and optimizers: the real run is unaffected.
     """
-    from eva_ros.models.nets import build_model, example_inputs
+    from eva_ros.models.build import build_model
+    from eva_ros.models.nets import example_inputs
 
     with torch.random.fork_rng(devices=[]):
         setups = []
@@ -490,22 +497,42 @@ def _start_csv(path: Path, start_epoch: int):
     path.write_text('\n'.join([CSV_HEADER, *rows]) + '\n')
 
 
-def train(tc: TrainConfig, resume: str | None = None, log=print) -> dict:
-    """Run one training; returns the final metrics. See the module docstring.
+# ----------------------------------------------------------------------------- the recipe's steps
+
+
+@dataclass(frozen=True)
+class Process:
+    """This process of the run: its rank among ``world`` processes (1: no DDP), its
+    device, ``torch.distributed`` (None without DDP), its log (silent off rank 0) and the
+    ``time.monotonic()`` of its start (s)."""
+
+    rank: int
+    world: int
+    device: torch.device
+    dist: Any
+    say: Callable[..., None]
+    t_start: float
+
+    @property
+    def main(self) -> bool:
+        """Rank 0, the process that writes the files."""
+        return self.rank == 0
+
+    def elapsed(self, earlier: float) -> float:
+        """Wall time of the run (s): ``earlier`` (s, before a resume) plus this process's."""
+        return earlier + time.monotonic() - self.t_start
+
+
+def start_process(tc: TrainConfig, log: Callable[..., None]) -> Process:
+    """Join DDP (under torchrun), set the CPU threads and determinism, seed torch and numpy
+    with ``tc.seed`` + rank (each rank its own dropout masks).
 
     Raises:
-        ConfigError: bad data (empty split, unknown cache) or inconsistent resume.
+        ConfigError: device 'cuda' asked for without a CUDA device.
     """
-    from tqdm import tqdm
-
-    from eva_ros.learn.dataset import Cache
-    from eva_ros.models.checkpoint import load_checkpoint, save_checkpoint
-    from eva_ros.models.nets import build_model, count_parameters
-
     t_start = time.monotonic()
     rank, world, device, dist = _setup_distributed(tc)
-    main_rank = rank == 0
-    say = log if main_rank else (lambda *a, **k: None)
+    say = log if rank == 0 else (lambda *a, **k: None)
     if tc.threads > 0:
         torch.set_num_threads(tc.threads)
     if tc.deterministic:
@@ -513,6 +540,33 @@ def train(tc: TrainConfig, resume: str | None = None, log=print) -> dict:
         os.environ.setdefault('CUBLAS_WORKSPACE_CONFIG', ':4096:8')
     torch.manual_seed(tc.seed + rank)
     np.random.seed(tc.seed + rank)
+    return Process(rank, world, device, dist, say, t_start)
+
+
+def _end_process(proc: Process) -> None:
+    if proc.dist is not None:
+        proc.dist.barrier()
+        proc.dist.destroy_process_group()
+
+
+@dataclass(frozen=True)
+class Data:
+    """The dataset cache and its training and validation samples (rows of window indices,
+    :meth:`eva_ros.learn.dataset.Cache.samples`)."""
+
+    cache: Cache
+    train: np.ndarray
+    val: np.ndarray
+
+
+def load_data(tc: TrainConfig) -> Data:
+    """The cache's ``tc.train_split`` and ``tc.val_split`` samples; with ``tc.val_windows``,
+    a fixed subset of the validation samples spread over the whole split.
+
+    Raises:
+        ConfigError: an empty split, or a folder that is not a dataset cache.
+    """
+    from eva_ros.learn.dataset import Cache
 
     cache = Cache(tc.data)
     train_s = cache.samples(tc.train_split, tc.windows_stacked)
@@ -521,33 +575,46 @@ def train(tc: TrainConfig, resume: str | None = None, log=print) -> dict:
         raise ConfigError(f'cache {tc.data!r} has no {tc.train_split!r} samples')
     if len(val_s) == 0:
         raise ConfigError(f'cache {tc.data!r} has no {tc.val_split!r} samples')
-    if tc.val_windows and len(val_s) > tc.val_windows:  # a fixed, spread-out subset
+    if tc.val_windows and len(val_s) > tc.val_windows:
         val_s = val_s[np.linspace(0, len(val_s) - 1, tc.val_windows).round().astype(int)]
-    params = cache.params
-    state = None
+    return Data(cache, train_s, val_s)
+
+
+@dataclass(frozen=True)
+class Start:
+    """What the model starts from: its config and target ranges, the resume state's
+    checkpoint (None: a new run) and the ``--init`` float checkpoint (None: none)."""
+
+    cfg: ModelConfig
+    norm: TargetNorm
+    resumed: Checkpoint | None
+    init: Checkpoint | None
+
+
+def model_start(tc: TrainConfig, data: Data, resume: str | None) -> Start:
+    """The model config and target ranges: a resumed run's; else, for a new run, those of
+    the ``--init`` model (with this run's compression and dropout), or a new config from
+    the cache's contract and target ranges (m, s) from its training targets.
+
+    Raises:
+        ConfigError: a resume state without training state or from other data; an
+            ``--init`` model that is compressed or of another modality or window stacking.
+        ModelLoadError: a missing or corrupt checkpoint.
+    """
+    from eva_ros.models.checkpoint import load_checkpoint
+
+    resumed = None
     if resume:
-        ck = load_checkpoint(resume)
-        state = ck.train_state
-        if not state:
+        resumed = load_checkpoint(resume)
+        if not resumed.train_state:
             raise ConfigError(f'{resume!r} holds no training state to resume from')
-        if ck.data_manifest != cache.hash:
-            raise ConfigError(f'{resume!r} was trained on data {ck.data_manifest[:12]}, the '
-                              f'cache {tc.data!r} is {cache.hash[:12]}')
-        norm = ck.norm
-        cfg = ck.config
+        if resumed.data_manifest != data.cache.hash:
+            raise ConfigError(f'{resume!r} was trained on data {resumed.data_manifest[:12]}, '
+                              f'the cache {tc.data!r} is {data.cache.hash[:12]}')
+        cfg, norm = resumed.config, resumed.norm
     else:
-        norm = TargetNorm.from_targets(np.asarray(cache.targets)[train_s[:, -1]])
-        first = next(r for r in cache.recordings)
-        geometry = first.get('meta', {})
-        cfg = ModelConfig(
-            modality=tc.modality, windows_stacked=tc.windows_stacked,
-            window_us=params.window_us, dropout=tc.dropout,
-            event_width=int(geometry.get('event_width', 320)),
-            event_height=int(geometry.get('event_height', 320)),
-            rgb_width=int(geometry.get('rgb_width', 640)),
-            rgb_height=int(geometry.get('rgb_height', 480)),
-            event_scaling=event_scaling(params.full_scale, params.window_us, tc.windows_stacked),
-            rgb_scaling=rgb_scaling(), compression=tc.compression)
+        norm = TargetNorm.from_targets(np.asarray(data.cache.targets)[data.train[:, -1]])
+        cfg = _new_config(tc, data.cache)
     init = load_checkpoint(tc.init) if tc.init else None
     if init is not None:
         if init.config.compression:
@@ -557,211 +624,419 @@ def train(tc: TrainConfig, resume: str | None = None, log=print) -> dict:
                                                                     cfg.windows_stacked):
             raise ConfigError(f'--init {tc.init!r} holds a {init.config.name} model, this '
                               f'run trains {cfg.name}')
-        if not state:  # its architecture, input contract and target ranges
+        if resumed is None:  # its architecture, input contract and target ranges
             cfg = dataclasses.replace(init.config, compression=cfg.compression,
                                       dropout=tc.dropout)
             norm = init.norm
+    return Start(cfg, norm, resumed, init)
 
-    if init is not None and not state:
+
+def _new_config(tc: TrainConfig, cache: Cache) -> ModelConfig:
+    """A new run's model config: ``tc``'s model, the cache's event and image contracts and
+    the sensor geometry (pixels) of its first recording."""
+    params = cache.params
+    geometry = next(r for r in cache.recordings).get('meta', {})
+    return ModelConfig(
+        modality=tc.modality, windows_stacked=tc.windows_stacked,
+        window_us=params.window_us, dropout=tc.dropout,
+        event_width=int(geometry.get('event_width', 320)),
+        event_height=int(geometry.get('event_height', 320)),
+        rgb_width=int(geometry.get('rgb_width', 640)),
+        rgb_height=int(geometry.get('rgb_height', 480)),
+        event_scaling=event_scaling(params.full_scale, params.window_us, tc.windows_stacked),
+        rgb_scaling=rgb_scaling(), compression=tc.compression)
+
+
+@dataclass(frozen=True)
+class Nets:
+    """The model being trained (on the run's device, channels-last), its fusion branches
+    kept fixed (``--freeze-branches``) and ReActNet's float teacher (else None)."""
+
+    model: torch.nn.Module
+    frozen: list[torch.nn.Module]
+    teacher: torch.nn.Module | None
+
+
+def build_nets(tc: TrainConfig, start: Start, data: Data, proc: Process) -> Nets:
+    """A new run's model: the compressed copy of the ``--init`` model (its float weights
+    carried over), or a new network whose fusion branches may start from ``--init-events``
+    / ``--init-rgb`` (one log line each); a resumed run's: a new network (the caller loads
+    the state). A new compressed model's quantizers start from its first training batches.
+
+    Raises:
+        ConfigError, ModelLoadError: from :func:`load_branches`.
+    """
+    from eva_ros.models.build import build_model
+
+    cfg, init, new = start.cfg, start.init, start.resumed is None
+    if init is not None and new:
         from eva_ros.models.compress.models import compress_model
 
-        model = compress_model(init.build(), cfg.compression)  # float weights carried over
+        model = compress_model(init.build(), cfg.compression)
     else:
         model = build_model(cfg)
-        if not state and (tc.init_events or tc.init_rgb):
-            lines = load_branches(model, cfg, tc.init_events, tc.init_rgb)
-            if rank == 0:
-                for line in lines:
-                    log(line)
-    model = model.to(device).to(memory_format=torch.channels_last)
+        if new and (tc.init_events or tc.init_rgb):
+            for line in load_branches(model, cfg, tc.init_events, tc.init_rgb):
+                proc.say(line)
+    model = model.to(proc.device).to(memory_format=torch.channels_last)
     frozen = frozen_branches(model, tc)
     teacher = None
     if cfg.compression:
         from eva_ros.models.compress.models import initialise_quantizers
-        from eva_ros.models.compress.quantizers import set_epoch
 
-        if not state:  # before the SWA copy and DDP's broadcast of rank 0's values
-            first = BatchLoader(cache, train_s, tc.batch_size, shuffle=True, seed=tc.seed + 2,
-                                norm=norm, limit=8 * tc.batch_size, rank=rank, world=world)
-            initialise_quantizers(model, (_inputs(b, cfg, device) for b in first.epoch(0)))
+        if new:  # before the SWA copy and DDP's broadcast of rank 0's values
+            first = BatchLoader(data.cache, data.train, tc.batch_size, shuffle=True,
+                                seed=tc.seed + 2, norm=start.norm, limit=8 * tc.batch_size,
+                                rank=proc.rank, world=proc.world)
+            initialise_quantizers(model, (_inputs(b, cfg, proc.device) for b in first.epoch(0)))
         if init is not None and CompressionSpec.parse(cfg.compression).method == 'reactnet':
-            teacher = init.build().to(device).to(memory_format=torch.channels_last).eval()
+            teacher = init.build().to(proc.device).to(memory_format=torch.channels_last).eval()
             teacher.requires_grad_(False)
+    return Nets(model, frozen, teacher)
+
+
+@dataclass(frozen=True)
+class Optimisation:
+    """Adam, its ReduceLROnPlateau schedule and the SWA average of the model."""
+
+    opt: torch.optim.Adam
+    sched: torch.optim.lr_scheduler.ReduceLROnPlateau
+    swa: torch.optim.swa_utils.AveragedModel
+
+
+@dataclass(frozen=True)
+class Progress:
+    """Where the run stands after ``epoch`` epochs (the next one's 0-based index)."""
+
+    epoch: int
+    best_val: float  # the best validation loss so far, normalised units
+    best_epoch: int  # its epoch, 0-based; -1: none yet
+    bad_epochs: int  # epochs since it, for early stopping
+    swa_on: bool  # SWA has started averaging
+    elapsed0: float  # wall time of the runs before a resume, s
+    best_state: dict[str, torch.Tensor]  # the best epoch's weights
+
+
+def build_optimisation(tc: TrainConfig, model: torch.nn.Module,
+                       start: Start) -> tuple[Optimisation, Progress]:
+    """Adam over the trained parameters (quantizer scales and offsets without weight
+    decay), the plateau schedule and the SWA average, and the progress of a new run; a
+    resumed run loads the model, all three, its progress and torch's RNG from the state."""
     opt = torch.optim.Adam(_param_groups(model, tc.weight_decay), lr=tc.lr)
     sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, mode='min', factor=tc.plateau_factor,
                                                        patience=tc.plateau_patience)
-    swa = torch.optim.swa_utils.AveragedModel(model)
-    start_epoch, best_val, best_epoch, bad, swa_on, elapsed0 = 0, math.inf, -1, 0, False, 0.0
-    best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
-    if state:
-        model.load_state_dict(ck.state_dict, strict=True)
-        opt.load_state_dict(state['optimizer'])
-        sched.load_state_dict(state['scheduler'])
-        swa.load_state_dict(state['swa'], strict=True)
-        best_state = state['best_state']
-        start_epoch, best_val, best_epoch = state['epoch'], state['best_val'], state['best_epoch']
-        bad, swa_on, elapsed0 = state['bad_epochs'], state['swa_on'], state['elapsed_s']
-        torch.set_rng_state(state['torch_rng'])
+    optim = Optimisation(opt, sched, torch.optim.swa_utils.AveragedModel(model))
+    if start.resumed is None:
+        best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+        return optim, Progress(0, math.inf, -1, 0, False, 0.0, best_state)
+    state = start.resumed.train_state
+    model.load_state_dict(start.resumed.state_dict, strict=True)
+    opt.load_state_dict(state['optimizer'])
+    sched.load_state_dict(state['scheduler'])
+    optim.swa.load_state_dict(state['swa'], strict=True)
+    torch.set_rng_state(state['torch_rng'])
+    return optim, Progress(state['epoch'], state['best_val'], state['best_epoch'],
+                           state['bad_epochs'], state['swa_on'], state['elapsed_s'],
+                           state['best_state'])
 
+
+def choose_bf16(tc: TrainConfig, cfg: ModelConfig, proc: Process) -> bool:
+    """Whether to train under bf16 autocast: never for a compressed model; with 'auto',
+    when :func:`measure_bf16` finds it 5 % faster (rank 0's measurement decides)."""
     if cfg.compression:
-        bf16 = False
         if tc.bf16 == 'on':
-            say('compressed model: training in fp32 (bf16 would blur the quantizer grids)')
-    elif tc.bf16 == 'auto':
-        t32, t16 = measure_bf16(cfg, tc.batch_size, device)
-        bf16 = bool(_broadcast(float(t16 < 0.95 * t32), dist, device))
-        say(f'bf16 autocast measured on {device}: {1e3 * t16:.0f} ms/step vs fp32 '
-            f'{1e3 * t32:.0f} ms/step (batch {tc.batch_size}) -> '
-            f'{"using bf16" if bf16 else "using fp32"}')
-    else:
-        bf16 = tc.bf16 == 'on'
-    ddp_model = model
-    if dist is not None:
-        ddp_model = torch.nn.parallel.DistributedDataParallel(
-            model, device_ids=[device.index] if device.type == 'cuda' else None)
+            proc.say('compressed model: training in fp32 (bf16 would blur the quantizer grids)')
+        return False
+    if tc.bf16 != 'auto':
+        return tc.bf16 == 'on'
+    t32, t16 = measure_bf16(cfg, tc.batch_size, proc.device)
+    bf16 = bool(_broadcast(float(t16 < 0.95 * t32), proc.dist, proc.device))
+    proc.say(f'bf16 autocast measured on {proc.device}: {1e3 * t16:.0f} ms/step vs fp32 '
+             f'{1e3 * t32:.0f} ms/step (batch {tc.batch_size}) -> '
+             f'{"using bf16" if bf16 else "using fp32"}')
+    return bf16
 
-    unit = 1.0 / params.full_scale
+
+def _data_parallel(model: torch.nn.Module, proc: Process) -> torch.nn.Module:
+    """``model`` under DDP (gradients averaged over the processes), or itself alone."""
+    if proc.dist is None:
+        return model
+    return torch.nn.parallel.DistributedDataParallel(
+        model, device_ids=[proc.device.index] if proc.device.type == 'cuda' else None)
+
+
+def make_loaders(tc: TrainConfig, start: Start, data: Data,
+                 proc: Process) -> tuple[BatchLoader, BatchLoader]:
+    """The training loader (shuffled, augmented, ``tc.epoch_windows`` samples an epoch,
+    whole batches) and the validation loader (in order, batches of 256), each over this
+    process's share of the samples."""
+    cfg = start.cfg
+    unit = 1.0 / data.cache.params.full_scale  # one event count, in scaled units
     aug = {'events': {'noise_units': unit, 'noise_counts': tc.noise_counts,
                       'drop': tc.drop_pixels, 'p': tc.aug_p} if cfg.uses_events else None,
            'rgb': {'jitter': tc.rgb_jitter, 'p': tc.aug_p}
            if cfg.uses_rgb and tc.rgb_jitter > 0 else None}
-    loader = BatchLoader(cache, train_s, tc.batch_size, shuffle=True, seed=tc.seed, norm=norm,
-                         augment=aug, drop_last=True, limit=tc.epoch_windows, rank=rank,
-                         world=world)
-    val_loader = BatchLoader(cache, val_s, 256, shuffle=False, seed=0, norm=norm, rank=rank,
-                             world=world)
-    out_p, state_p, csv_p = _paths(tc.out)
+    loader = BatchLoader(data.cache, data.train, tc.batch_size, shuffle=True, seed=tc.seed,
+                         norm=start.norm, augment=aug, drop_last=True, limit=tc.epoch_windows,
+                         rank=proc.rank, world=proc.world)
+    val_loader = BatchLoader(data.cache, data.val, 256, shuffle=False, seed=0, norm=start.norm,
+                             rank=proc.rank, world=proc.world)
+    return loader, val_loader
+
+
+@dataclass(frozen=True)
+class Run:
+    """What stays fixed once a run is set up (:class:`Progress` is what changes)."""
+
+    tc: TrainConfig
+    proc: Process
+    data: Data
+    cfg: ModelConfig
+    norm: TargetNorm
+    nets: Nets
+    ddp_model: torch.nn.Module  # nets.model, under DDP with several processes
+    optim: Optimisation
+    bf16: bool  # train and evaluate under bf16 autocast
+    loader: BatchLoader  # training batches
+    val_loader: BatchLoader
+
+    def validate(self, model: torch.nn.Module) -> dict:
+        """:func:`evaluate_loader` of ``model`` on the validation samples (all ranks')."""
+        return evaluate_loader(model, self.val_loader, self.cfg, self.norm, self.proc.device,
+                               self.bf16, self.tc.time_weight, self.proc.dist)
+
+
+def describe(run: Run) -> str:
+    """The run in one line: model, parameters, device, processes, threads, samples,
+    batches, the data's hash and the target ranges (m, s)."""
+    from eva_ros.models.nets import count_parameters
+
+    tc, proc, model, norm = run.tc, run.proc, run.nets.model, run.norm
     total = sum(p.numel() for p in model.parameters())
     trained = count_parameters(model)
-    say(f'training {cfg.name} ({total:,} parameters'
-        f'{f", {trained:,} trained, the branches fixed" if trained < total else ""}) on {device}'
-        f'{f" x {world} processes" if world > 1 else ""}, {torch.get_num_threads()} threads: '
-        f'{len(train_s)} train samples ({len(loader)} batches of {tc.batch_size} per epoch'
-        f'{" per process" if world > 1 else ""}), {len(val_s)} val samples; data '
-        f'{cache.hash[:12]}; targets low {tuple(round(v, 3) for v in norm.low)} high '
-        f'{tuple(round(v, 3) for v in norm.high)}')
-    if main_rank:
-        _start_csv(csv_p, start_epoch)
-    tty = sys.stderr.isatty()
-    budget = tc.max_minutes * 60.0
-    metrics: dict = {}
-    stop_reason = 'epochs'
-    epoch = start_epoch
-    for epoch in range(start_epoch, tc.epochs):
-        ddp_model.train()
-        for branch in frozen:
-            branch.eval()  # fixed batch-norm statistics, no dropout
-        if cfg.compression:
-            set_epoch(model, epoch, tc.epochs)  # IR-Net's EDE schedule
-        t_ep = time.monotonic()
-        sums = np.zeros(3)
-        n_b = 0
-        bar = tqdm(loader.epoch(epoch), total=len(loader), desc=f'epoch {epoch + 1}/{tc.epochs}',
-                   disable=not (tc.progress and main_rank), dynamic_ncols=True, leave=tty,
-                   mininterval=0.5 if tty else 30.0, file=sys.stderr)
-        over_budget = False
-        for batch in bar:
-            xs = _inputs(batch, cfg, device)
-            with _autocast(device, bf16):
-                out = ddp_model(*xs)
-            target = batch['norm_targets'].to(device)
-            if teacher is not None:  # ReActNet: MSE to the float model's outputs
-                with torch.no_grad():
-                    target = teacher(*xs).float()
-            lp, lt = _losses(out.float(), target)
-            loss = lp + tc.time_weight * lt
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), tc.grad_clip)
-            opt.step()
-            sums += (loss.item(), lp.item(), lt.item())
-            n_b += 1
-            if n_b % 10 == 0:
-                bar.set_postfix(loss=f'{sums[0] / n_b:.4f}', pos=f'{sums[1] / n_b:.4f}',
-                                ttc=f'{sums[2] / n_b:.4f}', refresh=False)
-            if budget and n_b % 20 == 0:
-                elapsed = elapsed0 + time.monotonic() - t_start
-                if _broadcast(float(elapsed > budget), dist, device):
-                    over_budget = True
-                    break
-        bar.close()
-        val = evaluate_loader(ddp_model, val_loader, cfg, norm, device, bf16, tc.time_weight,
-                              dist)
-        lr = opt.param_groups[0]['lr']
-        sched.step(val['val_loss'])
-        elapsed = elapsed0 + time.monotonic() - t_start
-        if not swa_on and (epoch + 1 >= tc.swa_start * tc.epochs or
-                           opt.param_groups[0]['lr'] < lr or
-                           (budget and elapsed >= tc.swa_start * budget)):
-            swa_on = True
-        if swa_on:
-            swa.update_parameters(model)
-        if val['val_loss'] < best_val:
-            best_val, best_epoch, bad = val['val_loss'], epoch, 0
-            best_state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
-        else:
-            bad += 1
-        tr = sums / max(n_b, 1)
-        seconds = time.monotonic() - t_ep
-        say(f'epoch {epoch + 1}: train loss {tr[0]:.4f} (pos {tr[1]:.4f}, ttc {tr[2]:.4f}); val '
-            f'loss {val["val_loss"]:.4f}, pos {val["val_pos_mm"]:.0f} mm, ttc '
-            f'{val["val_ttc_ms"]:.0f} ms; lr {lr:.0e}{"; swa" if swa_on else ""}; {seconds:.0f} s')
-        if main_rank:
-            with csv_p.open('a', newline='') as f:
-                csv.writer(f).writerow([epoch + 1, lr, *(round(v, 6) for v in tr),
-                                        *(round(val[k], 6) for k in (
-                                            'val_loss', 'val_pos_loss', 'val_ttc_loss',
-                                            'val_pos_mm', 'val_ttc_ms')), int(swa_on),
-                                        round(seconds, 1)])
-            save_checkpoint(state_p, model, cfg, norm, data_manifest=cache.hash,
-                            metrics=val, info={'kind': 'resume state', 'epoch': epoch + 1},
-                            train_state={
-                                'train_config': dataclasses.asdict(tc), 'epoch': epoch + 1,
-                                'optimizer': opt.state_dict(), 'scheduler': sched.state_dict(),
-                                'swa': swa.state_dict(), 'swa_on': swa_on,
-                                'best_state': best_state, 'best_val': best_val,
-                                'best_epoch': best_epoch, 'bad_epochs': bad,
-                                'elapsed_s': elapsed0 + time.monotonic() - t_start,
-                                'torch_rng': torch.get_rng_state()})
-        if over_budget:
-            stop_reason = f'time budget of {tc.max_minutes:g} min'
+    return (f'training {run.cfg.name} ({total:,} parameters'
+            f'{f", {trained:,} trained, the branches fixed" if trained < total else ""}) on '
+            f'{proc.device}{f" x {proc.world} processes" if proc.world > 1 else ""}, '
+            f'{torch.get_num_threads()} threads: {len(run.data.train)} train samples '
+            f'({len(run.loader)} batches of {tc.batch_size} per epoch'
+            f'{" per process" if proc.world > 1 else ""}), {len(run.data.val)} val samples; '
+            f'data {run.data.cache.hash[:12]}; targets low '
+            f'{tuple(round(v, 3) for v in norm.low)} high '
+            f'{tuple(round(v, 3) for v in norm.high)}')
+
+
+def train_epoch(run: Run, epoch: int, elapsed0: float) -> tuple[np.ndarray, bool]:
+    """Train epoch ``epoch`` (0-based): clipped Adam steps on the MSE of position and time
+    to collision (ReActNet: to the teacher's outputs). Returns the mean (loss, position
+    loss, ttc loss) over its batches (normalised units), and whether the time budget ran
+    out (checked every 20 batches, rank 0 deciding; ``elapsed0``: s before a resume)."""
+    from tqdm import tqdm
+
+    tc, proc, nets, opt = run.tc, run.proc, run.nets, run.optim.opt
+    run.ddp_model.train()
+    for branch in nets.frozen:
+        branch.eval()  # fixed batch-norm statistics, no dropout
+    if run.cfg.compression:
+        from eva_ros.models.compress.quantizers import set_epoch
+
+        set_epoch(nets.model, epoch, tc.epochs)  # IR-Net's EDE schedule
+    budget, tty = tc.max_minutes * 60.0, sys.stderr.isatty()
+    sums, n_b = np.zeros(3), 0
+    bar = tqdm(run.loader.epoch(epoch), total=len(run.loader),
+               desc=f'epoch {epoch + 1}/{tc.epochs}', disable=not (tc.progress and proc.main),
+               dynamic_ncols=True, leave=tty, mininterval=0.5 if tty else 30.0, file=sys.stderr)
+    over_budget = False
+    for batch in bar:
+        xs = _inputs(batch, run.cfg, proc.device)
+        with _autocast(proc.device, run.bf16):
+            out = run.ddp_model(*xs)
+        target = batch['norm_targets'].to(proc.device)
+        if nets.teacher is not None:  # ReActNet: MSE to the float model's outputs
+            with torch.no_grad():
+                target = nets.teacher(*xs).float()
+        lp, lt = _losses(out.float(), target)
+        loss = lp + tc.time_weight * lt
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(nets.model.parameters(), tc.grad_clip)
+        opt.step()
+        sums += (loss.item(), lp.item(), lt.item())
+        n_b += 1
+        if n_b % 10 == 0:
+            bar.set_postfix(loss=f'{sums[0] / n_b:.4f}', pos=f'{sums[1] / n_b:.4f}',
+                            ttc=f'{sums[2] / n_b:.4f}', refresh=False)
+        if (budget and n_b % 20 == 0
+                and _broadcast(float(proc.elapsed(elapsed0) > budget), proc.dist, proc.device)):
+            over_budget = True
             break
-        if bad >= tc.early_stop_patience:
-            stop_reason = f'early stopping (no improvement for {bad} epochs)'
+    bar.close()
+    return sums / max(n_b, 1), over_budget
+
+
+def after_epoch(run: Run, progress: Progress, epoch: int, val_loss: float,
+                lr: float) -> Progress:
+    """The progress after validating epoch ``epoch`` (0-based) at ``val_loss`` (normalised
+    units), trained at ``lr``: the plateau schedule steps; SWA starts at ``tc.swa_start`` of
+    the epochs or of the time budget, or at the first LR reduction, and then averages every
+    epoch; a better epoch's weights are kept, a worse one counts towards early stopping."""
+    tc, optim, model = run.tc, run.optim, run.nets.model
+    optim.sched.step(val_loss)
+    elapsed = run.proc.elapsed(progress.elapsed0)
+    budget = tc.max_minutes * 60.0
+    swa_on = progress.swa_on
+    if not swa_on and (epoch + 1 >= tc.swa_start * tc.epochs or
+                       optim.opt.param_groups[0]['lr'] < lr or
+                       (budget and elapsed >= tc.swa_start * budget)):
+        swa_on = True
+    if swa_on:
+        optim.swa.update_parameters(model)
+    if val_loss < progress.best_val:
+        best_state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
+        return dataclasses.replace(progress, epoch=epoch + 1, best_val=val_loss,
+                                   best_epoch=epoch, bad_epochs=0, swa_on=swa_on,
+                                   best_state=best_state)
+    return dataclasses.replace(progress, epoch=epoch + 1, bad_epochs=progress.bad_epochs + 1,
+                               swa_on=swa_on)
+
+
+def record_epoch(run: Run, progress: Progress, lr: float, losses: np.ndarray, val: dict,
+                 seconds: float) -> None:
+    """Log the epoch just done (``losses``: train_epoch's means; ``seconds``: its wall
+    time), append its row to the metrics CSV (:data:`CSV_HEADER`) and write the resume
+    state: rank 0 only, the log line first."""
+    from eva_ros.models.checkpoint import save_checkpoint
+
+    tc, optim, p = run.tc, run.optim, progress
+    run.proc.say(f'epoch {p.epoch}: train loss {losses[0]:.4f} (pos {losses[1]:.4f}, ttc '
+                 f'{losses[2]:.4f}); val loss {val["val_loss"]:.4f}, pos '
+                 f'{val["val_pos_mm"]:.0f} mm, ttc {val["val_ttc_ms"]:.0f} ms; lr {lr:.0e}'
+                 f'{"; swa" if p.swa_on else ""}; {seconds:.0f} s')
+    _, state_p, csv_p = _paths(tc.out)
+    with csv_p.open('a', newline='') as f:
+        csv.writer(f).writerow([p.epoch, lr, *(round(v, 6) for v in losses),
+                                *(round(val[k], 6) for k in (
+                                    'val_loss', 'val_pos_loss', 'val_ttc_loss',
+                                    'val_pos_mm', 'val_ttc_ms')), int(p.swa_on),
+                                round(seconds, 1)])
+    save_checkpoint(state_p, run.nets.model, run.cfg, run.norm,
+                    data_manifest=run.data.cache.hash, metrics=val,
+                    info={'kind': 'resume state', 'epoch': p.epoch},
+                    train_state={
+                        'train_config': dataclasses.asdict(tc), 'epoch': p.epoch,
+                        'optimizer': optim.opt.state_dict(),
+                        'scheduler': optim.sched.state_dict(), 'swa': optim.swa.state_dict(),
+                        'swa_on': p.swa_on, 'best_state': p.best_state,
+                        'best_val': p.best_val, 'best_epoch': p.best_epoch,
+                        'bad_epochs': p.bad_epochs,
+                        'elapsed_s': run.proc.elapsed(p.elapsed0),
+                        'torch_rng': torch.get_rng_state()})
+
+
+def stop_reason(tc: TrainConfig, progress: Progress, over_budget: bool) -> str:
+    """Why the run stops after this epoch ('': it goes on): the time budget ran out, or
+    ``tc.early_stop_patience`` epochs passed without a better validation loss."""
+    if over_budget:
+        return f'time budget of {tc.max_minutes:g} min'
+    if progress.bad_epochs >= tc.early_stop_patience:
+        return f'early stopping (no improvement for {progress.bad_epochs} epochs)'
+    return ''
+
+
+def select_model(run: Run, progress: Progress) -> tuple[str, torch.nn.Module]:
+    """The better on the validation set of the best single epoch ('best') and, when SWA
+    has averaged, the SWA model ('swa', its batch-norm statistics recomputed first on 40
+    training batches of 64): (its name, the model)."""
+    from eva_ros.models.build import build_model
+
+    tc, proc, swa = run.tc, run.proc, run.optim.swa
+    best_model = build_model(run.cfg).to(proc.device).to(memory_format=torch.channels_last)
+    best_model.load_state_dict(progress.best_state, strict=True)
+    candidates = {'best': (best_model, progress.best_val)}
+    if progress.swa_on and int(swa.n_averaged) > 0:
+        bn_loader = BatchLoader(run.data.cache, run.data.train, 64, shuffle=True,
+                                seed=tc.seed + 1, norm=run.norm, limit=64 * 40,
+                                rank=proc.rank, world=proc.world)
+        update_bn(swa.module, bn_loader, run.cfg, proc.device, run.bf16)
+        swa_val = run.validate(swa.module)
+        candidates['swa'] = (swa.module, swa_val['val_loss'])
+        proc.say(f'SWA over {int(swa.n_averaged)} epochs: val loss {swa_val["val_loss"]:.4f}, '
+                 f'best single epoch ({progress.best_epoch + 1}): {progress.best_val:.4f}')
+    chosen = min(candidates, key=lambda k: candidates[k][1])
+    return chosen, candidates[chosen][0]
+
+
+def final_metrics(run: Run, progress: Progress, final: torch.nn.Module,
+                  epochs_run: int) -> dict:
+    """The selected model's validation metrics (:func:`evaluate_loader`) and the run's:
+    epochs run, best epoch (1-based), wall time (s), SWA epochs, bf16 (0 or 1)."""
+    metrics = run.validate(final)
+    metrics.update({'epochs': epochs_run, 'best_epoch': progress.best_epoch + 1,
+                    'wall_s': run.proc.elapsed(progress.elapsed0),
+                    'swa_epochs': int(run.optim.swa.n_averaged), 'bf16': float(run.bf16)})
+    return metrics
+
+
+def save_model(run: Run, final: torch.nn.Module, metrics: dict, chosen: str,
+               stop: str) -> None:
+    """Write ``tc.out``: the selected model (``chosen``), its metrics and how the run went
+    (why it stopped, data, command, processes, device); log it (rank 0 only)."""
+    from eva_ros.models.checkpoint import save_checkpoint
+
+    tc, proc = run.tc, run.proc
+    out_p = _paths(tc.out)[0]
+    save_checkpoint(out_p, final, run.cfg, run.norm, data_manifest=run.data.cache.hash,
+                    metrics=metrics,
+                    info={'kind': 'model', 'selected': chosen, 'stop': stop,
+                          'data': str(tc.data), 'train_split': tc.train_split,
+                          'command': ' '.join(sys.argv), 'world_size': proc.world,
+                          'device': str(proc.device)})
+    proc.say(f'wrote {out_p} ({chosen} model): val pos {metrics["val_pos_mm"]:.0f} mm, ttc '
+             f'{metrics["val_ttc_ms"]:.0f} ms; wall time {metrics["wall_s"] / 60:.1f} min')
+
+
+def train(tc: TrainConfig, resume: str | None = None,
+          log: Callable[..., None] = print) -> dict:
+    """Run one training; returns the final metrics (:func:`final_metrics`). The recipe is
+    in the module docstring; rank 0 writes the files.
+
+    Raises:
+        ConfigError: bad data (empty split, unknown cache) or inconsistent resume.
+    """
+    proc = start_process(tc, log)
+    data = load_data(tc)
+    start = model_start(tc, data, resume)
+    nets = build_nets(tc, start, data, proc)
+    optim, progress = build_optimisation(tc, nets.model, start)
+    bf16 = choose_bf16(tc, start.cfg, proc)
+    ddp_model = _data_parallel(nets.model, proc)
+    loader, val_loader = make_loaders(tc, start, data, proc)
+    run = Run(tc, proc, data, start.cfg, start.norm, nets, ddp_model, optim, bf16, loader,
+              val_loader)
+    proc.say(describe(run))
+    if proc.main:
+        _start_csv(_paths(tc.out)[2], progress.epoch)
+
+    stop, epoch = '', progress.epoch
+    for epoch in range(progress.epoch, tc.epochs):
+        t_epoch = time.monotonic()
+        losses, over_budget = train_epoch(run, epoch, progress.elapsed0)
+        val = run.validate(ddp_model)
+        lr = optim.opt.param_groups[0]['lr']  # the epoch's, before the schedule steps
+        progress = after_epoch(run, progress, epoch, val['val_loss'], lr)
+        if proc.main:
+            record_epoch(run, progress, lr, losses, val, time.monotonic() - t_epoch)
+        stop = stop_reason(tc, progress, over_budget)
+        if stop:
             break
     epochs_run = epoch + 1
-    say(f'stopped after {epochs_run} epochs: {stop_reason}')
+    stop = stop or 'epochs'
+    proc.say(f'stopped after {epochs_run} epochs: {stop}')
 
-    # choose between the best single epoch and the SWA average, on the validation set
-    best_model = build_model(cfg).to(device).to(memory_format=torch.channels_last)
-    best_model.load_state_dict(best_state, strict=True)
-    candidates = {'best': (best_model, best_val)}
-    if swa_on and int(swa.n_averaged) > 0:
-        bn_loader = BatchLoader(cache, train_s, 64, shuffle=True, seed=tc.seed + 1, norm=norm,
-                                limit=64 * 40, rank=rank, world=world)
-        update_bn(swa.module, bn_loader, cfg, device, bf16)
-        swa_val = evaluate_loader(swa.module, val_loader, cfg, norm, device, bf16,
-                                  tc.time_weight, dist)
-        candidates['swa'] = (swa.module, swa_val['val_loss'])
-        say(f'SWA over {int(swa.n_averaged)} epochs: val loss {swa_val["val_loss"]:.4f}, '
-            f'best single epoch ({best_epoch + 1}): {best_val:.4f}')
-    chosen = min(candidates, key=lambda k: candidates[k][1])
-    final = candidates[chosen][0]
-    metrics = evaluate_loader(final, val_loader, cfg, norm, device, bf16, tc.time_weight, dist)
-    wall = elapsed0 + time.monotonic() - t_start
-    metrics.update({'epochs': epochs_run, 'best_epoch': best_epoch + 1, 'wall_s': wall,
-                    'swa_epochs': int(swa.n_averaged), 'bf16': float(bf16)})
-    if main_rank:
-        save_checkpoint(out_p, final, cfg, norm, data_manifest=cache.hash, metrics=metrics,
-                        info={'kind': 'model', 'selected': chosen, 'stop': stop_reason,
-                              'data': str(tc.data), 'train_split': tc.train_split,
-                              'command': ' '.join(sys.argv), 'world_size': world,
-                              'device': str(device)})
-    say(f'wrote {out_p} ({chosen} model): val pos {metrics["val_pos_mm"]:.0f} mm, ttc '
-        f'{metrics["val_ttc_ms"]:.0f} ms; wall time {wall / 60:.1f} min')
-    if dist is not None:
-        dist.barrier()
-        dist.destroy_process_group()
+    chosen, final = select_model(run, progress)
+    metrics = final_metrics(run, progress, final, epochs_run)
+    if proc.main:
+        save_model(run, final, metrics, chosen, stop)
+    _end_process(proc)
     return metrics
 
 

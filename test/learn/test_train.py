@@ -109,7 +109,7 @@ def test_errors(cache, tmp_path, capsys):
 
 def test_fusion_branches_start_from_trained_evs_and_rgb(cache, tmp_path, capsys):
     from eva_ros.learn.train import load_branches
-    from eva_ros.models.nets import build_model
+    from eva_ros.models.build import build_model
 
     evs, rgb, fusion = tmp_path / 'evs.pt', tmp_path / 'rgb.pt', tmp_path / 'fusion.pt'
     assert _run(cache, evs, '--epochs', '1') == 0
@@ -169,3 +169,41 @@ def test_rgb_jitter_changes_colours_within_range_and_leaves_missing_frames():
     x[:, :, 0, 0] = -0.1  # mean 0.05 in every channel
     y = augment_rgb(x, torch.Generator().manual_seed(1), 0.3, 1.0)
     assert torch.allclose(y[0, :3], y[0, 3:])
+
+
+def test_after_epoch_keeps_the_best_starts_swa_at_the_lr_drop_and_stops_early():
+    """The selection rules on validation losses 1.0, 0.5, 0.6, 0.7 over a 10-epoch run
+    (SWA from epoch 7.5), plateau patience 1, early-stopping patience 2, worked by hand:
+    epoch 1 is the best; epoch 3 is the second without improvement, so the plateau
+    schedule cuts the LR (1e-4 -> 1e-5), SWA starts and averages once, and the run stops."""
+    import dataclasses
+    import math
+    import time
+
+    from eva_ros.learn import train as steps
+
+    tc = TrainConfig(epochs=10, plateau_patience=1, early_stop_patience=2)
+    model = torch.nn.Linear(2, 1)
+    opt = torch.optim.Adam(model.parameters(), lr=tc.lr)
+    sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, factor=tc.plateau_factor,
+                                                       patience=tc.plateau_patience)
+    optim = steps.Optimisation(opt, sched, torch.optim.swa_utils.AveragedModel(model))
+    proc = steps.Process(0, 1, torch.device('cpu'), None, print, time.monotonic())
+    run = steps.Run(tc, proc, data=None, cfg=None, norm=None, nets=steps.Nets(model, [], None),
+                    ddp_model=model, optim=optim, bf16=False, loader=None, val_loader=None)
+    progress = steps.Progress(0, math.inf, -1, 0, False, 0.0, {})
+    seen = []
+    for epoch, val_loss in enumerate((1.0, 0.5, 0.6, 0.7)):
+        with torch.no_grad():
+            model.weight.fill_(epoch)  # each epoch's weights tell it apart
+        progress = steps.after_epoch(run, progress, epoch, val_loss, opt.param_groups[0]['lr'])
+        seen.append((progress.epoch, progress.best_epoch, progress.bad_epochs, progress.swa_on,
+                     steps.stop_reason(tc, progress, over_budget=False)))
+    assert seen == [(1, 0, 0, False, ''), (2, 1, 0, False, ''), (3, 1, 1, False, ''),
+                    (4, 1, 2, True, 'early stopping (no improvement for 2 epochs)')]
+    assert progress.best_val == 0.5 and torch.equal(progress.best_state['weight'],
+                                                    torch.ones(1, 2))
+    assert opt.param_groups[0]['lr'] == pytest.approx(1e-5)
+    assert int(optim.swa.n_averaged) == 1
+    over = dataclasses.replace(tc, max_minutes=2.0)
+    assert steps.stop_reason(over, progress, over_budget=True) == 'time budget of 2 min'
