@@ -12,12 +12,14 @@ venv:
 demo: venv
 	@$(VENV)/bin/eva_ros demo $(BAG)
 
-test: venv
-	@$(VENV)/bin/ruff check .
+test: venv lint
 	@$(PY) -m pytest -q test
 
+# ruff (style), lint-imports (the layer contracts of .importlinter), mypy (types of the core)
 lint: venv
 	@$(VENV)/bin/ruff check .
+	@$(VENV)/bin/lint-imports --no-cache
+	@$(VENV)/bin/mypy
 
 bench: venv
 	@for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done

@@ -1,7 +1,9 @@
 """The foundation: message definitions, type hash, console scripts, package layout."""
 
 import json
+import os
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -72,14 +74,41 @@ def test_package_xml_declares_the_runtime_dependencies():
         assert re.search(rf'<(exec_|build_|test_)?depend>{re.escape(key)}<', text), key
 
 
-def test_core_modules_never_import_rclpy():
-    offenders = []
-    for path in (ROOT / 'eva_ros').rglob('*.py'):
-        if 'nodes' in path.relative_to(ROOT / 'eva_ros').parts or path.name == 'demo.py':
-            continue
-        if re.search(r'^\s*(import|from)\s+rclpy', path.read_text(), re.MULTILINE):
-            offenders.append(str(path.relative_to(ROOT)))
-    assert offenders == []
+def _lint_imports(root: Path) -> subprocess.CompletedProcess:
+    """Run import-linter's contracts (.importlinter) over the eva_ros package under ``root``."""
+    lint = Path(sys.executable).parent / 'lint-imports'
+    return subprocess.run([str(lint), str(ROOT / '.importlinter'), '--no-cache'],
+                          capture_output=True, text=True, timeout=120, cwd=root,
+                          env={**os.environ, 'PYTHONPATH': str(root), 'COLUMNS': '300'})
+
+
+def test_layer_contracts_hold():
+    out = _lint_imports(ROOT)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert 'Contracts: 6 kept, 0 broken' in out.stdout
+
+
+@pytest.mark.parametrize(('module', 'line', 'contract'), [
+    # an arrow back up: the window builder reaching for the predictor engine
+    ('stream/windows.py', 'from eva_ros.runtime.engine import Engine', 'Stages are layered'),
+    # a loop inside one stage: the decoder importing the input path that imports it
+    ('stream/decode.py', 'import eva_ros.stream.input', 'No import loop'),
+    # rclpy below nodes/
+    ('models/export.py', 'import rclpy', 'Only eva_ros.nodes imports rclpy'),
+])
+def test_layer_contracts_catch_an_arrow_back_up(tmp_path, module, line, contract):
+    """The contracts are not vacuous: one bad import in a copy of the package breaks one."""
+    shutil.copytree(ROOT / 'eva_ros', tmp_path / 'eva_ros',
+                    ignore=shutil.ignore_patterns('__pycache__', 'shipped'))
+
+    def verdict() -> str:
+        lines = _lint_imports(tmp_path).stdout.splitlines()
+        return next(ln.rsplit(' ', 1)[1] for ln in lines if ln.startswith(contract))
+
+    assert verdict() == 'KEPT'
+    target = tmp_path / 'eva_ros' / module
+    target.write_text(target.read_text() + f'\n\ndef _added():\n    {line}\n')
+    assert verdict() == 'BROKEN'
 
 
 def test_cli_lists_commands_and_rejects_unknown(capsys):
