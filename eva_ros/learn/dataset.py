@@ -483,7 +483,7 @@ def _ball_visible(camera: dict | None, t_ns, tb, ball, td, drone) -> np.ndarray:
     t_ns = np.asarray(t_ns)
     if not camera:
         return np.ones(len(t_ns), bool)
-    from eva_ros.learn.baseline import CameraModel
+    from eva_ros.track.camera import CameraModel
 
     cam = CameraModel.from_meta({'event_camera': camera})
     rel = np.stack([np.interp(t_ns, tb, ball[:, a]) - np.interp(t_ns, td, drone[:, a])

@@ -9,7 +9,6 @@ from eva_ros.learn.baseline import (
     BALL_DIAMETER_M,
     BaselineParams,
     BaselineStats,
-    CameraModel,
     Detection,
     G,
     detect,
@@ -18,6 +17,7 @@ from eva_ros.learn.baseline import (
     predict_recording,
     to_base,
 )
+from eva_ros.track.camera import CameraModel
 
 PARAMS = BaselineParams(full_scale=16.0)
 
