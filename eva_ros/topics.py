@@ -48,6 +48,9 @@ COLLISION_POINT = Topic('~/collision_point', 'geometry_msgs/msg/PointStamped',
 TIME_TO_COLLISION = Topic('~/time_to_collision', 'sensor_msgs/msg/TimeReference',
                           Qos(reliable=True))
 MARKER = Topic('~/marker', 'visualization_msgs/msg/Marker', Qos(reliable=True))
+# the tracker's state and uncertainty (msg_docs/CollisionEstimate.msg)
+COLLISION_ESTIMATE = Topic('~/collision_estimate', 'eva_ros_msgs/msg/CollisionEstimate',
+                           Qos(reliable=True))
 DIAGNOSTICS = Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', Qos(reliable=True))
 # -- the replayer's clock ------------------------------------------------------------------
 CLOCK = Topic('/clock', 'rosgraph_msgs/msg/Clock', Qos(reliable=False, depth=1))

@@ -35,34 +35,104 @@ def test_rosbags_hash_is_the_real_drivers_hash():
     assert bag.typestore().hash_rihs01(bag.EVENT_PACKET) == bag.EVENT_PACKET_RIHS01
 
 
-def test_installed_event_camera_msgs_has_the_real_drivers_hash():
-    import os
-
+def _installed_hash(package: str, msg: str) -> str:
+    """The RIHS01 hash that rosidl wrote into share/<package>/msg/<msg>.json."""
     # ROS from apt sets AMENT_PREFIX_PATH; in the venv, the venv itself is the prefix.
     prefixes = os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) + [sys.prefix]
-    share = next(Path(p) / 'share' / 'event_camera_msgs' for p in prefixes
-                 if p and (Path(p) / 'share' / 'event_camera_msgs').is_dir())
-    desc = json.loads((share / 'msg' / 'EventPacket.json').read_text())
+    share = next(Path(p) / 'share' / package for p in prefixes
+                 if p and (Path(p) / 'share' / package).is_dir())
+    desc = json.loads((share / 'msg' / f'{msg}.json').read_text())
     hashes = {h['type_name']: h['hash_string'] for h in desc['type_hashes']}
-    assert hashes[bag.EVENT_PACKET] == bag.EVENT_PACKET_RIHS01
+    return hashes[f'{package}/msg/{msg}']
 
 
-def test_dds_advertises_the_real_drivers_hash():
-    """A live publisher carries the hash that real recordings carry."""
+def _advertised_hash(msg_class: type, topic: str) -> str:
+    """The type hash DDS carries for a live publisher of ``msg_class``."""
     import rclpy
-    from event_camera_msgs.msg import EventPacket
 
     context = rclpy.Context()
     rclpy.init(context=context)
     try:
         node = rclpy.create_node('hash_probe', context=context)
-        node.create_publisher(EventPacket, '/hash_probe/events', 1)
-        infos = node.get_publishers_info_by_topic('/hash_probe/events')
+        node.create_publisher(msg_class, topic, 1)
+        infos = node.get_publishers_info_by_topic(topic)
         assert len(infos) == 1
-        assert str(infos[0].topic_type_hash) == bag.EVENT_PACKET_RIHS01
         node.destroy_node()
+        return str(infos[0].topic_type_hash)
     finally:
         rclpy.try_shutdown(context=context)
+
+
+def test_installed_event_camera_msgs_has_the_real_drivers_hash():
+    assert _installed_hash('event_camera_msgs', 'EventPacket') == bag.EVENT_PACKET_RIHS01
+
+
+def test_dds_advertises_the_real_drivers_hash():
+    """A live publisher carries the hash that real recordings carry."""
+    from event_camera_msgs.msg import EventPacket
+
+    assert _advertised_hash(EventPacket, '/hash_probe/events') == bag.EVENT_PACKET_RIHS01
+
+
+def test_collision_estimate_doc_matches_the_typestore_definition():
+    text = (ROOT / 'msg_docs' / 'CollisionEstimate.msg').read_text()
+    assert _fields(text) == _fields(bag.COLLISION_ESTIMATE_MSG)
+
+
+def test_rosbags_hash_of_collision_estimate_is_the_constant():
+    assert bag.typestore().hash_rihs01(bag.COLLISION_ESTIMATE) == bag.COLLISION_ESTIMATE_RIHS01
+
+
+def test_installed_eva_ros_msgs_has_the_collision_estimate_hash():
+    """tools/build_msgs.sh built msg_docs/CollisionEstimate.msg into the prefix."""
+    assert (_installed_hash('eva_ros_msgs', 'CollisionEstimate')
+            == bag.COLLISION_ESTIMATE_RIHS01)
+
+
+def test_dds_advertises_the_collision_estimate_hash():
+    from eva_ros_msgs.msg import CollisionEstimate
+
+    assert (_advertised_hash(CollisionEstimate, '/hash_probe/collision_estimate')
+            == bag.COLLISION_ESTIMATE_RIHS01)
+
+
+def test_collision_estimate_cdr_is_the_same_with_and_without_rclpy():
+    """rosbags' bytes (bags, raw publishing) are what rclpy writes and reads."""
+    import numpy as np
+    from eva_ros_msgs.msg import CollisionEstimate
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    store = bag.typestore()
+    types = store.types
+    cls = types[bag.COLLISION_ESTIMATE]
+    ours = cls(
+        header=types['std_msgs/msg/Header'](
+            stamp=types['builtin_interfaces/msg/Time'](sec=12, nanosec=340_000_000),
+            frame_id='base_link'),
+        state=cls.COASTING,
+        point=types['geometry_msgs/msg/Point'](x=0.0, y=-0.25, z=1.5),
+        point_covariance=np.array([0.04, 0.01, 0.01, 0.09]),
+        time_to_collision=0.18, time_to_collision_std=0.03,
+        updates=7, windows_since_update=2)
+    raw = store.serialize_cdr(ours, bag.COLLISION_ESTIMATE)
+    theirs = deserialize_message(bytes(raw), CollisionEstimate)
+    assert theirs.state == CollisionEstimate.COASTING == 2
+    assert (theirs.header.stamp.sec, theirs.header.stamp.nanosec) == (12, 340_000_000)
+    assert theirs.header.frame_id == 'base_link'
+    assert (theirs.point.x, theirs.point.y, theirs.point.z) == (0.0, -0.25, 1.5)
+    assert list(theirs.point_covariance) == [0.04, 0.01, 0.01, 0.09]
+    assert (theirs.time_to_collision, theirs.time_to_collision_std) == (0.18, 0.03)
+    assert (theirs.updates, theirs.windows_since_update) == (7, 2)
+    assert serialize_message(theirs) == bytes(raw)
+
+
+def test_collision_estimate_states_are_the_same_everywhere():
+    """RIHS01 hashes fields only: a renumbered state would go unnoticed by the hash."""
+    from eva_ros_msgs.msg import CollisionEstimate
+
+    ours = bag.typestore().types[bag.COLLISION_ESTIMATE]
+    for name, value in (('NO_BALL', 0), ('TRACKING', 1), ('COASTING', 2)):
+        assert getattr(ours, name) == getattr(CollisionEstimate, name) == value, name
 
 
 def test_package_xml_declares_the_runtime_dependencies():

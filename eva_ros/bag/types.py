@@ -1,10 +1,12 @@
 """Bag access through rosbags, with the message types eva_ros needs registered.
 
 The typestore knows ROS 2 Jazzy's standard messages plus ``event_camera_msgs/msg/
-EventPacket`` (same fields, hence same RIHS01 hash, as the real drivers' type) and
-the legacy ``dvs_msgs`` / ``prophesee_event_msgs`` event arrays, so bags from real
-cameras and from the simulator are read the same way. rosbags' errors are translated
-into :class:`eva_ros.errors.BagError` here, at the module boundary.
+EventPacket`` (same fields, hence same RIHS01 hash, as the real drivers' type), the
+predictor's ``eva_ros_msgs/msg/CollisionEstimate`` and the legacy ``dvs_msgs`` /
+``prophesee_event_msgs`` event arrays, so bags from real cameras and from the simulator
+are read the same way, and the predictor's outputs are recorded and (de)serialised
+without rclpy. rosbags' errors are translated into :class:`eva_ros.errors.BagError`
+here, at the module boundary.
 """
 
 from __future__ import annotations
@@ -32,6 +34,28 @@ uint8[] events
 
 EVENT_PACKET_RIHS01 = 'RIHS01_d6fa176260b1f37e5a40845305315e150a0f18191241eb64f407442aa29844aa'
 
+COLLISION_ESTIMATE = 'eva_ros_msgs/msg/CollisionEstimate'
+
+# The tracker's state and uncertainty, ~/collision_estimate (kept identical to
+# msg_docs/CollisionEstimate.msg, which says what each field means; a test checks both,
+# the hash and the package built by tools/build_msgs.sh).
+COLLISION_ESTIMATE_MSG = """\
+std_msgs/Header header
+uint8 NO_BALL=0
+uint8 TRACKING=1
+uint8 COASTING=2
+uint8 state
+geometry_msgs/Point point
+float64[4] point_covariance
+float64 time_to_collision
+float64 time_to_collision_std
+uint32 updates
+uint32 windows_since_update
+"""
+
+COLLISION_ESTIMATE_RIHS01 = (
+    'RIHS01_e6af30304d4e053a3a18b96e9f2291d6a930ddee311659d1d25f5500bbff8bda')
+
 _LEGACY_EVENT = """\
 uint16 x
 uint16 y
@@ -56,11 +80,12 @@ def stamp_ns(stamp: Any) -> int:
 
 @functools.cache
 def typestore() -> Typestore:
-    """Return the shared rosbags typestore (Jazzy + event camera types)."""
+    """Return the shared rosbags typestore (Jazzy + event camera and eva_ros types)."""
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     store = get_typestore(Stores.ROS2_JAZZY)
     types = get_types_from_msg(EVENT_PACKET_MSG, EVENT_PACKET)
+    types.update(get_types_from_msg(COLLISION_ESTIMATE_MSG, COLLISION_ESTIMATE))
     for array in LEGACY_ARRAYS:
         pkg = array.split('/')[0]
         types.update(get_types_from_msg(_LEGACY_EVENT, f'{pkg}/msg/Event'))
