@@ -20,6 +20,11 @@ stage=${1:-all}
 EVA="$PY -m eva_ros.cli"
 
 simulate() {
+  # A drone in the field: no barrier in front of it (the simulator's default), throws aimed
+  # at and labelled on the drone's plane x = 0 (label rule 'plane', docs/simulator.md).
+  # (--barrier would write the ABCD set-up: the plexiglass barrier, the paper's labels.)
+  # Bags already in $DATA/sim are kept (a run resumes); one made with another config, e.g.
+  # a barrier recording of an earlier run, is refused: remove $DATA/sim first.
   # Half the throws with raw Bayer frames (as the IMX219 on the drone and the bundled bags),
   # half with processed rgb8 (the simulator's default), so the RGB branch learns both.
   # Ten shared rooms (recording i in room i mod 10, each with its lamps, drone place and

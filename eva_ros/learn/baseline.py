@@ -20,14 +20,23 @@ The classical pipeline of event-based catching (see simulation.md), on the same
    drag ignored), least squares, dropping the worst outlier once when its residual
    is over ``outlier_m``; at least ``min_fit`` detections.
 4. **Intersect** with the drone plane x = 0 (base_link): t* = -x0 / vx for a ball
-   that approaches (vx < 0); collision point (y(t*), z(t*)), TTC = t* - t_now.
+   that approaches (vx < 0); collision point (y(t*), z(t*)), TTC = t* - t_now. This is
+   the collision the labels define (:mod:`eva_ros.learn.labels`, rule ``'plane'``, the
+   default: where the free flight crosses x = 0), exactly for a drag-free flight. The
+   labels fit the ball's drag and gravity; this fit ignores drag (g = 9.81 m/s^2), so
+   on a real foam ball (k ~0.077 1/m) it expects the crossing early: from exact
+   positions over the last 160 ms of a 6 m/s throw, 4 ms / 4 mm off at 64 ms TTC,
+   12 ms / 18 mm at 164 ms, 39 ms / 107 mm at 364 ms (test_baseline.py), less than what
+   depth from a few bins of apparent size costs.
 
 Windows where this cannot work (no ball detected, a blob cut by the frame border,
 fewer than ``min_fit`` detections, a ball moving away, a collision point further than
 ``max_offset_m`` from the drone) get the fallback prediction: the last valid prediction of the same
-recording with its TTC counted down, else ``prior`` (the median training target when
-run on a cache, else the centre of the drone plane and a TTC of 0.5 s). Their share
-is reported.
+recording with its TTC counted down (the ball often leaves the camera's view in the
+last few hundred ms before it reaches the drone's plane: docs/simulator.md), else
+``prior`` (the median training target when run on a cache, else the centre of the drone
+plane and a TTC of 0.5 s). Their share is reported. The prior and the size gain are
+taken from the cache's own labels, so they follow its label rule.
 """
 
 from __future__ import annotations

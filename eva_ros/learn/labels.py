@@ -9,15 +9,15 @@ has the rules with worked examples.
 
 Two rules (``LabelConfig.rule``):
 
-- ``'plane'`` (the output contract's rule, msg_docs/README.md): the free flight of the
-  ball (from release to its first contact, found from the poses) is fitted with gravity
-  and quadratic drag, ``dv/dt = -g z - k |v| v`` (k and g fitted by least squares), and
-  extrapolated; the collision is where it crosses the drone's y-z plane (x = 0, from the
-  thrower's side) before it would reach the floor or ``horizon`` s after the last
-  free-flight pose (``case='crossing'``), else its closest approach to the drone origin
-  on that arc (``case='closest'``). A barrier in front of the drone is flown through:
-  the label is where the ball would have met the drone's plane.
-- ``'barrier'`` (today's default, the ABCD / paper labels the shipped models learnt):
+- ``'plane'`` (the default; the output contract's rule, msg_docs/README.md): the free
+  flight of the ball (from release to its first contact, found from the poses) is fitted
+  with gravity and quadratic drag, ``dv/dt = -g z - k |v| v`` (k and g fitted by least
+  squares), and extrapolated; the collision is where it crosses the drone's y-z plane
+  (x = 0, from the thrower's side) before it would reach the floor or ``horizon`` s after
+  the last free-flight pose (``case='crossing'``), else its closest approach to the drone
+  origin on that arc (``case='closest'``). A barrier in front of the drone is flown
+  through: the label is where the ball would have met the drone's plane.
+- ``'barrier'`` (the ABCD / paper labels; selectable, e.g. to compare with the paper):
   the closest approach of the recorded trajectory to the drone: the minimum over time
   of the 3-D distance between the ball centre and the drone origin, found to
   sub-sample accuracy by fitting a quadratic in time to the drone-frame ball position
@@ -56,10 +56,10 @@ G = 9.81
 class LabelConfig:
     """How collisions are defined (m, s)."""
 
-    rule: str = 'barrier'
-    """``'barrier'``: closest approach, cut at the barrier (the ABCD / paper labels the
-    shipped models learnt); ``'plane'``: where the free flight crosses x = 0 (the output
-    contract's rule; the default switches to it with the retrain, docs/labels.md)."""
+    rule: str = 'plane'
+    """``'plane'`` (default): where the free flight crosses x = 0 (the output contract's
+    rule, a drone in the field); ``'barrier'``: closest approach, cut at the barrier (the
+    ABCD / paper labels, docs/labels.md)."""
     barrier_x: float | None = 0.30
     """x of the barrier plane in the drone frame; None: no cut-off (pure 3-D minimum).
     Rule 'barrier' only: rule 'plane' finds contacts from the poses."""

@@ -76,6 +76,7 @@ def scenario_message(rec: Recording, extra: dict | None = None) -> str:
         'contact': None if rec.contact is None else dataclasses.asdict(rec.contact),
         'event_count': int(rec.events.size),
         'frames': len(rec.frames),
+        'label_rule': sc.config.label_rule,
         'rgb_exposure_s': rec.frames[0].exposure if rec.frames else None,
     }
     doc = {

@@ -3,10 +3,18 @@
 Recording ``i`` of a run with ``--seed S`` uses the seed
 :func:`eva_ros.sim.scenario.recording_seed` (S, i) and a category (inside / outside /
 miss) from a stratified, seeded shuffle, so ``--first I -n 1`` regenerates one recording
-of a run byte for byte. Bags that already exist are kept (an interrupted run resumes).
+of a run byte for byte. Bags that already exist are kept (an interrupted run resumes),
+if they have this run's seed, category and config (else that recording fails, naming
+the difference).
 The folder also gets ``manifest.json`` (the recordings of this invocation: seed,
-category, label, split) and, with ``--split``, ``splits.json`` (``{split: [names]}``,
-what ``eva_ros dataset --splits`` reads); both are rewritten by each invocation.
+category, label, split; the config, ``barrier`` included, and the ``label_rule`` of the
+labels) and, with ``--split``, ``splits.json`` (``{split: [names]}``, what ``eva_ros
+dataset --splits`` reads); both are rewritten by each invocation.
+
+By default the recordings have no barrier (a drone in the field) and their labels follow
+rule 'plane' (the output contract's); ``--barrier`` writes the ABCD set-up (the
+plexiglass sheet in front of the drone), labelled by the paper's rule 'barrier'
+(:mod:`eva_ros.sim.scenario`).
 """
 
 from __future__ import annotations
@@ -24,7 +32,9 @@ from eva_ros.errors import ConfigError, EvaError, user_error
 SPLITS = ('train', 'val', 'test1', 'test2')
 SPLIT_SHARES = (0.7, 0.1, 0.1, 0.1)
 MANIFEST_FORMAT = 'eva_ros.sim.manifest'
-MANIFEST_VERSION = 1
+MANIFEST_VERSION = 2
+"""2: ``label_rule`` and ``collision.case`` added, ``config.barrier`` (recordings without a
+barrier, labelled by rule 'plane', by default)."""
 
 
 def bag_name(index: int, width: int = 3) -> str:
@@ -44,15 +54,43 @@ def _one(job):
         scenario = sample_scenario(seed, category, config, room)
         rec = simulate(scenario)
         write_bag(rec, path, storage=storage, compress=compress)
+    else:
+        _check_existing(path, seed, category, config)
     poses = read_poses(path)
-    return index, name, seed, category, poses
+    return index, name, seed, category, poses, config.label_rule
 
 
-def summary(index, name, seed, category, poses) -> dict:
-    """Manifest entry of a recording, its label computed from its Vicon poses."""
-    from eva_ros.learn.labels import find_collision
+def _check_existing(path: Path, seed: int, category: str, config) -> None:
+    """An existing bag is kept only if this run would have written it: same seed,
+    category and config (a barrier recording of an earlier run would otherwise join a
+    run without).
 
-    col = find_collision(poses.t, poses.ball, poses.drone)
+    Raises ConfigError naming the first difference; BagError if it cannot be read.
+    """
+    from eva_ros.sim.bagio import read_scenario_json
+    from eva_ros.sim.scenario import from_dict
+
+    old = from_dict(read_scenario_json(path)['scenario'])
+    if old.seed != seed:
+        raise ConfigError(f'bag {str(path)!r} exists with seed {old.seed}, not {seed}: '
+                          'remove it or write elsewhere')  # fmt: skip
+    if old.throw.category != category:
+        raise ConfigError(f'bag {str(path)!r} exists with category {old.throw.category!r}, '
+                          f'not {category!r}: remove it or write elsewhere')  # fmt: skip
+    for f in dataclasses.fields(config):
+        was, now = getattr(old.config, f.name), getattr(config, f.name)
+        if was != now:
+            raise ConfigError(f'bag {str(path)!r} exists with {f.name} {was!r}, not {now!r}: '
+                              'remove it or write elsewhere')  # fmt: skip
+
+
+def summary(index, name, seed, category, poses, rule: str = 'plane') -> dict:
+    """Manifest entry of a recording, its label (by label ``rule``) computed from its
+    Vicon poses."""
+    from eva_ros.learn.labels import LabelConfig, find_collision
+
+    col = find_collision(poses.t, poses.ball, poses.drone, poses.drone_quat,
+                         LabelConfig(rule=rule))  # fmt: skip
     return {
         'name': name,
         'index': index,
@@ -67,6 +105,7 @@ def summary(index, name, seed, category, poses) -> dict:
             't_ns': int(round(col.t * 1e9)) + poses.t0_ns,
             'distance': col.distance,
             'at_barrier': col.at_barrier,
+            'case': col.case,
         },
         'duration': float(poses.t[-1] - poses.t[0]),
     }
@@ -121,6 +160,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--post-collision', type=float, default=0.15,
                    help='seconds recorded after the collision (default 0.15)')
     p.add_argument('--rgb-encoding', choices=('rgb8', 'bayer_rggb8'), default='rgb8')
+    p.add_argument('--barrier', action='store_true',
+                   help='the ABCD set-up: a plexiglass barrier in front of the drone, throws '
+                        'aimed and labelled by the paper\'s rule (label rule barrier); '
+                        'default: no barrier, label rule plane')  # fmt: skip
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
     return p
 
@@ -153,6 +196,7 @@ def _run(args) -> int:
         post_collision=args.post_collision,
         rooms=args.rooms,
         rgb_encoding=args.rgb_encoding,
+        barrier=args.barrier,
     )
     config.validate()
     out = Path(args.out)
@@ -200,6 +244,7 @@ def _run(args) -> int:
         'seed': args.seed,
         'total': total,
         'config': dataclasses.asdict(config),
+        'label_rule': config.label_rule,
         'storage': args.storage,
         'recordings': entries,
     }

@@ -2,10 +2,10 @@
 
 Per pixel (the ESIM / v2e model, simulation.md):
 
-- input ``u = log(eps + I)`` of the pixel's linear intensity I (background through the
-  barrier, the ball drawn as an exact perspective sphere with Lambertian shading and IR
-  glow, its edge blurred over ``blur_px`` by the optics, additive barrier reflections
-  that shift with the barrier's vibration);
+- input ``u = log(eps + I)`` of the pixel's linear intensity I (background, through the
+  barrier if there is one, the ball drawn as an exact perspective sphere with Lambertian
+  shading and IR glow, its edge blurred over ``blur_px`` by the optics, additive barrier
+  reflections that shift with the barrier's vibration);
 - a first-order low-pass photoreceptor, ``tau = 1 / (2 pi f_c)`` with
   ``f_c = cutoff_hz (I + 0.1) / 1.1`` (darker pixels are slower); it is integrated
   exactly for an input that holds, then ramps linearly, between two updates;
@@ -345,11 +345,14 @@ def sphere_boxes(camera: Camera, centres: np.ndarray, radius: float):
 
 
 def vibration_shift(scenario: Scenario, t: np.ndarray, contact: tuple[float, float] | None):
-    """Shift (n, 2) in event-camera px of the barrier reflections at times t (s).
+    """Shift (n, 2) in event-camera px of the barrier reflections at times t (s); zero
+    without a barrier (``scenario.vibration`` None).
 
     ``contact``: (time s, normal speed m/s) of the ball hitting the barrier, or None.
     """
     vib = scenario.vibration
+    if vib is None:
+        return np.zeros((np.size(t), 2))
     a = vib.amplitude * np.sin(2 * np.pi * vib.freq * t + vib.phase)
     if contact is not None:
         tc, speed = contact

@@ -7,9 +7,11 @@ drone-frame position plus the drone's world position.
 
 Equation of motion (simulation.md): ``dv/dt = -g_eff z - k |v| v`` with
 ``k = rho Cd A / (2 m)`` (1/m) and ``g_eff = g (1 - rho V / m)`` when buoyancy is on.
-The plexiglass barrier is the plane ``x = barrier.x`` (limited to ``|y| <= half_width``,
+The plexiglass barrier, when there is one (the ABCD set-up; ``barrier=None``: a drone in
+the field), is the plane ``x = barrier.x`` (limited to ``|y| <= half_width``,
 ``|z| <= half_height``); the ball bounces off it when its surface touches it (centre at
-``x = barrier.x + radius``), and off the floor at ``z = floor_z``.
+``x = barrier.x + radius``), and off the floor at ``z = floor_z``. The drone itself is
+not an obstacle: a ball flies through it.
 """
 
 from __future__ import annotations
@@ -246,11 +248,12 @@ def fly(
     t0: float,
     duration: float,
     ball: Ball,
-    barrier: Barrier,
+    barrier: Barrier | None,
     floor_z: float,
     h: float = 1e-3,
 ) -> Trajectory:
-    """Integrate a flight of ``duration`` s from (p0, v0) at time t0, with bounces.
+    """Integrate a flight of ``duration`` s from (p0, v0) at time t0, with bounces off
+    the barrier (None: no barrier) and the floor.
 
     RK4 with steps of ``h`` s (<= 1 ms); contact times are found by bisection.
     Raises ConfigError for a step above 1 ms or a non-positive duration.
@@ -259,6 +262,8 @@ def fly(
         raise ConfigError(f'integration step {h} s is outside (0, 1 ms]')
     if duration <= 0:
         raise ConfigError(f'flight duration {duration} s is not positive')
+    if barrier is None:  # a sheet of negative extent: nothing is ever within it
+        barrier = Barrier(half_width=-1.0, half_height=-1.0)
     ts, ps, vs, n = _fly(
         np.asarray(p0, float), np.asarray(v0, float), float(t0), float(duration), float(h),
         ball.drag_k, ball.gravity, ball.radius,

@@ -61,7 +61,7 @@ class Recording:
 
 def ball_trajectory(scenario: Scenario) -> tuple[physics.Trajectory, Contact | None]:
     """The ball's full path (hand, flight, bounces) in the drone frame, and its barrier
-    contact if any."""
+    contact if any (None also for a recording without a barrier)."""
     th = scenario.throw
     hand = physics.hand_motion(th.release, th.launch_velocity, th.t_hold, th.t_wind)
     flight = physics.fly(
@@ -76,6 +76,8 @@ def ball_trajectory(scenario: Scenario) -> tuple[physics.Trajectory, Contact | N
     traj = physics.join(hand, flight)
     contact = None
     bar = scenario.barrier
+    if bar is None:
+        return traj, None
     for i in np.flatnonzero(np.diff(flight.t) == 0):
         p = flight.p[i]
         if abs(p[0] - (bar.x + scenario.ball.radius)) < 1e-6:

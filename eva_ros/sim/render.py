@@ -4,13 +4,14 @@ Top row: 20 ms event frames (ON red, OFF blue) at a few instants before the coll
 second row: the RGB frame of each instant; both with the true ball trajectory (from the
 Vicon poses, past solid, future dotted), the ball's current outline and the collision
 point (cross) projected with the recording's camera models. Bottom row: the trajectory
-seen from the side and from above (barrier and drone marked) and the collision point on
-the drone's plane with the central 0.6 x 0.6 m square.
+seen from the side and from above (drone and, if the recording has one, barrier marked)
+and the collision point on the drone's plane with the central 0.6 x 0.6 m square.
 
 Everything comes from the bag: events are decoded from the EVT3 packets, sensor time is
 mapped to ROS time by the smallest packet offset (header stamp minus the first event's
-sensor time), the label from the poses (:mod:`eva_ros.learn.labels`); the camera models come
-from the ``/eva/scenario`` message of a simulated bag (without it, no overlays).
+sensor time), the label from the poses (:mod:`eva_ros.learn.labels`, by the recording's own
+rule unless ``--label-rule`` says otherwise); the camera models come from the
+``/eva/scenario`` message of a simulated bag (without it, no overlays).
 """
 
 from __future__ import annotations
@@ -107,19 +108,27 @@ def _event_frame(events, t0_us, t1_us, size):
     return img, int(sel.size)
 
 
-def render(bag: str | Path, out: str | Path, columns: int = 5, span: float = 0.5) -> Path:
+def render(bag: str | Path, out: str | Path, columns: int = 5, span: float = 0.5,
+           rule: str | None = None) -> Path:
     """Write the contact sheet of ``bag`` to ``out`` (PNG); ``columns`` instants spread
-    over the last ``span`` s before the collision. Raises BagError / ConfigError."""
+    over the last ``span`` s before the collision; the label by ``rule`` (None: the
+    recording's, :func:`eva_ros.sim.scenario.label_rule`; the default rule for a bag
+    without ``/eva/scenario``). Raises BagError / ConfigError."""
     import matplotlib
 
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    from eva_ros.learn.labels import find_collision
+    from eva_ros.learn.labels import LabelConfig, find_collision
+    from eva_ros.sim.scenario import label_rule
 
     data = load(bag)
     poses = data['poses']
-    col = find_collision(poses.t, poses.ball, poses.drone)
+    doc = data['scenario']
+    if rule is None:
+        rule = LabelConfig.rule if doc is None else label_rule(doc['scenario'])
+    col = find_collision(poses.t, poses.ball, poses.drone, poses.drone_quat,
+                         LabelConfig(rule=rule))  # fmt: skip
     ev_cam, rgb_cam = _cameras(data['scenario'])
     drone = poses.drone.mean(axis=0)
     ball_d = poses.ball - drone  # drone frame (axes aligned with world)
@@ -127,8 +136,10 @@ def render(bag: str | Path, out: str | Path, columns: int = 5, span: float = 0.5
     t_lo = max(poses.t[0] + WINDOW_S, t_c - span)
     instants = np.linspace(t_lo, t_c, columns)
     radius = 0.075
-    if data['scenario'] is not None:
-        radius = data['scenario']['scenario']['ball']['diameter'] / 2
+    barrier_x = None
+    if doc is not None:
+        radius = doc['scenario']['ball']['diameter'] / 2
+        barrier_x = (doc['scenario'].get('barrier') or {}).get('x')
 
     fig = plt.figure(figsize=(3.2 * columns, 10.4), dpi=100)
     gs = fig.add_gridspec(
@@ -193,7 +204,8 @@ def render(bag: str | Path, out: str | Path, columns: int = 5, span: float = 0.5
         ax.plot(ball_d[:, a], ball_d[:, b], '.', ms=2, color='tab:orange', label='ball (Vicon)')
         ax.plot(col.point[a], col.point[b], 'x', color='green', ms=10, mew=2, label='collision')
         ax.plot(0, 0, 's', color='k', ms=8, label='drone')
-        ax.axvline(0.3, color='tab:blue', lw=1, alpha=0.6, label='barrier')
+        if barrier_x is not None:
+            ax.axvline(barrier_x, color='tab:blue', lw=1, alpha=0.6, label='barrier')
         ax.set_title(title, fontsize=9)
         ax.set_xlabel(xl, fontsize=8)
         ax.set_ylabel(yl, fontsize=8)
@@ -220,7 +232,7 @@ def render(bag: str | Path, out: str | Path, columns: int = 5, span: float = 0.5
     name = Path(bag).name
     fig.suptitle(
         f'{name}: collision at t = {t_c:.3f} s, {col.distance:.2f} m from the drone'
-        f'{" (at the barrier)" if col.at_barrier else ""}',
+        f'{" (at the barrier)" if col.at_barrier else ""} (label rule {rule!r})',
         fontsize=11,
     )
     out = Path(out)
@@ -233,6 +245,8 @@ def render(bag: str | Path, out: str | Path, columns: int = 5, span: float = 0.5
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code (2 for a user error)."""
+    from eva_ros.learn.labels import RULES
+
     parser = argparse.ArgumentParser(
         prog='eva_ros render', description='render one recording as a PNG contact sheet'
     )
@@ -240,7 +254,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--out', required=True, help='PNG file to write')
     parser.add_argument('--columns', type=int, default=5, help='instants shown (default 5)')
     parser.add_argument('--span', type=float, default=0.5,
-                        help='seconds before the collision they cover (default 0.5)')  # fmt: skip
+                        help='seconds before the collision they cover (default 0.5)')
+    parser.add_argument('--label-rule', choices=RULES, default=None,
+                        help="the label's rule (default: the recording's own, from its "
+                             "/eva/scenario: barrier with a barrier, else plane)")  # fmt: skip
     args = parser.parse_args(argv)
     try:
         if args.columns < 2:
@@ -249,7 +266,7 @@ def main(argv: list[str] | None = None) -> int:
             raise ConfigError(f'--span {args.span} must be positive')
         if not args.out.endswith('.png'):
             raise ConfigError(f'--out {args.out!r} must end in .png')
-        path = render(args.bag, args.out, args.columns, args.span)
+        path = render(args.bag, args.out, args.columns, args.span, args.label_rule)
     except EvaError as exc:
         return user_error('eva_ros render', exc)
     print(f'wrote {path}')

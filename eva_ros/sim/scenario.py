@@ -8,16 +8,25 @@ clock offsets). :func:`eva_ros.sim.recording.simulate` turns one into sensor dat
 pixel-level randomness (per-pixel thresholds, noise events, image noise) is drawn there
 from the same seed, so a scenario regenerates its recording exactly.
 
+Two set-ups (``SimConfig.barrier``): by default **no barrier**, a drone in the field,
+labelled by the output contract's rule (``LabelConfig(rule='plane')``: where the free
+flight crosses the drone's plane x = 0); with ``barrier=True`` the ABCD set-up, a
+plexiglass sheet in front of the drone (transmission, reflections, vibration), labelled by
+the paper's rule (``rule='barrier'``: the closest approach, cut at the sheet).
+
 Throw sampling (documented ranges, ABCD's in brackets):
 
 - aim point (y, z) on the drone's plane (drone frame, m): ``inside`` uniform in the
-  central 0.6 x 0.6 m square; ``outside`` uniform in the rest of the barrier-covered
-  +-0.7 m square; ``miss`` beside (|y| 0.95-1.6 m) or above (z 0.95-1.4 m) the barrier,
-  never touching it. Hits are aimed at the point where the ball touches the barrier
+  central 0.6 x 0.6 m square; ``outside`` uniform in the rest of the +-0.7 m square (the
+  one the barrier covers); ``miss`` beside (|y| 0.95-1.6 m) or above (z 0.95-1.4 m) it
+  (with a barrier: never touching the sheet). Without a barrier every throw is aimed at
+  x = 0; with one, hits are aimed at the point where the ball touches the barrier
   (x = barrier.x + ball radius = 0.375 m), misses at x = 0. The category is then checked
-  on the throw's *label* (its closest approach to the drone, :mod:`eva_ros.learn.labels`,
-  which for a steep throw lies above where it hits): throws whose label falls in
-  another category are redrawn, so the shares hold for the labels.
+  on the throw's *label* (:mod:`eva_ros.learn.labels`, the set-up's rule; without a
+  barrier: ``inside`` the square, ``outside`` it but within :data:`NEAR_HALF`, else
+  ``miss``; with one: the closest approach, which for a steep throw lies above where it
+  hits, and ``outside`` / ``miss`` by whether it touches the sheet): throws whose label
+  falls in another category are redrawn, so the shares hold for the labels.
 - flight length (horizontal distance release -> collision point) 0.50-2.47 m [0.50-2.47];
 - elevation (apex height above the higher of release and collision point) log-uniform
   0.02-2.01 m [0.02-2.01];
@@ -52,6 +61,10 @@ LENGTH_RANGE = (0.50, 2.47)
 ELEVATION_RANGE = (0.02, 2.01)
 CENTRAL_HALF = 0.30
 """Half side (m) of the central square of the drone plane."""
+NEAR_HALF = 0.75
+"""Without a barrier: half side (m) of the square on the drone's plane whose crossings
+are ``outside`` (beyond it: ``miss``); the barrier's extent, so that a category means the
+same with and without it."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,6 +95,14 @@ class SimConfig:
     """0: every recording in a room of its own; N: the recordings share N rooms (the
     room, its lights, the drone's place in it and the ball drawn from the room's seed,
     recording i in room i mod N), like a dataset recorded in a few labs."""
+    barrier: bool = False
+    """False: no barrier (a drone in the field), labels by rule 'plane'; True: the ABCD
+    set-up's plexiglass barrier in front of the drone, labels by rule 'barrier'."""
+
+    @property
+    def label_rule(self) -> str:
+        """The :class:`LabelConfig` rule of the recordings' labels (module doc)."""
+        return 'barrier' if self.barrier else 'plane'
 
     def validate(self) -> None:
         """Raise ConfigError naming the first value out of range."""
@@ -253,7 +274,8 @@ class Scenario:
     drone_position: tuple[float, float, float]
     """base_link origin in world (m); the drone is yaw-aligned with world."""
     ball: physics.Ball
-    barrier: physics.Barrier
+    barrier: physics.Barrier | None
+    """None: no barrier (``config.barrier`` False)."""
     throw: Throw
     t_start: float
     t_end: float
@@ -264,10 +286,11 @@ class Scenario:
     event_sensor: EventSensor
     rgb_sensor: RgbSensor
     transmission: float
-    """Light kept through the plexiglass."""
+    """Light kept through the plexiglass (1 without a barrier)."""
     reflections_event: tuple[Reflection, ...]
     reflections_rgb: tuple[Reflection, ...]
-    vibration: Vibration
+    vibration: Vibration | None
+    """None without a barrier (as its reflections are empty)."""
     vicon_noise: float
     """Standard deviation of the Vicon position noise (m)."""
     host_start_ns: int
@@ -306,16 +329,19 @@ def _vec(a) -> tuple[float, float, float]:
     return tuple(float(c) for c in a)
 
 
-def _target(rng, category: str, barrier: physics.Barrier, ball: physics.Ball):
+def _target(rng, category: str, barrier: physics.Barrier | None, ball: physics.Ball):
+    # hits: where the ball touches the barrier, or on the drone's plane without one
+    hit_x = 0.0 if barrier is None else barrier.x + ball.radius
     if category == 'inside':
         y, z = rng.uniform(-CENTRAL_HALF, CENTRAL_HALF, 2)
-        return np.array([barrier.x + ball.radius, y, z])
+        return np.array([hit_x, y, z])
     if category == 'outside':
-        lim = min(barrier.half_width, barrier.half_height) - 0.05
+        sheet = barrier or physics.Barrier()  # the same square with or without it
+        lim = min(sheet.half_width, sheet.half_height) - 0.05
         while True:
             y, z = rng.uniform(-lim, lim, 2)
             if max(abs(y), abs(z)) > CENTRAL_HALF:
-                return np.array([barrier.x + ball.radius, y, z])
+                return np.array([hit_x, y, z])
     side = rng.choice(3, p=[0.4, 0.4, 0.2])
     if side == 2:
         return np.array([0.0, rng.uniform(-1.0, 1.0), rng.uniform(0.95, 1.4)])
@@ -324,13 +350,21 @@ def _target(rng, category: str, barrier: physics.Barrier, ball: physics.Ball):
 
 
 def _label_category(release, v0, flight_time, ball, barrier, floor_z) -> str:
-    """Category of a throw by its label (the closest approach, :mod:`eva_ros.learn.labels`),
-    computed as from Vicon samples of the noise-free flight."""
+    """Category of a throw by its label (:mod:`eva_ros.learn.labels`; rule 'plane' without
+    a barrier, 'barrier' with one), computed as from Vicon samples of the noise-free
+    flight (drone frame, the floor at ``floor_z``)."""
     duration = flight_time + 0.15
     traj = physics.fly(release, v0, 0.0, duration, ball, barrier, floor_z)
     t = np.arange(0.0, duration, 1 / 200)
     pos, _ = traj.sample(t)
-    col = find_collision(t, pos, np.zeros(3), config=LabelConfig(barrier_x=barrier.x))
+    if barrier is None:
+        col = find_collision(t, pos, np.zeros(3), config=LabelConfig(rule='plane', floor_z=floor_z))
+        if col.inside:
+            return 'inside'
+        near = max(abs(col.point[1]), abs(col.point[2])) <= NEAR_HALF
+        return 'outside' if col.case == 'crossing' and near else 'miss'
+    col = find_collision(t, pos, np.zeros(3),
+                         config=LabelConfig(rule='barrier', barrier_x=barrier.x))  # fmt: skip
     if col.inside:
         return 'inside'
     touch = np.abs(traj.p[:, 0] - (barrier.x + ball.radius)) < 1e-6
@@ -364,7 +398,7 @@ def _throw(rng, category, ball, barrier, drone_z, ceiling) -> Throw:
             continue
         if np.linalg.norm(v0) > 12.0:
             continue
-        # The flight must reach its target untouched (misses must clear the barrier).
+        # The flight must reach its target untouched (misses must clear a barrier).
         traj = physics.fly(release, v0, 0.0, flight_time * 0.999, ball, barrier, floor_z)
         if np.any(np.diff(traj.t) == 0):
             continue
@@ -435,9 +469,13 @@ def sample_scenario(
 
     drone = np.array([r.uniform(-0.5, 0.5), r.uniform(-0.5, 0.5), r.uniform(1.0, 1.4)])
     ball = physics.Ball(drag_coefficient=float(rng.uniform(0.40, 0.55)))
-    barrier = physics.Barrier(
+    barrier: physics.Barrier | None = physics.Barrier(
         restitution=float(rng.uniform(0.3, 0.6)), friction=float(rng.uniform(0.6, 0.9))
     )
+    # Drawn either way (here and the plexiglass below): --barrier scenarios keep the
+    # draws, and so the bytes, they had before the option.
+    if not config.barrier:
+        barrier = None
     ceiling = max(r.uniform(2.6, 3.5), drone[2] + 1.8)
     throw = _throw(rng, category, ball, barrier, drone[2], ceiling)
     t_end = throw.t_collision + config.post_collision
@@ -520,7 +558,7 @@ def sample_scenario(
         read_noise=float(rng.uniform(0.002, 0.008)),
         stamp_jitter=float(rng.uniform(50e-6, 300e-6)),
     )
-    vibration = Vibration(
+    vibration: Vibration | None = Vibration(
         freq=float(rng.uniform(4, 20)),
         amplitude=float(rng.uniform(0.05, 0.4)),
         phase=float(rng.uniform(0, 2 * math.pi)),
@@ -529,6 +567,11 @@ def sample_scenario(
         ring_gain=float(rng.uniform(0.1, 0.4)),
         ring_decay=float(rng.uniform(0.05, 0.25)),
     )
+    transmission = float(rng.uniform(0.88, 0.93))
+    reflections_event = _reflections(rng, 320, 320, 1.0)
+    reflections_rgb = _reflections(rng, 640, 480, 2.0)
+    if barrier is None:  # no plexiglass: nothing to look through, reflect or vibrate
+        transmission, reflections_event, reflections_rgb, vibration = 1.0, (), (), None
     return Scenario(
         version=SCENARIO_VERSION,
         seed=int(seed),
@@ -545,9 +588,9 @@ def sample_scenario(
         rgb_camera=rgb_camera,
         event_sensor=event_sensor,
         rgb_sensor=rgb_sensor,
-        transmission=float(rng.uniform(0.88, 0.93)),
-        reflections_event=_reflections(rng, 320, 320, 1.0),
-        reflections_rgb=_reflections(rng, 640, 480, 2.0),
+        transmission=transmission,
+        reflections_event=reflections_event,
+        reflections_rgb=reflections_rgb,
         vibration=vibration,
         vicon_noise=float(rng.uniform(0.0001, 0.0004)),
         host_start_ns=1_700_000_000 * 10**9 + int(rng.integers(0, 30_000_000)) * 10**9,
@@ -598,14 +641,25 @@ def _build(tp, value):
     return value
 
 
+def label_rule(data: dict) -> str:
+    """The label rule of a recording from its scenario document (:func:`to_dict` output,
+    the ``scenario`` of ``/eva/scenario``): 'barrier' with a barrier (also a document
+    written before ``config.barrier`` existed), else 'plane'."""
+    return 'barrier' if (data.get('config') or {}).get('barrier', True) else 'plane'
+
+
 def from_dict(data: dict) -> Scenario:
-    """Rebuild a Scenario from :func:`to_dict` output.
+    """Rebuild a Scenario from :func:`to_dict` output. A ``config`` without ``barrier``
+    was written before the option existed, when every recording had one: True.
 
     Raises ConfigError for another scenario version or unknown / missing fields.
     """
     version = data.get('version')
     if version != SCENARIO_VERSION:
         raise ConfigError(f'scenario version {version!r} is not {SCENARIO_VERSION}')
+    config = data.get('config')
+    if isinstance(config, dict) and 'barrier' not in config:
+        data = {**data, 'config': {**config, 'barrier': True}}
     return _build(Scenario, data)
 
 

@@ -173,7 +173,8 @@ def vignette(camera: Camera, strength: float = 0.4) -> np.ndarray:
 def background(
     scenario: Scenario, camera: Camera, grey: bool, supersample: int = 2
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Background seen through the barrier, vignetted: (image, vignette) float32.
+    """Background seen through the barrier (``transmission``; 1 without one), vignetted:
+    (image, vignette) float32.
 
     ``grey``: the event sensor's luminance (height, width); else RGB (height, width, 3).
     """

@@ -66,6 +66,61 @@ def test_fit_and_intersect_known_answer():
     assert fit_ballistic(t[:1], pts[:1]) is None
 
 
+def _last_160_ms(t, pos, t_now):
+    sel = (t > t_now - 0.16) & (t <= t_now)
+    return fit_ballistic(t[sel] - t_now, pos[sel])
+
+
+def test_intersection_is_the_plane_label():
+    # A drag-free throw at 200 Hz (drone 1.5 m above the floor): the baseline's crossing
+    # of x = 0 is the label's (rule 'plane', the default), point and time.
+    from eva_ros.learn.labels import find_collision
+
+    drone = np.array([0.0, 0.0, 1.5])
+    t = np.arange(0.0013, 0.8, 1 / 200)
+    p0, v = np.array([3.0, 0.2, 0.1]), np.array([-6.0, -0.3, 2.0])
+    pos = p0 + np.outer(t, v) - np.outer(0.5 * G * t**2, [0, 0, 1])
+    col = find_collision(t, pos + drone, drone)
+    assert col.case == 'crossing' and col.t == pytest.approx(0.5, abs=1e-9)
+    y, z, ts = intersect(*_last_160_ms(t, pos, 0.3), 3.0)
+    assert (y, z) == pytest.approx(col.yz, abs=1e-9)
+    assert ts == pytest.approx(col.t - 0.3, abs=1e-9)
+
+
+def test_drag_free_fit_expects_the_crossing_early():
+    # The labels fit the foam ball's drag (k = 0.077 1/m); the baseline's fit does not:
+    # from exact positions it predicts the crossing too early, less so as the ball nears
+    # (the figures of the module doc).
+    from eva_ros.learn.labels import find_collision
+
+    k, h = 0.077, 1e-4
+    p, v = np.array([3.0, 0.2, 0.1]), np.array([-6.0, -0.3, 2.0])
+    path = [p]
+    for _ in range(10_000):  # RK4 (positions from the velocity stages), 1 s
+        def acc(u):
+            return -k * np.linalg.norm(u) * u - [0.0, 0.0, G]
+        a1 = acc(v)
+        a2 = acc(v + h / 2 * a1)
+        a3 = acc(v + h / 2 * a2)
+        p = p + h * v + h * h / 6 * (a1 + a2 + a3)
+        v = v + h / 6 * (a1 + 2 * a2 + 2 * a3 + acc(v + h * a3))
+        path.append(p)
+    path = np.array(path)
+    drone = np.array([0.0, 0.0, 1.5])
+    t = np.arange(0.0013, 0.9, 1 / 200)
+    pos = np.stack([np.interp(t, h * np.arange(len(path)), path[:, a]) for a in range(3)], 1)
+    col = find_collision(t, pos + drone, drone)
+    errors = []
+    for t_now in (0.2, 0.3, 0.4, 0.5):
+        y, z, ts = intersect(*_last_160_ms(t, pos, t_now), 3.0)
+        errors.append((math.hypot(y - col.yz[0], z - col.yz[1]), ts - (col.t - t_now)))
+    pos_err, ttc_err = np.array(errors).T
+    assert np.all(ttc_err < 0) and np.all(np.diff(np.abs(ttc_err)) < 0)
+    assert np.all(np.diff(pos_err) < 0)
+    np.testing.assert_allclose(pos_err, [0.107, 0.050, 0.018, 0.004], atol=0.002)
+    np.testing.assert_allclose(ttc_err, [-0.039, -0.023, -0.012, -0.004], atol=0.001)
+
+
 def _render(cam, p_base, factor=4):
     """Frame of a ball at p_base (m, base_link): disk of its projected size, in bins."""
     p_opt = cam.rotation().T @ (np.asarray(p_base) - np.asarray(cam.position))

@@ -18,7 +18,8 @@ from eva_ros.learn.labels import (
 )
 
 G = 9.81
-NO_CUT = LabelConfig(barrier_x=None)
+BARRIER = LabelConfig(rule='barrier')
+NO_CUT = LabelConfig(rule='barrier', barrier_x=None)
 PLANE = LabelConfig(rule='plane')
 DRONE = np.array([0.0, 0.0, 1.5])
 """Drone origin in the world (m) for rule 'plane': the floor is world z = 0."""
@@ -97,7 +98,7 @@ def barrier_throw(bounce: bool):
 @pytest.mark.parametrize('bounce', [False, True])
 def test_barrier_cut_off(bounce):
     t, ball, tc, contact = barrier_throw(bounce)
-    col = find_collision(t, ball, np.zeros(3))
+    col = find_collision(t, ball, np.zeros(3), config=BARRIER)
     assert col.at_barrier and col.case == 'barrier'
     assert col.t == pytest.approx(tc, abs=1e-7)
     assert col.point == pytest.approx(tuple(contact), abs=1e-7)
@@ -114,7 +115,7 @@ def test_no_cut_off_is_the_pure_minimum():
 def test_a_ball_beside_the_barrier_is_not_cut():
     t = vicon_times()
     ball = parabola(t, (2.0, 1.2, 0.0), (-4.0, 0.0, 0.0), g=0.0)
-    col = find_collision(t, ball, np.zeros(3))
+    col = find_collision(t, ball, np.zeros(3), config=BARRIER)
     assert not col.at_barrier
     assert col.point == pytest.approx((0.0, 1.2, 0.0), abs=1e-9)
     assert not col.inside
@@ -201,9 +202,10 @@ def test_label_errors():
 # Throws are written in the drone frame and put into the world at DRONE (axes aligned).
 
 
-def test_the_default_rule_is_still_the_barrier():
-    # The shipped models learnt the barrier labels; the switch comes with the retrain.
-    assert LabelConfig().rule == 'barrier'
+def test_the_default_rule_is_the_plane():
+    # The output contract's rule (msg_docs/README.md); the paper's stays selectable.
+    assert LabelConfig().rule == 'plane'
+    assert LabelConfig(rule='barrier').rule == 'barrier'
 
 
 @pytest.mark.parametrize('t1', [0.8, 0.4])
@@ -237,7 +239,7 @@ def test_plane_miss_beside_the_drone():
     assert col.point == pytest.approx((0.0, 1.0, -0.2658), abs=1e-9)
     assert not col.inside
     # The barrier rule labels its closest approach instead, off the drone's plane.
-    old = find_collision(t, ball, DRONE)
+    old = find_collision(t, ball, DRONE, config=BARRIER)
     assert old.case == 'closest' and old.point[0] > 0.1
 
 
@@ -289,7 +291,7 @@ def test_plane_flies_through_the_barrier():
                                       abs=1e-9)  # fmt: skip
     assert col.point[2] == pytest.approx(-0.71523, abs=1e-5)
     # The paper's rule on the same poses: the contact at x = 0.375 m.
-    old = find_collision(t, ball, DRONE)
+    old = find_collision(t, ball, DRONE, config=BARRIER)
     assert old.case == 'barrier'
     assert old.t == pytest.approx(tc, abs=1e-7)
     assert old.point == pytest.approx(tuple(contact), abs=1e-7)  # (0.375, 0.01, -0.33326)

@@ -16,9 +16,13 @@ BAGS = Path(__file__).resolve().parents[2] / 'bags'
 NAMES = ('throw_000', 'throw_001', 'throw_002')
 
 
+def read_manifest() -> dict:
+    return json.loads((BAGS / 'manifest.json').read_text())
+
+
 @pytest.fixture(scope='module')
 def manifest():
-    return {r['name']: r for r in json.loads((BAGS / 'manifest.json').read_text())['recordings']}
+    return {r['name']: r for r in read_manifest()['recordings']}
 
 
 @pytest.mark.parametrize('name', NAMES)
@@ -42,9 +46,15 @@ def test_a_few_megabytes_in_all():
 
 
 def test_one_of_each_kind(manifest):
+    # A drone in the field (no barrier), labelled by the output contract's rule: every
+    # throw crosses the drone's plane, inside the central square, near it, far beside it.
+    run = read_manifest()
+    assert run['config']['barrier'] is False and run['label_rule'] == 'plane'
     assert [manifest[n]['category'] for n in NAMES] == ['inside', 'outside', 'miss']
     assert [manifest[n]['inside'] for n in NAMES] == [True, False, False]
-    assert [manifest[n]['collision']['at_barrier'] for n in NAMES] == [True, True, False]
+    assert [manifest[n]['collision']['case'] for n in NAMES] == ['crossing'] * 3
+    reach = [max(map(abs, manifest[n]['collision']['point'][1:])) for n in NAMES]
+    assert reach[0] <= 0.3 < reach[1] <= 0.75 < reach[2]
 
 
 def readme_command() -> list[str]:

@@ -5,6 +5,7 @@ import json
 import pytest
 
 from eva_ros import cli
+from eva_ros.sim.bagio import read_scenario_json
 from eva_ros.sim.cli import assign_splits
 
 
@@ -28,6 +29,34 @@ def test_simulate_writes_bags_and_manifest(run):
         assert r['duration'] == pytest.approx(0.2, abs=0.01)
     splits = json.loads((out / 'splits.json').read_text())
     assert sorted(sum(splits.values(), [])) == names
+    # No barrier by default: labels by the output contract's rule.
+    assert manifest['config']['barrier'] is False and manifest['label_rule'] == 'plane'
+    assert {r['collision']['case'] for r in manifest['recordings']} == {'crossing'}
+    assert not any(r['collision']['at_barrier'] for r in manifest['recordings'])
+
+
+def test_simulate_with_the_barrier(tmp_path, capsys):
+    # The ABCD set-up: the same throw categories, labelled by the paper's rule.
+    args = ['simulate', '--out', str(tmp_path), '-n', '1', '--seed', '4', '--barrier',
+            '--inside-share', '1', '--miss-share', '0',
+            '--max-duration', '0.2', '--no-progress']  # fmt: skip
+    assert cli.main(args) == 0
+    manifest = json.loads((tmp_path / 'manifest.json').read_text())
+    assert manifest['config']['barrier'] is True and manifest['label_rule'] == 'barrier'
+    (entry,) = manifest['recordings']
+    assert entry['category'] == 'inside' and entry['inside']
+    assert entry['collision']['case'] == 'barrier' and entry['collision']['at_barrier']
+    assert entry['collision']['point'][0] == pytest.approx(0.375, abs=1e-3)
+    doc = read_scenario_json(tmp_path / 'throw_000')
+    assert doc['scenario']['config']['barrier'] is True
+    assert doc['derived']['label_rule'] == 'barrier' and doc['derived']['contact']
+    # A run without the barrier does not adopt it (an existing bag must be its own).
+    before = (tmp_path / 'throw_000' / 'throw_000.mcap').read_bytes()
+    args.remove('--barrier')
+    assert cli.main(args) == 1
+    err = capsys.readouterr().err
+    assert 'throw_000: bag ' in err and 'exists with barrier True, not False' in err
+    assert (tmp_path / 'throw_000' / 'throw_000.mcap').read_bytes() == before
 
 
 def test_simulate_resumes_and_regenerates_one(run, tmp_path):
@@ -44,12 +73,19 @@ def test_simulate_resumes_and_regenerates_one(run, tmp_path):
     assert one.read_bytes() == (out / 'throw_001' / 'throw_001.mcap').read_bytes()
 
 
-def test_render_contact_sheet(run, tmp_path):
+def test_render_contact_sheet(run, tmp_path, capsys):
     _, out = run
     png = tmp_path / 'sheet.png'
     assert cli.main(['render', str(out / 'throw_000'), '--out', str(png), '--columns', '3']) == 0
     data = png.read_bytes()
     assert data[:8] == b'\x89PNG\r\n\x1a\n' and len(data) > 50_000
+    other = tmp_path / 'barrier_rule.png'
+    assert cli.main(['render', str(out / 'throw_000'), '--out', str(other), '--columns', '3',
+                     '--label-rule', 'barrier']) == 0  # fmt: skip
+    assert other.read_bytes() != data
+    with pytest.raises(SystemExit):
+        cli.main(['render', str(out / 'throw_000'), '--out', str(other), '--label-rule', 'x'])
+    assert "invalid choice: 'x'" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(

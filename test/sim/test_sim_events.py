@@ -17,10 +17,9 @@ def quiet(scenario, t_end, shot=0.0, leak=0.0):
     es = dataclasses.replace(
         scenario.event_sensor, shot_rate_hz=shot, leak_rate_hz=leak, hot_pixels=0
     )
-    vib = dataclasses.replace(scenario.vibration, amplitude=0.0, ring_gain=0.0)
     look = dataclasses.replace(scenario.ball_look, emissive_ir=1.0)  # a bright ball
     return dataclasses.replace(
-        scenario, event_sensor=es, vibration=vib, ball_look=look, t_start=0.0, t_end=t_end,
+        scenario, event_sensor=es, vibration=None, ball_look=look, t_start=0.0, t_end=t_end,
         reflections_event=(),
     )  # fmt: skip
 
@@ -154,8 +153,10 @@ def test_static_scene_noise_rate_matches_the_configured_rates(base):
 def test_recording_events_are_sorted_and_complete(base):
     from eva_ros.sim.recording import simulate
 
-    tc = base.throw.t_collision
-    sc = dataclasses.replace(base, t_start=tc - 0.1, t_end=tc)
+    # The first 0.1 s of free flight: this lob comes down onto the drone's plane from
+    # above the event camera's view, which it leaves 0.5 s before the collision.
+    tr = base.throw.t_release
+    sc = dataclasses.replace(base, t_start=tr, t_end=tr + 0.1)
     rec = simulate(sc)
     t = rec.events['t']
     assert np.all(np.diff(t) >= 0)

@@ -75,6 +75,17 @@ def test_floor_bounce_and_beside_the_barrier():
     assert traj.p[:, 0].min() < 0.3  # passed beside the barrier
 
 
+def test_no_barrier_flies_through_the_drone_plane():
+    # A drone in the field: nothing stops the ball before the floor (the drone is no
+    # obstacle either), the same path as the drag flight without contacts.
+    ball = physics.Ball()
+    traj = physics.fly([1.0, 0.0, 0.0], [-3.0, 0.5, 0.0], 0.0, 0.6, ball, None, floor_z=-5.0)
+    assert not np.any(np.diff(traj.t) == 0)
+    p, v = physics.integrate([1.0, 0.0, 0.0], [-3.0, 0.5, 0.0], 0.6, ball)
+    np.testing.assert_allclose(traj.p[-1], p, atol=1e-12)
+    assert traj.p[-1, 0] < 0 and v[0] < 0
+
+
 def test_hand_motion_joins_the_flight():
     v0 = np.array([-3.0, 0.2, 2.0])
     hand = physics.hand_motion([2.0, 0.0, 0.0], v0, t_hold=0.1, t_wind=0.2)

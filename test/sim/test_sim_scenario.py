@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from eva_ros.errors import ConfigError
-from eva_ros.learn.labels import find_collision
+from eva_ros.learn.labels import LabelConfig, find_collision
 from eva_ros.sim import scenario as sim_scenario
 from eva_ros.sim.recording import ball_trajectory, vicon
 
@@ -36,14 +36,63 @@ def test_throws_span_the_abcd_ranges():
 
 
 @pytest.mark.parametrize('category', sim_scenario.CATEGORIES)
-def test_category_holds_for_the_label(category):
+def test_category_holds_for_the_plane_label(category):
+    # No barrier (the default): every throw aimed at the drone's plane x = 0, the category
+    # that of its 'plane' label from the noisy Vicon poses, hand included.
     for seed in range(4):
         sc = sim_scenario.sample_scenario(seed, category)
+        assert sc.barrier is None and sc.config.label_rule == 'plane'
         traj, contact = ball_trajectory(sc)
         t, ball, drone = vicon(sc, traj)
-        col = find_collision(t, ball, drone)
+        col = find_collision(t, ball, drone, config=LabelConfig(rule='plane'))
+        assert col.case == 'crossing' and contact is None
+        assert col.inside == (category == 'inside')
+        near = max(abs(col.point[1]), abs(col.point[2])) <= sim_scenario.NEAR_HALF
+        assert near == (category != 'miss')
+        # It crosses where and when it was aimed (the label fits the drag flight).
+        assert sc.throw.target[0] == 0.0
+        assert col.yz == pytest.approx(sc.throw.target[1:], abs=3e-3)
+        assert col.t == pytest.approx(sc.throw.t_collision, abs=1e-3)
+
+
+@pytest.mark.parametrize('category', sim_scenario.CATEGORIES)
+def test_category_holds_for_the_barrier_label(category):
+    # The ABCD set-up (--barrier): hits aimed at the barrier, the paper's label.
+    config = sim_scenario.SimConfig(barrier=True)
+    for seed in range(4):
+        sc = sim_scenario.sample_scenario(seed, category, config)
+        assert sc.barrier is not None and sc.config.label_rule == 'barrier'
+        traj, contact = ball_trajectory(sc)
+        t, ball, drone = vicon(sc, traj)
+        col = find_collision(t, ball, drone, config=LabelConfig(rule='barrier'))
         assert col.inside == (category == 'inside')
         assert (contact is None) == (category == 'miss')
+        assert sc.throw.target[0] == (0.0 if category == 'miss' else 0.375)
+
+
+def test_no_barrier_no_plexiglass():
+    sc = sim_scenario.sample_scenario(2, 'inside')
+    assert sc.barrier is None and sc.vibration is None
+    assert sc.transmission == 1.0 and sc.reflections_event == () == sc.reflections_rgb
+    bar = sim_scenario.sample_scenario(2, 'inside', sim_scenario.SimConfig(barrier=True))
+    assert bar.barrier.x == 0.30 and bar.vibration is not None
+    assert 0.88 <= bar.transmission <= 0.93 and bar.reflections_event and bar.reflections_rgb
+    for one in (sc, bar):
+        assert sim_scenario.from_json(sim_scenario.to_json(one)) == one
+
+
+def test_scenario_records_the_barrier_and_the_label_rule():
+    doc = sim_scenario.to_dict(sim_scenario.sample_scenario(2, 'inside'))
+    assert doc['config']['barrier'] is False and doc['barrier'] is None
+    assert sim_scenario.label_rule(doc) == 'plane'
+    bar = sim_scenario.to_dict(
+        sim_scenario.sample_scenario(2, 'inside', sim_scenario.SimConfig(barrier=True))
+    )
+    assert bar['config']['barrier'] is True and sim_scenario.label_rule(bar) == 'barrier'
+    # Written before the option existed: every recording had a barrier.
+    del bar['config']['barrier']
+    assert sim_scenario.label_rule(bar) == 'barrier'
+    assert sim_scenario.from_dict(bar).config.barrier is True
 
 
 def test_stratified_categories():
