@@ -5,20 +5,37 @@ pipeline (:mod:`eva_ros.stream.input`: decode, 20 ms windows, pair with RGB fram
 labels every window from the recorded poses (:mod:`eva_ros.learn.labels`) and writes one
 folder of ``.npy`` arrays, one row per window (all recordings concatenated):
 
-=================  ======================  ========================================
-``events.npy``     float16 (N, 80, 80)     event frame of the window, [-1, 1]
-``rgb.npy``        uint8 (N, 3, 80, 80)    image paired with the window, stored as
-                                           u = round((x + 1) * 127.5), x in [-1, 1]
-``has_rgb.npy``    bool (N,)               False where no image was paired (read
-                                           back as zeros, the input side's policy)
-``targets.npy``    float32 (N, 3)          collision y, z (m, drone frame), TTC (s)
-``distance.npy``   float32 (N,)            true ball-to-collision-point distance (m)
-``recording.npy``  int32 (N,)              index into manifest ``recordings``
-``window.npy``     int64 (N,)              window index on the sensor-time grid
-``t_end_ns.npy``   int64 (N,)              window end, ROS time (ns)
-``visible.npy``    bool (N,)               ball centre inside the event camera's view
-                                           mid-window (True when the camera is unknown)
-=================  ======================  ========================================
+====================  ======================  ========================================
+``events.npy``        float16 (N, 80, 80)     event frame of the window, [-1, 1]
+``rgb.npy``           uint8 (N, 3, 80, 80)    image paired with the window, stored as
+                                              u = round((x + 1) * 127.5), x in [-1, 1]
+``has_rgb.npy``       bool (N,)               False where no image was paired (read
+                                              back as zeros, the input side's policy)
+``targets.npy``       float32 (N, 3)          collision y, z (m, drone frame), TTC (s)
+``distance.npy``      float32 (N,)            true ball-to-collision-point distance (m)
+``recording.npy``     int32 (N,)              index into manifest ``recordings``
+``window.npy``        int64 (N,)              window index on the sensor-time grid
+``t_end_ns.npy``      int64 (N,)              window end, ROS time (ns)
+``visible.npy``       bool (N,)               ball centre inside the event camera's view
+                                              mid-window (True when the camera is unknown)
+``ball_visible.npy``  bool (N,)               ball detector target: the ball centre is in
+                                              front of the event camera and projects
+                                              inside its image, mid-window
+``ball_uv.npy``       float32 (N, 2)          its image position u (column), v (row) in
+                                              full-resolution sensor px, sub-pixel; NaN
+                                              where not ``ball_visible``
+``ball_radius.npy``   float32 (N,)            its apparent radius f * 0.075 m / depth
+                                              (px, f = (fx + fy) / 2); NaN where not
+                                              ``ball_visible``
+====================  ======================  ========================================
+
+The ``ball_*`` arrays (:data:`BALL_ARRAYS`, from version 2; an older cache lacks them,
+:attr:`Cache.has_ball_targets`) are computed by :func:`ball_targets` from the Vicon poses
+at the window's mid time (ball and drone positions, the drone's orientation) and the
+recording's camera, :meth:`eva_ros.track.camera.CameraModel.from_meta` of its metadata:
+the scenario's event camera, or the default (simulated) camera where the bag has no
+scenario (``visible`` is then all True while these use the default camera; each
+recording's ``meta['ball_camera']`` in the manifest says 'scenario' or 'default').
 
 Windows are stored singly; the 25 Hz variant stacks window i-1 and i of the same
 recording at load time (:meth:`Cache.samples`), oldest first, as the input side does.
@@ -36,6 +53,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import math
 import os
 import shutil
 import time
@@ -51,7 +69,7 @@ from eva_ros.errors import ConfigError, EvaError, user_error
 from eva_ros.topics import EVENTS, IMAGES, SCENARIO
 
 CACHE_FORMAT = 'eva_ros.cache'
-CACHE_VERSION = 1
+CACHE_VERSION = 2
 SIZE = 80
 ARRAYS = {
     'events': (np.float16, (SIZE, SIZE)),
@@ -63,7 +81,12 @@ ARRAYS = {
     'window': (np.int64, ()),
     't_end_ns': (np.int64, ()),
     'visible': (np.bool_, ()),
+    'ball_visible': (np.bool_, ()),
+    'ball_uv': (np.float32, (2,)),
+    'ball_radius': (np.float32, ()),
 }
+BALL_ARRAYS = ('ball_visible', 'ball_uv', 'ball_radius')
+"""The ball detector's targets, in caches from version 2 on."""
 SPLITS = ('train', 'val', 'test1', 'test2')
 
 
@@ -99,6 +122,10 @@ class Window:
     window: int  # index on the sensor-time grid
     t_end_ns: int  # ROS time of the window end
     visible: bool = True  # ball centre in the event camera's view (True if unknown)
+    # the ball detector's targets (see ball_targets): in view, centre (u, v) px, radius px
+    ball_visible: bool = False
+    ball_uv: tuple[float, float] = (math.nan, math.nan)
+    ball_radius: float = math.nan
 
 
 @dataclass
@@ -134,7 +161,13 @@ class Cache:
         self.manifest = manifest
         self.hash: str = manifest['hash']
         self.recordings: list[dict] = manifest['recordings']
+        self.has_ball_targets: bool = manifest.get('version', 0) >= 2
+        """Whether the cache holds the ball detector's targets (:data:`BALL_ARRAYS`; a
+        version 1 cache does not, those attributes are None)."""
         for name in ARRAYS:
+            if name in BALL_ARRAYS and not self.has_ball_targets:
+                setattr(self, name, None)
+                continue
             setattr(self, name, np.load(self.folder / f'{name}.npy', mmap_mode='r'))
         self.split_of = np.array([r['split'] for r in self.recordings] or [''], dtype=object)
 
@@ -165,7 +198,9 @@ class Cache:
 
     def gather(self, idx: np.ndarray) -> dict[str, np.ndarray]:
         """Inputs and labels of samples ``idx`` (B, k): events (B, k, 80, 80) float32,
-        rgb (B, 3k, 80, 80) float32 in [-1, 1], targets (B, 3), distance (B,)."""
+        rgb (B, 3k, 80, 80) float32 in [-1, 1], targets (B, 3), distance (B,), and where
+        the cache has them the ball targets of the newest window: ball_visible (B,),
+        ball_uv (B, 2), ball_radius (B,) (px)."""
         b, k = idx.shape
         flat = idx.reshape(-1)
         order = np.argsort(flat, kind='stable')  # sorted reads are kinder to the page cache
@@ -181,7 +216,9 @@ class Cache:
                 'distance': np.asarray(self.distance[last], np.float32),
                 'recording': np.asarray(self.recording[last]),
                 't_end_ns': np.asarray(self.t_end_ns[last]),
-                'visible': np.asarray(self.visible[last])}
+                'visible': np.asarray(self.visible[last]),
+                **({name: np.asarray(getattr(self, name)[last]) for name in BALL_ARRAYS}
+                   if self.has_ball_targets else {})}
 
 
 # ----------------------------------------------------------------------------- writing
@@ -208,7 +245,7 @@ def _files_of(rec: Recording) -> list[Path]:
 # The modules whose code shapes the cached tensors and labels: a change rebuilds the cache.
 CODE_MODULES = ('learn/dataset', 'stream/input', 'stream/windows', 'stream/evt3',
                 'stream/decode', 'stream/image', 'stream/sync', 'stream/cdr', 'learn/labels',
-                'bag/poses')
+                'bag/poses', 'track/camera')
 
 
 def code_fingerprint() -> str:
@@ -278,7 +315,9 @@ class _Writer:
                 np.zeros((3, SIZE, SIZE), np.uint8)
             row = {'events': ev, 'rgb': rgb, 'has_rgb': has, 'targets': w.target,
                    'distance': w.distance, 'recording': rec_index, 'window': w.window,
-                   't_end_ns': w.t_end_ns, 'visible': w.visible}
+                   't_end_ns': w.t_end_ns, 'visible': w.visible,
+                   'ball_visible': w.ball_visible, 'ball_uv': w.ball_uv,
+                   'ball_radius': w.ball_radius}
             for name, (dtype, _) in ARRAYS.items():
                 self.files[name].write(np.asarray(row[name], dtype).tobytes())
             count += 1
@@ -464,9 +503,16 @@ def bag_windows(rec: Recording, params: BuildParams) -> Iterator[Window]:
                            drone_quat=poses.drone_quat)
     release = rec.meta.get('release_ns')
     b, d = poses.ball_samples, poses.drone_samples
-    visible = _ball_visible(rec.meta.get('event_camera'), stamps - windows[0].duration_ns // 2,
-                            b.stamp_ns, b.position, d.stamp_ns, d.position)
-    for w, target, dist, vis in zip(windows, labels.targets, labels.distance, visible):
+    mid_ns = stamps - windows[0].duration_ns // 2
+    visible = _ball_visible(rec.meta.get('event_camera'), mid_ns, b.stamp_ns, b.position,
+                            d.stamp_ns, d.position)
+    from eva_ros.track.camera import CameraModel
+
+    rec.meta['ball_camera'] = 'scenario' if rec.meta.get('event_camera') else 'default'
+    ball = ball_targets(CameraModel.from_meta(rec.meta), mid_ns, b.stamp_ns, b.position,
+                        d.stamp_ns, d.position, d.orientation)
+    for w, target, dist, vis, b_vis, b_uv, b_r in zip(windows, labels.targets, labels.distance,
+                                                       visible, *ball):
         ttc = float(target[2])
         if not params.min_ttc_s < ttc <= params.max_ttc_s:
             continue
@@ -474,7 +520,9 @@ def bag_windows(rec: Recording, params: BuildParams) -> Iterator[Window]:
             continue
         yield Window(events=w.frame[-1], rgb=None if w.rgb_stamp_ns is None else w.rgb[-3:],
                      target=(float(target[0]), float(target[1]), ttc), distance=float(dist),
-                     window=int(w.index), t_end_ns=int(w.stamp_ns), visible=bool(vis))
+                     window=int(w.index), t_end_ns=int(w.stamp_ns), visible=bool(vis),
+                     ball_visible=bool(b_vis), ball_uv=(float(b_uv[0]), float(b_uv[1])),
+                     ball_radius=float(b_r))
 
 
 def _ball_visible(camera: dict | None, t_ns, tb, ball, td, drone) -> np.ndarray:
@@ -486,13 +534,58 @@ def _ball_visible(camera: dict | None, t_ns, tb, ball, td, drone) -> np.ndarray:
     from eva_ros.track.camera import CameraModel
 
     cam = CameraModel.from_meta({'event_camera': camera})
+    return _project(cam, t_ns, tb, ball, td, drone)[0]
+
+
+def _project(cam, t_ns, tb, ball, td, drone, rots=None) -> tuple[np.ndarray, ...]:
+    """(in view, u px, v px, depth m) of the ball centre at times ``t_ns`` (ns), the
+    positions interpolated: ball and drone (n, 3) in m at stamps ``tb``, ``td``;
+    ``rots`` (len(t_ns), 3, 3) the drone's orientation (p_world = R p_body), None: the
+    world's axes."""
     rel = np.stack([np.interp(t_ns, tb, ball[:, a]) - np.interp(t_ns, td, drone[:, a])
                     for a in range(3)], axis=1)
+    if rots is not None:
+        rel = np.einsum('nji,nj->ni', rots, rel)  # R^T (b - d): the drone frame
     p = (rel - np.asarray(cam.position)) @ cam.rotation()  # optical frame
     z = np.maximum(p[:, 2], 1e-9)
     u, v = cam.fx * p[:, 0] / z + cam.cx, cam.fy * p[:, 1] / z + cam.cy
-    return (p[:, 2] > 0) & (u >= -0.5) & (u < cam.width - 0.5) & (v >= -0.5) & \
+    seen = (p[:, 2] > 0) & (u >= -0.5) & (u < cam.width - 0.5) & (v >= -0.5) & \
         (v < cam.height - 0.5)
+    return seen, u, v, p[:, 2]
+
+
+def ball_targets(cam, t_ns, tb, ball, td, drone,
+                 drone_quat=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The ball detector's targets at times ``t_ns`` (ns) for camera ``cam``
+    (:class:`eva_ros.track.camera.CameraModel`), from ball and drone positions (n, 3) in
+    m at stamps ``tb``, ``td`` (ns, linearly interpolated) and the drone's orientation
+    ``drone_quat`` (len(td), 4) quaternions (x, y, z, w), the first sample at or after
+    each time taken (None: the drone's axes are the world's):
+
+    - visible (bool): the ball centre is in front of the camera (depth > 0) and projects
+      inside the image, -0.5 <= u < width - 0.5 and -0.5 <= v < height - 0.5;
+    - uv (float32 (n, 2)): pinhole projection u = fx x / z + cx, v = fy y / z + cy of
+      the centre in the optical frame (px, full sensor resolution, sub-pixel);
+    - radius (float32): apparent radius f R / z with f = (fx + fy) / 2 and R the ball's
+      radius (:class:`eva_ros.learn.labels.LabelConfig`, 0.075 m), px.
+
+    uv and radius are NaN where the ball is not visible.
+
+    Raises:
+        WindowError: a drone orientation that is no rotation (all zeros).
+    """
+    from eva_ros.learn.labels import LabelConfig, _quat_matrix
+
+    t_ns = np.asarray(t_ns)
+    rots = None
+    if drone_quat is not None and len(drone_quat):
+        q = np.asarray(drone_quat)[np.clip(np.searchsorted(td, t_ns), 0, len(td) - 1)]
+        rots = np.stack([_quat_matrix(qi) for qi in q]) if len(q) else None
+    seen, u, v, depth = _project(cam, t_ns, tb, ball, td, drone, rots)
+    f = 0.5 * (cam.fx + cam.fy)
+    uv = np.where(seen[:, None], np.stack([u, v], axis=1), np.nan).astype(np.float32)
+    radius = np.where(seen, f * LabelConfig().ball_radius / np.maximum(depth, 1e-9), np.nan)
+    return seen, uv, radius.astype(np.float32)
 
 
 def find_recordings(paths: list[str], splits_file: str | None = None) -> list[Recording]:

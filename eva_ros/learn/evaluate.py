@@ -296,7 +296,8 @@ def evaluate(cache_dir: str, split: str, models: list[tuple[str, str]], baseline
     """Score ``models`` [(label, path)] (and the baseline) and write the outputs.
 
     Raises:
-        ConfigError: no entries, empty split, or a model that cannot be read.
+        ConfigError: no entries, empty split, a model that cannot be read or that is a
+            ball detector.
     """
     import torch
 
@@ -309,6 +310,13 @@ def evaluate(cache_dir: str, split: str, models: list[tuple[str, str]], baseline
     threads = threads or torch.get_num_threads()
     predictors = [(label, load_backend(path, backend=backend, threads=threads))
                   for label, path in models]
+    for label, p in predictors:
+        if p.config.task != 'regress':
+            for _, q in predictors:
+                q.close()
+            raise ConfigError(f'model {label!r} ({p.name}) is a ball detector, not a collision '
+                              'predictor; its validation metrics are in its checkpoint '
+                              "(eva_ros train --task detect)")
     rows = common_rows(cache, split, [p.config.windows_stacked for _, p in predictors])
     if len(rows) == 0:
         raise ConfigError(f'cache {cache_dir!r} has no {split!r} windows')

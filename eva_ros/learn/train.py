@@ -23,6 +23,21 @@ and learns from it (distillation: MSE to the float model's outputs instead of th
 targets). IR-Net's EDE schedule follows the epochs; LSQ+ scales and offsets are
 initialised from the first training batches; compressed models train in fp32.
 
+Ball detector (``--task detect``, with ``--modality evs`` or ``fusion``): the same
+networks with 7 outputs (:data:`eva_ros.models.config.DETECT_RAW`), trained per window
+on the cache's ball targets (:func:`eva_ros.learn.dataset.ball_targets`): binary cross
+entropy on visibility over all windows plus the Gaussian negative log-likelihood of the
+normalised centre u, v and of ln r under the predicted standard deviations, over the
+windows that show the ball (:func:`detect_losses`). Validation reports visibility
+accuracy, the mean centre error (px) and radius error (px) over the windows showing the
+ball; the plateau schedule, early stopping and model selection follow the combined
+score :func:`detection_score` (px; a wrong visibility call counts ``--miss-px``). The
+rest of the recipe (optimiser, SWA, augmentations, dropout) is the regression models'.
+The events-only detector has the paper's EVS encoder; the events + RGB one defaults to
+encoders of half the channels (:data:`eva_ros.models.config.SMALL_CHANNELS`, ``--channels``
+to change), so that its int8 graph (``eva_ros int8``) runs in under 1 ms at batch 1 on
+one core, as the EVS detector's does.
+
 Outputs: ``OUT`` (the selected model), ``OUT.state.pt`` (last epoch, for ``--resume``),
 ``OUT.metrics.csv`` (one row per epoch). Multi-process (DDP) training is the same
 command under torchrun, e.g. ``torchrun --standalone --nproc-per-node 4 -m eva_ros.learn.train
@@ -53,7 +68,15 @@ import torch
 from torch.nn import functional
 
 from eva_ros.errors import ConfigError, EvaError, user_error
-from eva_ros.models.config import MODALITIES, ModelConfig, TargetNorm
+from eva_ros.models.config import (
+    LOG_SIGMA_RANGE,
+    MODALITIES,
+    SMALL_CHANNELS,
+    TASKS,
+    DetectionCoding,
+    ModelConfig,
+    TargetNorm,
+)
 from eva_ros.models.spec import CompressionSpec
 
 if TYPE_CHECKING:
@@ -68,7 +91,10 @@ class TrainConfig:
     data: str = ''
     out: str = 'model.pt'
     modality: str = 'evs'
+    task: str = 'regress'  # 'regress' (collision point and time) or 'detect' (ball detector)
     windows_stacked: int = 1
+    # conv channels of each branch; (): the paper's, for a fusion detector SMALL_CHANNELS
+    channels: tuple[int, ...] = ()
     epochs: int = 100
     batch_size: int = 16
     lr: float = 1e-4
@@ -80,6 +106,7 @@ class TrainConfig:
     swa_start: float = 0.75  # fraction of the epochs (or time budget) before SWA averages
     dropout: float = 0.5
     time_weight: float = 1.0  # loss = MSE(y, z) + time_weight * MSE(ttc), normalised units
+    miss_px: float = 32.0  # detector: a wrong visibility call in the selection score, px
     noise_counts: int = 5  # event noise amplitude, counts per bin
     drop_pixels: float = 0.2  # share of binned pixels dropped
     aug_p: float = 0.5  # probability per sample of each augmentation
@@ -105,6 +132,12 @@ class TrainConfig:
     def __post_init__(self):
         if self.modality not in MODALITIES:
             raise ConfigError(f'unknown modality {self.modality!r}; expected one of {MODALITIES}')
+        if self.task not in TASKS:
+            raise ConfigError(f'unknown task {self.task!r}; expected one of {TASKS}')
+        object.__setattr__(self, 'channels', tuple(int(c) for c in self.channels))
+        if self.task == 'detect' and self.compression:
+            raise ConfigError('a ball detector trains in float (its int8 graph: eva_ros int8); '
+                              'give no --quant or --binary')
         if self.bf16 not in ('auto', 'on', 'off'):
             raise ConfigError(f"bf16 must be 'auto', 'on' or 'off', got {self.bf16!r}")
         if self.device not in ('auto', 'cpu', 'cuda'):
@@ -183,16 +216,20 @@ class BatchLoader:
     """Batches from a :class:`eva_ros.learn.dataset.Cache`, gathered on a background thread.
 
     Each epoch draws its own permutation (seeded by seed and epoch, so runs and
-    resumes are reproducible); under DDP each rank takes every world-th sample.
+    resumes are reproducible); under DDP each rank takes every world-th sample. With
+    ``detection`` (a ball detector's coding), batches also hold the ball targets:
+    ``ball_visible`` (B,) bool, ``ball_targets`` (B, 3) u_norm, v_norm, ln r (0 where the
+    ball is not visible), ``ball_uv`` (B, 2) and ``ball_radius`` (B,) px (NaN there).
     """
 
     def __init__(self, cache, samples: np.ndarray, batch: int, *, shuffle: bool, seed: int,
                  norm: TargetNorm, augment: dict | None = None, drop_last: bool = False,
-                 limit: int = 0, rank: int = 0, world: int = 1, prefetch: int = 6):
+                 limit: int = 0, rank: int = 0, world: int = 1, prefetch: int = 6,
+                 detection: DetectionCoding | None = None):
         self.cache, self.samples, self.batch = cache, samples, batch
         self.shuffle, self.seed, self.norm, self.augment = shuffle, seed, norm, augment
         self.drop_last, self.limit, self.rank, self.world = drop_last, limit, rank, world
-        self.prefetch = prefetch
+        self.prefetch, self.detection = prefetch, detection
 
     def order(self, epoch: int) -> np.ndarray:
         idx = np.arange(len(self.samples))
@@ -213,6 +250,12 @@ class BatchLoader:
                'targets': torch.from_numpy(d['targets']),
                'distance': torch.from_numpy(d['distance'])}
         out['norm_targets'] = self.norm.normalise(out['targets'])
+        if self.detection is not None:
+            uv, radius = d['ball_uv'].astype(np.float32), d['ball_radius'].astype(np.float32)
+            coded = np.nan_to_num(self.detection.encode(uv, radius), nan=0.0)
+            out.update(ball_visible=torch.from_numpy(d['ball_visible'].astype(bool)),
+                       ball_targets=torch.from_numpy(coded.astype(np.float32)),
+                       ball_uv=torch.from_numpy(uv), ball_radius=torch.from_numpy(radius))
         if gen is not None and self.augment:
             if self.augment.get('events'):
                 out['events'] = augment_events(out['events'], gen, **self.augment['events'])
@@ -337,6 +380,34 @@ def _losses(out: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torc
     return pos, functional.mse_loss(out[:, 2], target[:, 2])
 
 
+def detect_losses(out: torch.Tensor, visible: torch.Tensor,
+                  target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """A ball detector's (visibility loss, position loss) on raw outputs ``out`` (B, 7)
+    (:data:`eva_ros.models.config.DETECT_RAW`), ``visible`` (B,) bool and ``target``
+    (B, 3) u_norm, v_norm, ln r: the mean binary cross entropy of the visibility logit
+    over all windows, and over the windows showing the ball the Gaussian negative
+    log-likelihood of the three, summed, sum_i ((t_i - mu_i) / sigma_i)^2 / 2 + ln sigma_i
+    (without the constant; ln sigma clamped to LOG_SIGMA_RANGE, as the decoding does).
+    The position loss is 0 on a batch without the ball."""
+    bce = functional.binary_cross_entropy_with_logits(out[:, 0], visible.to(out.dtype))
+    seen = out[visible]
+    if len(seen) == 0:
+        return bce, out[:, 1:].sum() * 0.0  # keeps the graph (DDP wants every gradient)
+    log_sigma = seen[:, 4:7].clamp(*LOG_SIGMA_RANGE)
+    z = (target[visible] - seen[:, 1:4]) * torch.exp(-log_sigma)
+    return bce, (0.5 * z * z + log_sigma).sum(dim=1).mean()
+
+
+def detection_score(accuracy: float, centre_px: float, radius_px: float,
+                    miss_px: float) -> float:
+    """The detector's selection score (px, lower is better): mean centre error plus mean
+    radius error over the windows showing the ball, plus ``miss_px`` times the share of
+    wrong visibility calls (a missed or imagined ball costs like a ``miss_px`` error). A
+    NaN error (no window shows the ball) counts 0."""
+    return (0.0 if math.isnan(centre_px) else centre_px) + \
+        (0.0 if math.isnan(radius_px) else radius_px) + miss_px * (1.0 - accuracy)
+
+
 def _autocast(device: torch.device, bf16: bool):
     return torch.autocast(device.type, dtype=torch.bfloat16) if bf16 else nullcontext()
 
@@ -360,7 +431,7 @@ def measure_bf16(cfg: ModelConfig, batch: int, device: torch.device, steps: int 
             xs = [x.uniform_(-1, 1).to(device).contiguous(memory_format=torch.channels_last)
                   for x in example_inputs(cfg, batch)]
             setups.append((bf16, model, opt, xs))
-        y = torch.zeros(batch, 3, device=device)
+        y = torch.zeros(batch, len(cfg.outputs), device=device)
         best = [math.inf, math.inf]
 
         def step(bf16, model, opt, xs):
@@ -411,6 +482,49 @@ def evaluate_loader(model, loader: BatchLoader, cfg: ModelConfig, norm: TargetNo
     return {'val_loss': pos + time_weight * ttc, 'val_pos_loss': pos, 'val_ttc_loss': ttc,
             'val_pos_mm': 1e3 * sums[3].item() / n, 'val_ttc_ms': 1e3 * sums[4].item() / n,
             'val_samples': int(sums[0].item())}
+
+
+@torch.no_grad()
+def evaluate_detector(model, loader: BatchLoader, cfg: ModelConfig, device, bf16: bool,
+                      miss_px: float, dist=None) -> dict:
+    """A ball detector's validation over ``loader`` (built with ``detection``): loss (the
+    training loss, :func:`detect_losses`) and its two parts; visibility accuracy (p > 0.5
+    against the target); over the windows showing the ball, the mean centre error
+    ``val_centre_px`` (Euclidean, sensor px), mean |radius error| ``val_radius_px`` (px)
+    and the RMS of the centre errors over their predicted sigmas ``val_centre_z`` (about
+    1 when the sigmas are right); the selection score ``val_score_px``
+    (:func:`detection_score`)."""
+    model.eval()
+    coding = cfg.detection
+    # n, bce sum, nll sum, correct, visible, centre err sum, radius err sum, z^2 sum
+    sums = torch.zeros(8, dtype=torch.float64)
+    for batch in loader.epoch(0):
+        with _autocast(device, bf16):
+            out = model(*_inputs(batch, cfg, device))
+        out = out.float().cpu()
+        vis = batch['ball_visible']
+        bce, nll = detect_losses(out, vis, batch['ball_targets'])
+        dec = coding.decode(out)
+        n, n_vis = len(out), int(vis.sum())
+        correct = ((dec[:, 0] > 0.5) == vis).sum().item()
+        d_uv = dec[vis, 1:3] - batch['ball_uv'][vis]
+        sums += torch.tensor([n, bce.item() * n, nll.item() * n_vis, correct, n_vis,
+                              d_uv.norm(dim=1).sum().item(),
+                              (dec[vis, 3] - batch['ball_radius'][vis]).abs().sum().item(),
+                              (d_uv / dec[vis, 4:6]).square().sum().item()],
+                             dtype=torch.float64)
+    if dist is not None:
+        dist.all_reduce(sums)
+    n, n_vis = max(sums[0].item(), 1.0), sums[4].item()
+    per_visible = (lambda v: v / n_vis) if n_vis else (lambda v: math.nan)
+    bce, nll = sums[1].item() / n, per_visible(sums[2].item())
+    acc, centre, radius = sums[3].item() / n, per_visible(sums[5].item()), \
+        per_visible(sums[6].item())
+    return {'val_loss': bce + (0.0 if math.isnan(nll) else nll), 'val_bce': bce, 'val_nll': nll,
+            'val_vis_acc': acc, 'val_centre_px': centre, 'val_radius_px': radius,
+            'val_centre_z': math.sqrt(per_visible(sums[7].item()) / 2.0),
+            'val_score_px': detection_score(acc, centre, radius, miss_px),
+            'val_samples': int(sums[0].item()), 'val_visible': int(n_vis)}
 
 
 def update_bn(model, loader: BatchLoader, cfg: ModelConfig, device, bf16: bool,
@@ -485,16 +599,21 @@ def rgb_scaling() -> str:
 
 CSV_HEADER = ('epoch,lr,train_loss,train_pos_loss,train_ttc_loss,val_loss,val_pos_loss,'
               'val_ttc_loss,val_pos_mm,val_ttc_ms,swa,seconds')
+DETECT_VAL = ('val_loss', 'val_bce', 'val_nll', 'val_vis_acc', 'val_centre_px',
+              'val_radius_px', 'val_centre_z', 'val_score_px')
+"""A detector's validation metrics in its metrics CSV (:func:`evaluate_detector`)."""
+DETECT_CSV_HEADER = ','.join(('epoch', 'lr', 'train_loss', 'train_bce', 'train_nll',
+                              *DETECT_VAL, 'swa', 'seconds'))
 
 
-def _start_csv(path: Path, start_epoch: int):
+def _start_csv(path: Path, start_epoch: int, header: str = CSV_HEADER):
     """A new metrics CSV, or on resume the old one without rows past ``start_epoch``."""
     rows = []
     if start_epoch and path.is_file():
         rows = [r for r in path.read_text().splitlines()[1:]
                 if r and int(r.split(',')[0]) <= start_epoch]
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text('\n'.join([CSV_HEADER, *rows]) + '\n')
+    path.write_text('\n'.join([header, *rows]) + '\n')
 
 
 # ----------------------------------------------------------------------------- the recipe's steps
@@ -577,6 +696,13 @@ def load_data(tc: TrainConfig) -> Data:
         raise ConfigError(f'cache {tc.data!r} has no {tc.val_split!r} samples')
     if tc.val_windows and len(val_s) > tc.val_windows:
         val_s = val_s[np.linspace(0, len(val_s) - 1, tc.val_windows).round().astype(int)]
+    if tc.task == 'detect':
+        if not cache.has_ball_targets:
+            raise ConfigError(f'cache {tc.data!r} (version {cache.manifest.get("version")}) has '
+                              "no ball targets for a detector; rebuild it with 'eva_ros dataset'")
+        if not np.asarray(cache.ball_visible)[train_s[:, -1]].any():
+            raise ConfigError(f'cache {tc.data!r} has no {tc.train_split!r} window showing the '
+                              'ball to the event camera')
     return Data(cache, train_s, val_s)
 
 
@@ -612,8 +738,9 @@ def model_start(tc: TrainConfig, data: Data, resume: str | None) -> Start:
             raise ConfigError(f'{resume!r} was trained on data {resumed.data_manifest[:12]}, '
                               f'the cache {tc.data!r} is {data.cache.hash[:12]}')
         cfg, norm = resumed.config, resumed.norm
-    else:
-        norm = TargetNorm.from_targets(np.asarray(data.cache.targets)[data.train[:, -1]])
+    else:  # a detector's checkpoint carries the default ranges, unused
+        norm = TargetNorm() if tc.task == 'detect' else \
+            TargetNorm.from_targets(np.asarray(data.cache.targets)[data.train[:, -1]])
         cfg = _new_config(tc, data.cache)
     init = load_checkpoint(tc.init) if tc.init else None
     if init is not None:
@@ -636,8 +763,11 @@ def _new_config(tc: TrainConfig, cache: Cache) -> ModelConfig:
     the sensor geometry (pixels) of its first recording."""
     params = cache.params
     geometry = next(r for r in cache.recordings).get('meta', {})
+    channels = tc.channels or (SMALL_CHANNELS if (tc.task, tc.modality) == ('detect', 'fusion')
+                               else ())
+    arch = {'channels': channels} if channels else {}
     return ModelConfig(
-        modality=tc.modality, windows_stacked=tc.windows_stacked,
+        **arch, modality=tc.modality, task=tc.task, windows_stacked=tc.windows_stacked,
         window_us=params.window_us, dropout=tc.dropout,
         event_width=int(geometry.get('event_width', 320)),
         event_height=int(geometry.get('event_height', 320)),
@@ -776,11 +906,12 @@ def make_loaders(tc: TrainConfig, start: Start, data: Data,
                       'drop': tc.drop_pixels, 'p': tc.aug_p} if cfg.uses_events else None,
            'rgb': {'jitter': tc.rgb_jitter, 'p': tc.aug_p}
            if cfg.uses_rgb and tc.rgb_jitter > 0 else None}
+    detection = cfg.detection if cfg.task == 'detect' else None
     loader = BatchLoader(data.cache, data.train, tc.batch_size, shuffle=True, seed=tc.seed,
                          norm=start.norm, augment=aug, drop_last=True, limit=tc.epoch_windows,
-                         rank=proc.rank, world=proc.world)
+                         rank=proc.rank, world=proc.world, detection=detection)
     val_loader = BatchLoader(data.cache, data.val, 256, shuffle=False, seed=0, norm=start.norm,
-                             rank=proc.rank, world=proc.world)
+                             rank=proc.rank, world=proc.world, detection=detection)
     return loader, val_loader
 
 
@@ -800,8 +931,18 @@ class Run:
     loader: BatchLoader  # training batches
     val_loader: BatchLoader
 
+    @property
+    def select_key(self) -> str:
+        """The validation metric that the schedule, early stopping and the model selection
+        follow: the loss (normalised units), for a detector the score (px)."""
+        return 'val_score_px' if self.cfg.task == 'detect' else 'val_loss'
+
     def validate(self, model: torch.nn.Module) -> dict:
-        """:func:`evaluate_loader` of ``model`` on the validation samples (all ranks')."""
+        """:func:`evaluate_loader` (a detector: :func:`evaluate_detector`) of ``model`` on
+        the validation samples (all ranks')."""
+        if self.cfg.task == 'detect':
+            return evaluate_detector(model, self.val_loader, self.cfg, self.proc.device,
+                                     self.bf16, self.tc.miss_px, self.proc.dist)
         return evaluate_loader(model, self.val_loader, self.cfg, self.norm, self.proc.device,
                                self.bf16, self.tc.time_weight, self.proc.dist)
 
@@ -811,7 +952,7 @@ def describe(run: Run) -> str:
     batches, the data's hash and the target ranges (m, s)."""
     from eva_ros.models.nets import count_parameters
 
-    tc, proc, model, norm = run.tc, run.proc, run.nets.model, run.norm
+    tc, proc, model = run.tc, run.proc, run.nets.model
     total = sum(p.numel() for p in model.parameters())
     trained = count_parameters(model)
     return (f'training {run.cfg.name} ({total:,} parameters'
@@ -820,15 +961,24 @@ def describe(run: Run) -> str:
             f'{torch.get_num_threads()} threads: {len(run.data.train)} train samples '
             f'({len(run.loader)} batches of {tc.batch_size} per epoch'
             f'{" per process" if proc.world > 1 else ""}), {len(run.data.val)} val samples; '
-            f'data {run.data.cache.hash[:12]}; targets low '
-            f'{tuple(round(v, 3) for v in norm.low)} high '
+            f'data {run.data.cache.hash[:12]}; ' + _describe_targets(run))
+
+
+def _describe_targets(run: Run) -> str:
+    """The target ranges (m, s); a detector's: how many training samples show the ball."""
+    if run.cfg.task == 'detect':
+        seen = int(np.asarray(run.data.cache.ball_visible)[run.data.train[:, -1]].sum())
+        return f'the ball in view in {seen} of {len(run.data.train)} train samples'
+    norm = run.norm
+    return (f'targets low {tuple(round(v, 3) for v in norm.low)} high '
             f'{tuple(round(v, 3) for v in norm.high)}')
 
 
 def train_epoch(run: Run, epoch: int, elapsed0: float) -> tuple[np.ndarray, bool]:
     """Train epoch ``epoch`` (0-based): clipped Adam steps on the MSE of position and time
-    to collision (ReActNet: to the teacher's outputs). Returns the mean (loss, position
-    loss, ttc loss) over its batches (normalised units), and whether the time budget ran
+    to collision (ReActNet: to the teacher's outputs; a detector: :func:`detect_losses`).
+    Returns the mean (loss, position loss, ttc loss) over its batches (normalised units;
+    a detector: loss, visibility loss, position loss), and whether the time budget ran
     out (checked every 20 batches, rank 0 deciding; ``elapsed0``: s before a resume)."""
     from tqdm import tqdm
 
@@ -846,16 +996,23 @@ def train_epoch(run: Run, epoch: int, elapsed0: float) -> tuple[np.ndarray, bool
                desc=f'epoch {epoch + 1}/{tc.epochs}', disable=not (tc.progress and proc.main),
                dynamic_ncols=True, leave=tty, mininterval=0.5 if tty else 30.0, file=sys.stderr)
     over_budget = False
+    detect = run.cfg.task == 'detect'
+    parts = ('bce', 'nll') if detect else ('pos', 'ttc')
     for batch in bar:
         xs = _inputs(batch, run.cfg, proc.device)
         with _autocast(proc.device, run.bf16):
             out = run.ddp_model(*xs)
-        target = batch['norm_targets'].to(proc.device)
-        if nets.teacher is not None:  # ReActNet: MSE to the float model's outputs
-            with torch.no_grad():
-                target = nets.teacher(*xs).float()
-        lp, lt = _losses(out.float(), target)
-        loss = lp + tc.time_weight * lt
+        if detect:
+            lp, lt = detect_losses(out.float(), batch['ball_visible'].to(proc.device),
+                                   batch['ball_targets'].to(proc.device))
+            loss = lp + lt
+        else:
+            target = batch['norm_targets'].to(proc.device)
+            if nets.teacher is not None:  # ReActNet: MSE to the float model's outputs
+                with torch.no_grad():
+                    target = nets.teacher(*xs).float()
+            lp, lt = _losses(out.float(), target)
+            loss = lp + tc.time_weight * lt
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(nets.model.parameters(), tc.grad_clip)
@@ -863,8 +1020,8 @@ def train_epoch(run: Run, epoch: int, elapsed0: float) -> tuple[np.ndarray, bool
         sums += (loss.item(), lp.item(), lt.item())
         n_b += 1
         if n_b % 10 == 0:
-            bar.set_postfix(loss=f'{sums[0] / n_b:.4f}', pos=f'{sums[1] / n_b:.4f}',
-                            ttc=f'{sums[2] / n_b:.4f}', refresh=False)
+            bar.set_postfix({'loss': f'{sums[0] / n_b:.4f}', parts[0]: f'{sums[1] / n_b:.4f}',
+                             parts[1]: f'{sums[2] / n_b:.4f}'}, refresh=False)
         if (budget and n_b % 20 == 0
                 and _broadcast(float(proc.elapsed(elapsed0) > budget), proc.dist, proc.device)):
             over_budget = True
@@ -875,8 +1032,9 @@ def train_epoch(run: Run, epoch: int, elapsed0: float) -> tuple[np.ndarray, bool
 
 def after_epoch(run: Run, progress: Progress, epoch: int, val_loss: float,
                 lr: float) -> Progress:
-    """The progress after validating epoch ``epoch`` (0-based) at ``val_loss`` (normalised
-    units), trained at ``lr``: the plateau schedule steps; SWA starts at ``tc.swa_start`` of
+    """The progress after validating epoch ``epoch`` (0-based) at ``val_loss`` (the
+    selection metric, :attr:`Run.select_key`: normalised units, a detector's px), trained
+    at ``lr``: the plateau schedule steps; SWA starts at ``tc.swa_start`` of
     the epochs or of the time budget, or at the first LR reduction, and then averages every
     epoch; a better epoch's weights are kept, a worse one counts towards early stopping."""
     tc, optim, model = run.tc, run.optim, run.nets.model
@@ -907,16 +1065,21 @@ def record_epoch(run: Run, progress: Progress, lr: float, losses: np.ndarray, va
     from eva_ros.models.checkpoint import save_checkpoint
 
     tc, optim, p = run.tc, run.optim, progress
-    run.proc.say(f'epoch {p.epoch}: train loss {losses[0]:.4f} (pos {losses[1]:.4f}, ttc '
-                 f'{losses[2]:.4f}); val loss {val["val_loss"]:.4f}, pos '
-                 f'{val["val_pos_mm"]:.0f} mm, ttc {val["val_ttc_ms"]:.0f} ms; lr {lr:.0e}'
-                 f'{"; swa" if p.swa_on else ""}; {seconds:.0f} s')
+    if run.cfg.task == 'detect':
+        run.proc.say(f'epoch {p.epoch}: train loss {losses[0]:.4f} (bce {losses[1]:.4f}, nll '
+                     f'{losses[2]:.4f}); val {_detect_summary(val)}; lr {lr:.0e}'
+                     f'{"; swa" if p.swa_on else ""}; {seconds:.0f} s')
+        val_keys: tuple[str, ...] = DETECT_VAL
+    else:
+        run.proc.say(f'epoch {p.epoch}: train loss {losses[0]:.4f} (pos {losses[1]:.4f}, ttc '
+                     f'{losses[2]:.4f}); val loss {val["val_loss"]:.4f}, pos '
+                     f'{val["val_pos_mm"]:.0f} mm, ttc {val["val_ttc_ms"]:.0f} ms; lr {lr:.0e}'
+                     f'{"; swa" if p.swa_on else ""}; {seconds:.0f} s')
+        val_keys = ('val_loss', 'val_pos_loss', 'val_ttc_loss', 'val_pos_mm', 'val_ttc_ms')
     _, state_p, csv_p = _paths(tc.out)
     with csv_p.open('a', newline='') as f:
         csv.writer(f).writerow([p.epoch, lr, *(round(v, 6) for v in losses),
-                                *(round(val[k], 6) for k in (
-                                    'val_loss', 'val_pos_loss', 'val_ttc_loss',
-                                    'val_pos_mm', 'val_ttc_ms')), int(p.swa_on),
+                                *(round(val[k], 6) for k in val_keys), int(p.swa_on),
                                 round(seconds, 1)])
     save_checkpoint(state_p, run.nets.model, run.cfg, run.norm,
                     data_manifest=run.data.cache.hash, metrics=val,
@@ -930,6 +1093,13 @@ def record_epoch(run: Run, progress: Progress, lr: float, losses: np.ndarray, va
                         'bad_epochs': p.bad_epochs,
                         'elapsed_s': run.proc.elapsed(p.elapsed0),
                         'torch_rng': torch.get_rng_state()})
+
+
+def _detect_summary(val: dict) -> str:
+    """A detector's validation metrics in one phrase (px)."""
+    return (f'score {val["val_score_px"]:.2f} px (visibility {100 * val["val_vis_acc"]:.1f} %, '
+            f'centre {val["val_centre_px"]:.2f} px, radius {val["val_radius_px"]:.2f} px, '
+            f'centre/sigma {val["val_centre_z"]:.2f}), loss {val["val_loss"]:.4f}')
 
 
 def stop_reason(tc: TrainConfig, progress: Progress, over_budget: bool) -> str:
@@ -958,8 +1128,10 @@ def select_model(run: Run, progress: Progress) -> tuple[str, torch.nn.Module]:
                                 rank=proc.rank, world=proc.world)
         update_bn(swa.module, bn_loader, run.cfg, proc.device, run.bf16)
         swa_val = run.validate(swa.module)
-        candidates['swa'] = (swa.module, swa_val['val_loss'])
-        proc.say(f'SWA over {int(swa.n_averaged)} epochs: val loss {swa_val["val_loss"]:.4f}, '
+        key = run.select_key
+        candidates['swa'] = (swa.module, swa_val[key])
+        what = 'val score' if key == 'val_score_px' else 'val loss'
+        proc.say(f'SWA over {int(swa.n_averaged)} epochs: {what} {swa_val[key]:.4f}, '
                  f'best single epoch ({progress.best_epoch + 1}): {progress.best_val:.4f}')
     chosen = min(candidates, key=lambda k: candidates[k][1])
     return chosen, candidates[chosen][0]
@@ -990,6 +1162,10 @@ def save_model(run: Run, final: torch.nn.Module, metrics: dict, chosen: str,
                           'data': str(tc.data), 'train_split': tc.train_split,
                           'command': ' '.join(sys.argv), 'world_size': proc.world,
                           'device': str(proc.device)})
+    if run.cfg.task == 'detect':
+        proc.say(f'wrote {out_p} ({chosen} model): val {_detect_summary(metrics)}; wall time '
+                 f'{metrics["wall_s"] / 60:.1f} min')
+        return
     proc.say(f'wrote {out_p} ({chosen} model): val pos {metrics["val_pos_mm"]:.0f} mm, ttc '
              f'{metrics["val_ttc_ms"]:.0f} ms; wall time {metrics["wall_s"] / 60:.1f} min')
 
@@ -1013,8 +1189,15 @@ def train(tc: TrainConfig, resume: str | None = None,
     run = Run(tc, proc, data, start.cfg, start.norm, nets, ddp_model, optim, bf16, loader,
               val_loader)
     proc.say(describe(run))
+    if start.cfg.task == 'detect':
+        default = [r['name'] for r in data.cache.recordings
+                   if r.get('meta', {}).get('ball_camera') == 'default']
+        if default:
+            proc.say(f'{len(default)} of {len(data.cache.recordings)} recordings have no event '
+                     'camera in their metadata: their ball targets use the default camera model')
     if proc.main:
-        _start_csv(_paths(tc.out)[2], progress.epoch)
+        _start_csv(_paths(tc.out)[2], progress.epoch,
+                   DETECT_CSV_HEADER if start.cfg.task == 'detect' else CSV_HEADER)
 
     stop, epoch = '', progress.epoch
     for epoch in range(progress.epoch, tc.epochs):
@@ -1022,7 +1205,7 @@ def train(tc: TrainConfig, resume: str | None = None,
         losses, over_budget = train_epoch(run, epoch, progress.elapsed0)
         val = run.validate(ddp_model)
         lr = optim.opt.param_groups[0]['lr']  # the epoch's, before the schedule steps
-        progress = after_epoch(run, progress, epoch, val['val_loss'], lr)
+        progress = after_epoch(run, progress, epoch, val[run.select_key], lr)
         if proc.main:
             record_epoch(run, progress, lr, losses, val, time.monotonic() - t_epoch)
         stop = stop_reason(tc, progress, over_budget)
@@ -1040,6 +1223,15 @@ def train(tc: TrainConfig, resume: str | None = None,
     return metrics
 
 
+def _channels(text: str) -> tuple[int, ...]:
+    """``--channels 24,28,32,36,42,48`` as a tuple (argparse ``type``)."""
+    try:
+        return tuple(int(c) for c in text.split(','))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'channels {text!r} are not comma-separated '
+                                         'integers') from None
+
+
 def _parser() -> argparse.ArgumentParser:
     d = TrainConfig()
     p = argparse.ArgumentParser(prog='eva_ros train', description=__doc__.split('\n')[0],
@@ -1047,13 +1239,20 @@ def _parser() -> argparse.ArgumentParser:
                                 'eva_ros.learn.train ARGS (same arguments)')
     p.add_argument('--data', help='dataset cache folder (eva_ros dataset)')
     p.add_argument('--modality', choices=MODALITIES, default=d.modality)
+    p.add_argument('--task', choices=TASKS, default=d.task,
+                   help="'regress': collision point and time (the paper's); 'detect': the ball "
+                   'detector (visibility, centre and radius in sensor px; default %(default)s)')
+    p.add_argument('--channels', type=_channels, default=d.channels, metavar='C1,...,C6',
+                   help="conv channels of each branch (default: the paper's 48,56,64,72,84,96; "
+                   'for --task detect --modality fusion 24,28,32,36,42,48, whose int8 graph '
+                   'takes under 1 ms)')
     p.add_argument('--out', default=d.out, help='checkpoint to write (default %(default)s)')
     p.add_argument('--windows', dest='windows_stacked', type=int, choices=(1, 2),
                    default=d.windows_stacked, help='1: 50 Hz, 2: 25 Hz (two stacked windows)')
     p.add_argument('--resume', help='STATE.pt written by an earlier run (continues it)')
     for name in ('epochs', 'batch_size', 'lr', 'weight_decay', 'grad_clip', 'plateau_patience',
                  'plateau_factor', 'early_stop_patience', 'swa_start', 'dropout', 'time_weight',
-                 'noise_counts', 'drop_pixels', 'aug_p', 'rgb_jitter', 'epoch_windows',
+                 'miss_px', 'noise_counts', 'drop_pixels', 'aug_p', 'rgb_jitter', 'epoch_windows',
                  'val_windows', 'train_split', 'val_split', 'seed', 'threads', 'bf16', 'device',
                  'max_minutes'):
         default = getattr(d, name)

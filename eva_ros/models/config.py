@@ -8,6 +8,13 @@ were scaled), so that a consumer can refuse a model that does not match its inpu
 Targets are normalised for training with :class:`TargetNorm` (min-max to [-1, 1] per
 output, ranges stored in the checkpoint) and de-normalised to metres and seconds on
 the way out.
+
+A ball detector (``task='detect'``) is the same network with a wider output layer: per
+window, whether the event camera sees the ball, where its centre is on the sensor and
+its apparent radius, with a standard deviation for each of the three. Its raw outputs
+(:data:`DETECT_RAW`) are decoded to sensor pixels (:data:`DETECT_OUTPUTS`) by
+:class:`DetectionCoding`, inside the checkpoint's wrapper and the ONNX graph as the
+regression models' de-normalisation is.
 """
 
 from __future__ import annotations
@@ -27,8 +34,31 @@ if TYPE_CHECKING:
 _ArrayT = TypeVar('_ArrayT', 'np.ndarray', 'torch.Tensor')
 
 MODALITIES = ('evs', 'rgb', 'fusion')
+TASKS = ('regress', 'detect')
+"""``'regress'``: the paper's collision predictor (:data:`OUTPUTS`); ``'detect'``: the
+per-window ball detector (:data:`DETECT_OUTPUTS`)."""
 OUTPUTS = ('y', 'z', 'ttc')
 """Model outputs, in order: collision point y, z (m, drone frame), time to collision (s)."""
+DETECT_RAW = ('visible_logit', 'u_norm', 'v_norm', 'log_r', 'log_sigma_u', 'log_sigma_v',
+              'log_sigma_log_r')
+"""A detector's network outputs, in order (what its loss sees, :class:`DetectionCoding`):
+visibility logit; ball centre u, v normalised to [-1, 1] over the sensor; natural log of
+the apparent radius in sensor px; natural logs of the standard deviations of u_norm,
+v_norm and log_r."""
+DETECT_OUTPUTS = ('visible_p', 'u_px', 'v_px', 'r_px', 'sigma_u_px', 'sigma_v_px',
+                  'sigma_r_px')
+"""A detector's decoded outputs, in order (checkpoint wrapper, ONNX ``prediction``):
+probability that the ball centre is in the event camera's view; centre u (column), v
+(row) in full-resolution sensor px (pixel centres at integers, sub-pixel); apparent
+radius (px); standard deviations of u, v and r (px). Position and radius mean nothing
+where visible_p is low."""
+SMALL_CHANNELS = (24, 28, 32, 36, 42, 48)
+"""Conv channels of the smaller variant (half the paper's): the events + RGB detector's
+default, whose int8 graph runs in under 1 ms at batch 1 on one core (the paper's
+fusion encoders take about 1.5 ms there, its EVS encoder about 0.65 ms)."""
+LOG_SIGMA_RANGE = (-8.0, 3.0)
+"""Bounds of a detector's predicted log standard deviations (normalised units), the same
+in the loss and in the decoding: e^-8 of half the sensor width is 0.05 px at 320 px."""
 
 
 @dataclass(frozen=True)
@@ -40,6 +70,9 @@ class ModelConfig:
     """
 
     modality: str = 'evs'  # 'evs' (events only), 'rgb' (image only) or 'fusion'
+    # 'regress' (collision point and time, OUTPUTS) or 'detect' (ball detector,
+    # DETECT_OUTPUTS; absent from regression models' dicts)
+    task: str = 'regress'
     windows_stacked: int = 1  # 1: one 20 ms window (50 Hz); 2: two stacked (25 Hz)
     window_us: int = 20_000  # length of one event window (us)
     in_size: int = 80  # input tensors are in_size x in_size
@@ -66,6 +99,8 @@ class ModelConfig:
     def __post_init__(self) -> None:
         if self.modality not in MODALITIES:
             raise ConfigError(f'unknown modality {self.modality!r}; expected one of {MODALITIES}')
+        if self.task not in TASKS:
+            raise ConfigError(f'unknown task {self.task!r}; expected one of {TASKS}')
         if self.windows_stacked not in (1, 2):
             raise ConfigError(f'windows_stacked must be 1 or 2, got {self.windows_stacked!r}')
         if self.window_us <= 0:
@@ -79,6 +114,9 @@ class ModelConfig:
         if self.hidden <= 0 or self.embed <= 0:
             raise ConfigError(f'hidden and embed must be positive, got {self.hidden}, {self.embed}')
         if self.compression:
+            if self.task != 'regress':
+                raise ConfigError(f'compression is implemented for the collision predictors, '
+                                  f'got task {self.task!r} (its int8 graph: eva_ros int8)')
             if self.modality == 'fusion':
                 raise ConfigError('compression is implemented for the single-branch models '
                                   "(evs, rgb), got modality 'fusion'")
@@ -106,6 +144,25 @@ class ModelConfig:
         return 3 * self.windows_stacked if self.uses_rgb else 0
 
     @property
+    def outputs(self) -> tuple[str, ...]:
+        """Names (and order) of the outputs of the wrapped network (checkpoint, ONNX):
+        :data:`OUTPUTS` or, for a detector, :data:`DETECT_OUTPUTS`."""
+        return DETECT_OUTPUTS if self.task == 'detect' else OUTPUTS
+
+    @property
+    def outputs_text(self) -> str:
+        """The outputs with their units, as the ONNX metadata ``eva_ros.outputs`` says."""
+        if self.task == 'detect':
+            return ('visible_p, u_px, v_px, r_px, sigma_u_px, sigma_v_px, sigma_r_px '
+                    '(probability; event sensor px)')
+        return 'y m, z m, ttc s'
+
+    @property
+    def detection(self) -> DetectionCoding:
+        """How a detector's outputs map to sensor pixels (the event sensor's geometry)."""
+        return DetectionCoding(self.event_width, self.event_height)
+
+    @property
     def input_names(self) -> tuple[str, ...]:
         """Names (and order) of the network inputs, also used in the ONNX graph."""
         return {'evs': ('events',), 'rgb': ('rgb',), 'fusion': ('events', 'rgb')}[self.modality]
@@ -126,9 +183,11 @@ class ModelConfig:
 
     @property
     def name(self) -> str:
-        """Short human name, e.g. ``evs-50Hz``."""
+        """Short human name, e.g. ``evs-50Hz``, ``fusion-detect-50Hz``."""
         hz = round(1e6 / (self.window_us * self.windows_stacked))
-        return f'{self.modality}-{hz}Hz' + (f'-{self.compression}' if self.compression else '')
+        task = '-detect' if self.task == 'detect' else ''
+        return f'{self.modality}{task}-{hz}Hz' + (f'-{self.compression}' if self.compression
+                                                  else '')
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dict (str, int, float, list) for checkpoints and ONNX metadata."""
@@ -136,6 +195,8 @@ class ModelConfig:
              for k, v in dataclasses.asdict(self).items()}
         if not d['compression']:  # float models keep the dict of before compression existed
             del d['compression']
+        if d['task'] == 'regress':  # and collision predictors that of before detectors
+            del d['task']
         return d
 
     @classmethod
@@ -145,8 +206,8 @@ class ModelConfig:
         Raises:
             ConfigError: on unknown or missing keys or invalid values.
         """
-        if isinstance(d, dict) and 'compression' not in d:
-            d = {**d, 'compression': ''}  # float model (see to_dict)
+        if isinstance(d, dict):  # see to_dict
+            d = {'compression': '', 'task': 'regress', **d}
         return _strict_from_dict(cls, d)
 
 
@@ -203,6 +264,65 @@ class TargetNorm:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> TargetNorm:
         return _strict_from_dict(cls, d)
+
+
+@dataclass(frozen=True)
+class DetectionCoding:
+    """A ball detector's targets and outputs against sensor pixels, for the ``width`` x
+    ``height`` event sensor (px) of its config (pixel centres at integers, the image
+    spanning -0.5 to width - 0.5).
+
+    - position: u_norm = (2 u + 1) / width - 1, so that the sensor's left edge (u = -0.5)
+      is -1 and its right edge (u = width - 0.5) is +1; v_norm likewise over height;
+    - radius: log_r = ln(r / 1 px);
+    - standard deviations: sigma_u = exp(log_sigma_u) * width / 2 px, sigma_v likewise,
+      sigma_r = r * exp(log_sigma_log_r) px (to first order, the sd of ln r times r); the
+      log sigmas clamped to :data:`LOG_SIGMA_RANGE`;
+    - visibility: visible_p = sigmoid(visible_logit).
+
+    Works on numpy arrays and torch tensors alike (the ONNX graph holds :meth:`decode`).
+    """
+
+    width: int
+    height: int
+
+    def encode(self, uv: _ArrayT, radius: _ArrayT) -> _ArrayT:
+        """Targets (..., 3) u_norm, v_norm, log_r of centres ``uv`` (..., 2) and radii
+        ``radius`` (...), px; NaN (a ball out of view) stays NaN."""
+        xp = _namespace(uv)
+        u = (2.0 * uv[..., 0] + 1.0) / self.width - 1.0
+        v = (2.0 * uv[..., 1] + 1.0) / self.height - 1.0
+        out: _ArrayT = xp.stack([u, v, xp.log(radius)], -1)
+        return out
+
+    def decode(self, raw: _ArrayT) -> _ArrayT:
+        """Raw network outputs (..., 7) in :data:`DETECT_RAW` order to (..., 7) in
+        :data:`DETECT_OUTPUTS` order: probability, u, v, r and their sds in px."""
+        xp = _namespace(raw)
+        lo, hi = LOG_SIGMA_RANGE
+        half_w, half_h = self.width / 2.0, self.height / 2.0
+        r = xp.exp(raw[..., 3])
+        out: _ArrayT = xp.stack([
+            0.5 + 0.5 * xp.tanh(0.5 * raw[..., 0]),  # sigmoid, without overflow in numpy
+            (raw[..., 1] + 1.0) * half_w - 0.5,
+            (raw[..., 2] + 1.0) * half_h - 0.5,
+            r,
+            xp.exp(xp.clip(raw[..., 4], lo, hi)) * half_w,
+            xp.exp(xp.clip(raw[..., 5], lo, hi)) * half_h,
+            r * xp.exp(xp.clip(raw[..., 6], lo, hi)),
+        ], -1)
+        return out
+
+
+def _namespace(x: np.ndarray | torch.Tensor) -> Any:
+    """numpy for an array, torch for a tensor (the functions used here exist in both)."""
+    import numpy as np
+
+    if isinstance(x, np.ndarray):
+        return np
+    import torch  # x is a tensor: torch is imported already
+
+    return torch
 
 
 @overload

@@ -61,7 +61,7 @@ def export_bytes(ckpt: Checkpoint, opset: int = OPSET) -> bytes:
         'normalisation': json.dumps(ckpt.norm.to_dict()),
         'weights_sha256': ckpt.weights_sha256,
         'data_manifest': ckpt.data_manifest,
-        'outputs': 'y m, z m, ttc s',
+        'outputs': cfg.outputs_text,
     }
     for key, value in meta.items():
         entry = proto.metadata_props.add()

@@ -13,9 +13,13 @@ LeakyReLU(0.1015625), channels 48, 56, 64, 72, 84, 96, AvgPool2d(2) after blocks
 
 Outputs are normalised (see :class:`eva_ros.models.config.TargetNorm`): y, z, ttc;
 :class:`Denormalised` wraps a network to give metres and seconds (what ONNX export and
-the torch backend run). Inputs: events (B, k, 80, 80) and rgb (B, 3k, 80, 80), float32
-in [-1, 1]. :func:`eva_ros.models.build.build_model` picks the network of a config
-(float, or its compressed variant).
+the torch backend run). A ball detector (``ModelConfig(task='detect')``) is the same
+network with an output layer of 7 (:data:`eva_ros.models.config.DETECT_RAW`: visibility
+logit, normalised u, v, log radius, three log sigmas), which :class:`Denormalised`
+decodes to sensor pixels (:data:`eva_ros.models.config.DETECT_OUTPUTS`). Inputs: events
+(B, k, 80, 80) and rgb (B, 3k, 80, 80), float32 in [-1, 1].
+:func:`eva_ros.models.build.build_model` picks the network of a config (float, or its
+compressed variant).
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ import math
 import torch
 from torch import nn
 
-from eva_ros.models.config import OUTPUTS, ModelConfig, TargetNorm
+from eva_ros.models.config import ModelConfig, TargetNorm
 
 
 class Dropout(nn.Dropout):
@@ -94,21 +98,22 @@ class SelfAttention(nn.Module):
 
 
 class SingleNet(nn.Module):
-    """EVS-only or RGB-only model: one encoder + Linear(embed, 3)."""
+    """EVS-only or RGB-only model: one encoder + Linear(embed, 3) (a detector: 7)."""
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
         self.cfg = cfg
         (name,) = cfg.input_names
         self.encoder = Encoder(cfg.input_shape(name)[0], cfg)
-        self.out = nn.Linear(cfg.embed, len(OUTPUTS))
+        self.out = nn.Linear(cfg.embed, len(cfg.outputs))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.out(self.encoder(x))
 
 
 class FusionNet(nn.Module):
-    """Two encoders, self-attention over [rgb, events] tokens, Linear(2 * embed, 3)."""
+    """Two encoders, self-attention over [rgb, events] tokens, Linear(2 * embed, 3) (a
+    detector: 7)."""
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
@@ -116,7 +121,7 @@ class FusionNet(nn.Module):
         self.event_encoder = Encoder(cfg.event_channels, cfg)
         self.rgb_encoder = Encoder(cfg.rgb_channels, cfg)
         self.attention = SelfAttention(cfg.embed)
-        self.out = nn.Linear(2 * cfg.embed, len(OUTPUTS))
+        self.out = nn.Linear(2 * cfg.embed, len(cfg.outputs))
 
     def forward(self, events: torch.Tensor, rgb: torch.Tensor) -> torch.Tensor:
         tokens = torch.stack([self.rgb_encoder(rgb), self.event_encoder(events)], dim=1)
@@ -124,11 +129,19 @@ class FusionNet(nn.Module):
 
 
 class Denormalised(nn.Module):
-    """``net`` followed by de-normalisation: outputs y, z (m) and ttc (s), shape (B, 3)."""
+    """``net`` followed by de-normalisation: outputs y, z (m) and ttc (s), shape (B, 3).
+
+    A detector (``net.cfg.task == 'detect'``) is decoded instead
+    (:meth:`eva_ros.models.config.DetectionCoding.decode`): (B, 7) visibility
+    probability, u, v, r and their standard deviations in sensor px; ``norm`` is unused.
+    """
 
     def __init__(self, net: nn.Module, norm: TargetNorm) -> None:
         super().__init__()
         self.net = net
+        cfg = getattr(net, 'cfg', None)
+        self.detection = cfg.detection if isinstance(cfg, ModelConfig) and \
+            cfg.task == 'detect' else None
         scale, offset = norm.scale_offset()
         self.scale: torch.Tensor
         self.offset: torch.Tensor
@@ -137,6 +150,8 @@ class Denormalised(nn.Module):
 
     def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
         out: torch.Tensor = self.net(*inputs)
+        if self.detection is not None:
+            return self.detection.decode(out)
         return out * self.scale + self.offset
 
 

@@ -1,6 +1,7 @@
 """The dataset cache: layout, memory mapping, stacking, and 'nothing to do' re-runs."""
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -9,14 +10,17 @@ from cache_helpers import make_cache, synthetic_windows
 
 from eva_ros.errors import BagError, ConfigError
 from eva_ros.learn.dataset import (
+    BALL_ARRAYS,
     BuildParams,
     Cache,
     Recording,
+    ball_targets,
     build_cache,
     find_recordings,
     rgb_from_uint8,
     rgb_to_uint8,
 )
+from eva_ros.track.camera import CameraModel
 
 
 def test_layout_and_values(tmp_path):
@@ -126,3 +130,114 @@ def test_bundled_bag_through_pipeline_and_labels(tmp_path):
     assert np.asarray(cache.has_rgb)[1:].all()  # the first window may close before a frame
     assert cache.recordings[0]['meta']['event_width'] == 320
     assert 0.0 < np.asarray(cache.visible).mean() <= 1.0  # from the scenario's camera
+    # the ball targets use the same camera (and the simulated drone is not rotated):
+    # visible where `visible` says, inside the image
+    assert cache.recordings[0]['meta']['ball_camera'] == 'scenario'
+    seen = np.asarray(cache.ball_visible)
+    np.testing.assert_array_equal(seen, np.asarray(cache.visible))
+    uv, r = np.asarray(cache.ball_uv), np.asarray(cache.ball_radius)
+    assert np.isfinite(uv[seen]).all() and np.isnan(uv[~seen]).all()
+    assert np.all((uv[seen] >= -0.5) & (uv[seen] < 319.5))
+    assert np.all((r[seen] > 1.0) & (r[seen] < 200.0))
+
+
+# ----------------------------------------------------------------------------- ball targets
+
+F_DEFAULT = 160.0 / math.tan(math.radians(35.0))  # the default camera's focal length, px
+
+
+def _targets(ball_body, cam=None, quat=None, drone=(0.0, 0.0, 0.0)):
+    """ball_targets of one ball position (m, world frame), the drone still at ``drone``."""
+    ball = np.asarray(ball_body, float).reshape(1, 3).repeat(2, 0)
+    dr = np.asarray(drone, float).reshape(1, 3).repeat(2, 0)
+    stamps = np.array([0, 1_000_000_000])
+    q = None if quat is None else np.asarray(quat, float).reshape(1, 4).repeat(2, 0)
+    vis, uv, r = ball_targets(cam or CameraModel(), [500_000_000], stamps, ball, stamps, dr, q)
+    return bool(vis[0]), uv[0], float(r[0])
+
+
+def test_ball_straight_ahead_projects_to_the_principal_point():
+    # default camera: 6 cm forward, 2.5 cm left, 2 cm up of base_link, looking along +x;
+    # the ball 2 m in front of it is on the optical axis at depth 2 m
+    vis, uv, r = _targets((0.06 + 2.0, 0.025, 0.02))
+    assert vis
+    np.testing.assert_allclose(uv, (159.5, 159.5), atol=1e-4)
+    assert r == pytest.approx(F_DEFAULT * 0.075 / 2.0, rel=1e-6)  # 8.569 px
+    assert r == pytest.approx(8.5694, abs=1e-3)
+
+
+def test_ball_left_and_up_known_position():
+    # 0.5 m left (optical -x: u falls) and 0.25 m up (optical -y: v falls), depth 2 m
+    vis, uv, r = _targets((2.06, 0.025 + 0.5, 0.02 + 0.25))
+    assert vis
+    np.testing.assert_allclose(uv, (159.5 - F_DEFAULT * 0.25, 159.5 - F_DEFAULT * 0.125),
+                               atol=1e-3)  # (102.37, 130.94)
+    assert r == pytest.approx(F_DEFAULT * 0.075 / 2.0, rel=1e-6)  # depth, not distance
+
+
+def test_ball_behind_or_outside_the_image_is_not_visible():
+    for ball in ((0.06 - 1.0, 0.025, 0.02),  # 1 m behind the camera
+                 (2.06, 0.025 + 3.0, 0.02),  # far left: u = 159.5 - 1.5 f < -0.5
+                 (2.06, 0.025, 0.02 - 3.0)):  # far below
+        vis, uv, r = _targets(ball)
+        assert not vis and np.isnan(uv).all() and math.isnan(r)
+
+
+def test_image_edges_and_intrinsics_from_metadata():
+    # a 100 x 50 camera with fx 100, fy 200, principal point (49.5, 24.5), 1 m ahead:
+    # u = 100 * x + 49.5, v = 200 * y + 24.5 (x right = -body y, y down = -body z)
+    cam = CameraModel.from_meta({'event_camera': {
+        'width': 100, 'height': 50, 'fx': 100.0, 'fy': 200.0, 'cx': 49.5, 'cy': 24.5,
+        'position': [0.0, 0.0, 0.0], 'rpy': [0.0, 0.0, 0.0]}})
+    vis, uv, r = _targets((1.0, 0.5, 0.0), cam)  # u = -0.5: the left edge is inside
+    assert vis and uv[0] == pytest.approx(-0.5, abs=1e-4)
+    assert r == pytest.approx(150.0 * 0.075, rel=1e-6)  # f = (fx + fy) / 2
+    vis, _, _ = _targets((1.0, -0.5, 0.0), cam)  # u = 99.5 = width - 0.5: outside
+    assert not vis
+    vis, uv, _ = _targets((1.0, 0.0, -0.1249), cam)  # v = 24.5 + 24.98 = 49.48
+    assert vis and uv[1] == pytest.approx(49.48, abs=1e-3)
+
+
+def test_drone_orientation_and_mid_window_interpolation():
+    # the drone yawed 90 degrees left: its x axis is the world's y; a ball 2 m in front of
+    # its camera is at world (-0.025, 2.06, 0.02)
+    q = (0.0, 0.0, math.sin(math.pi / 4), math.cos(math.pi / 4))
+    vis, uv, r = _targets((-0.025, 2.06, 0.02), quat=q)
+    assert vis
+    np.testing.assert_allclose(uv, (159.5, 159.5), atol=1e-4)
+    # the same world point seen without the rotation is far to the left, out of view
+    assert not _targets((-0.025, 2.06, 0.02))[0]
+    # the ball moves from 3 m to 1 m depth in 1 s; at 0.5 s it is at 2 m
+    stamps = np.array([0, 1_000_000_000])
+    ball = np.array([[3.06, 0.025, 0.02], [1.06, 0.025, 0.02]])
+    vis, uv, r = ball_targets(CameraModel(), [500_000_000], stamps, ball, stamps,
+                              np.zeros((2, 3)))
+    assert vis[0] and r[0] == pytest.approx(F_DEFAULT * 0.075 / 2.0, rel=1e-6)
+    assert uv.dtype == np.float32 and r.dtype == np.float32
+
+
+def test_ball_arrays_in_the_cache(tmp_path):
+    cache = Cache(make_cache(tmp_path / 'cache')[0])
+    assert cache.has_ball_targets and cache.manifest['version'] == 2
+    assert cache.ball_visible.dtype == np.bool_ and cache.ball_visible.shape == (72,)
+    assert cache.ball_uv.dtype == np.float32 and cache.ball_uv.shape == (72, 2)
+    assert cache.ball_radius.dtype == np.float32 and cache.ball_radius.shape == (72,)
+    first = list(synthetic_windows(0))
+    np.testing.assert_array_equal(cache.ball_visible[:12], [w.ball_visible for w in first])
+    np.testing.assert_allclose(cache.ball_uv[5], first[5].ball_uv, rtol=1e-6)
+    assert cache.ball_radius[5] == pytest.approx(first[5].ball_radius, rel=1e-6)
+    assert np.isnan(cache.ball_uv[1]).all() and np.isnan(cache.ball_radius[1])  # not seen
+    d = cache.gather(np.array([[1], [5]]))
+    assert d['ball_visible'].tolist() == [False, True] and d['ball_uv'].shape == (2, 2)
+
+
+def test_version_1_cache_reads_without_ball_targets(tmp_path):
+    folder = make_cache(tmp_path / 'cache')[0]
+    manifest = json.loads((folder / 'manifest.json').read_text())
+    (folder / 'manifest.json').write_text(json.dumps({**manifest, 'version': 1}))
+    for name in BALL_ARRAYS:
+        (folder / f'{name}.npy').unlink()
+    cache = Cache(folder)
+    assert not cache.has_ball_targets and cache.ball_uv is None
+    assert 'ball_uv' not in cache.gather(np.array([[0]]))
+    assert len(cache.samples('train')) == 36
