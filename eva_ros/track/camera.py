@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -32,14 +33,15 @@ class CameraModel:
     rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @classmethod
-    def from_meta(cls, meta: dict | None) -> CameraModel:
+    def from_meta(cls, meta: dict[str, Any] | None) -> CameraModel:
         """From a recording's ``event_camera`` metadata (fields as here), else defaults."""
         cam = (meta or {}).get('event_camera')
         if not cam:
             return cls()
-        keys = {f for f in cls.__dataclass_fields__}
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in cam.items()
-                      if k in keys})
+        keys = set(cls.__dataclass_fields__)
+        fields: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v
+                                  for k, v in cam.items() if k in keys}
+        return cls(**fields)
 
     def rotation(self) -> np.ndarray:
         """R with p_base = R p_optical + position (optical: x right, y down, z forward)."""

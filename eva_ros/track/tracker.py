@@ -1,0 +1,593 @@
+"""A tracker with memory: an extended Kalman filter on the ball's 3-D position and
+velocity in base_link across windows, and its collision prediction with uncertainty.
+
+**State** ``(x, y, z, vx, vy, vz)`` in ``base_link`` (m, m/s). The drone is treated as
+static over a throw (~1 s; hovering drift of a few cm/s is left to the process noise),
+so ``base_link`` serves as an inertial frame.
+
+**Process** (as the labels' free flight, docs/labels.md): ``dv/dt = -g z - k |v| v``,
+integrated by RK4 over each step's dt (whatever the stamps say, 20 ms for a window
+stream). Default ``k`` and ``g`` are the simulator's foam ball (:mod:`.flight`). Process
+noise: white acceleration of spectral density ``accel_noise`` (m^2/s^3) on every axis
+(spin, gusts, the drone's own drift), plus the uncertainty of ``k``: an acceleration
+error ``dk |v|^2`` along the velocity, spectral density ``(drag_k_std |v|^2)^2 *
+drag_noise_s``. Transition Jacobian: second order in dt of the drag's linearisation.
+
+**Measurement** per window: the ball's centre ``(u, v)`` in sensor px (full
+resolution, sub-pixel) and its apparent radius ``r`` (px), each with a standard
+deviation, through :class:`~eva_ros.track.camera.CameraModel`: the centre is the
+pinhole projection of the 3-D position, ``r = f R_ball / Z`` with Z the depth along
+the optical axis and ``f = (fx + fy) / 2`` (as the detector's targets,
+eva_ros.learn.dataset, taken at the window's middle: step with ``t_s`` = the middle and
+``t_ref_s`` = the end, the stamp TTC is counted from). Depth comes from size; the rate
+of expansion of r informs the velocity along the line of sight, hence the TTC. Updates
+are gated (a detection whose squared Mahalanobis distance, 3 dof, exceeds
+``gate_chi2`` is rejected and counted) and iterated (relinearised at their own result
+while that matters: precise detections after a new track's vague prior).
+
+**Track states**: ``'no_ball'`` (no track), ``'tracking'`` (updated in this window),
+``'coasting'`` (not updated in this window: the ball out of view, not detected or gated
+out; predict only, the covariance grows). A detection without a track starts one:
+position from the detection (depth from size, its covariance through the inverse
+projection), velocity prior ``init_speed_mps`` towards the drone origin with a large
+isotropic spread. A track ends when the ball has passed the drone's plane (``x <
+-pass_margin_m``), after coasting longer than ``max_coast_s``, when the position's
+uncertainty exceeds ``max_position_std_m``, or after ``max_rejects`` gated-out detections
+in a row (then the last one starts a new track); :meth:`BallTracker.reset` ends it on a
+stream restart, and so does a stamp that goes backwards (counted in
+``TrackerStats.restarts``).
+
+**Prediction** by the label rule: the state is flown on (with drag) to its crossing of
+x = 0 (:func:`~eva_ros.track.flight.crossing`): collision point (y, z) and TTC; when it
+does not approach (vx >= -``min_approach_mps``) or would cross later than ``horizon_s``,
+the closest approach to the drone origin within the horizon. Uncertainty by the
+unscented transform: 15 sigma points over the state and ``k`` (7 dimensions: the centre
+and +- sqrt(3) standard deviations along each axis of a Cholesky factor), flown together
+in one batch. The covariance is taken about the centre point (the reported prediction:
+the label rule applied to the estimated state), and the future white acceleration adds
+``accel_noise T^3 / 3`` to the variances of y and z (T the time to collision) and that
+over vx^2 to TTC's.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from eva_ros.errors import ConfigError, WindowError
+from eva_ros.track import flight
+from eva_ros.track.camera import CameraModel
+
+NO_BALL = 'no_ball'
+TRACKING = 'tracking'
+COASTING = 'coasting'
+TRACK_STATES = (NO_BALL, TRACKING, COASTING)
+"""Values of :attr:`TrackEstimate.state` (module doc)."""
+
+CROSSING = 'crossing'
+CLOSEST = 'closest'
+"""Values of :attr:`TrackEstimate.case`: the label rule's two cases (docs/labels.md)."""
+
+_MIN_DEPTH_M = 0.05
+"""A ball centre closer to the camera plane than this (m) cannot be projected."""
+_MAX_STEP_S = 0.05
+"""Longest RK4 step of the filter's prediction (s): k |v| h < 0.04, errors of a um."""
+_EYE3 = np.eye(3)
+_EYE6 = np.eye(6)
+_UT_SPREAD = math.sqrt(3.0)
+"""Sigma points at +- sqrt(3) standard deviations along each axis: they match the
+Gaussian's fourth moment on every axis (the unscented transform's kappa = 3 - n)."""
+_EPS_S = 1e-9
+"""Slack (s) on time limits, for stamps that add up with rounding."""
+_MAX_ITER = 5
+"""Most linearisations of one update (the iterated EKF, BallTracker._update)."""
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Parameters of :class:`BallTracker` (m, s, px); :meth:`validate` checks them."""
+
+    drag_k: float = flight.DRAG_K
+    """Drag k (1/m) of ``dv/dt = -g z - k |v| v``: the simulator's foam ball, 0.0767."""
+    drag_k_std: float = flight.DRAG_K_STD
+    """Uncertainty of k (1/m): the simulator's range of Cd 0.40-0.55, 0.0070."""
+    drag_noise_s: float = 0.25
+    """Time (s) over which an error of k acts like white noise in the filter (its
+    spectral density is ``(drag_k_std |v|^2)^2`` times this); the collision prediction
+    carries k's uncertainty exactly, as a sigma-point dimension."""
+    gravity: float = flight.GRAVITY
+    """Downward acceleration (m/s^2): 9.81 less the foam ball's buoyancy, 9.490."""
+    accel_noise: float = 0.002
+    """Spectral density (m^2/s^3) of white acceleration on each axis: spin (Magnus),
+    gusts, the drone's drift."""
+    ball_radius_m: float = flight.BALL_RADIUS_M
+    """Ball radius (m): apparent radius r = f R / Z, f = (fx + fy) / 2."""
+    sigma_uv_px: float = 1.0
+    """Default standard deviation (px) of the detected centre, u and v, when a detection
+    brings none."""
+    sigma_r_px: float = 0.5
+    """Default standard deviation (px) of the detected apparent radius."""
+    init_speed_mps: float = 5.0
+    """Prior speed (m/s) of a new track, towards the drone origin."""
+    init_speed_std_mps: float = 3.0
+    """Prior spread (m/s) of a new track's velocity, each axis."""
+    gate_chi2: float = 16.27
+    """Gate on the squared Mahalanobis distance of a detection (3 dof; 16.27: p = 0.999)."""
+    max_rejects: int = 3
+    """Gated-out detections in a row that end a track (the last one starts a new one)."""
+    max_coast_s: float = 0.2
+    """Longest time (s) a track coasts without an update before it ends."""
+    pass_margin_m: float = 0.3
+    """A track ends when the ball is this far (m) behind the drone's plane (x < -margin)."""
+    max_position_std_m: float = 1.0
+    """A track ends when sqrt(trace) of its position covariance exceeds this (m)."""
+    horizon_s: float = 1.0
+    """How far ahead (s) a crossing is looked for; beyond, the closest approach within it."""
+    min_approach_mps: float = 0.1
+    """A ball approaching the plane slower than this (m/s) gets the closest approach.
+    Sigma points are clipped to it (a very uncertain velocity: a very large covariance)."""
+    crossing_step_s: float = 0.25
+    """Flight time (s) per RK4 step of the crossing (1 to 8 steps: errors < 0.15 mm and
+    0.03 ms on flights of up to 1 s, test/track/test_flight.py)."""
+
+    def validate(self) -> None:
+        """Raise ConfigError naming the first value out of range."""
+        positive = ('ball_radius_m', 'sigma_uv_px', 'sigma_r_px', 'init_speed_std_mps',
+                    'gate_chi2', 'max_coast_s', 'max_position_std_m', 'horizon_s',
+                    'min_approach_mps', 'crossing_step_s', 'gravity', 'drag_noise_s')
+        for name in positive:
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ConfigError(f'{name} {value!r} must be a positive number')
+        for name in ('drag_k', 'drag_k_std', 'accel_noise', 'init_speed_mps', 'pass_margin_m'):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise ConfigError(f'{name} {value!r} must be a non-negative number')
+        if isinstance(self.max_rejects, bool) or not isinstance(self.max_rejects, int) \
+                or self.max_rejects < 1:
+            raise ConfigError(f'max_rejects {self.max_rejects!r} must be an integer >= 1')
+
+
+@dataclass(frozen=True)
+class BallDetection:
+    """The ball in one window: centre (u, v) and apparent radius r, sensor px (full
+    resolution, sub-pixel), each with a standard deviation (px; None: the tracker's
+    defaults ``sigma_uv_px``, ``sigma_r_px``)."""
+
+    u: float
+    v: float
+    r: float
+    sigma_u: float | None = None
+    sigma_v: float | None = None
+    sigma_r: float | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class TrackEstimate:
+    """The tracker's output for one window.
+
+    ``y_m``, ``z_m``: collision point in base_link (m): on the plane x = 0 for ``case ==
+    'crossing'``, the y and z of the closest approach for ``'closest'`` (its x is not 0);
+    ``ttc_s``: time to collision (s, from the step's ``t_ref_s``; negative just after
+    the ball has passed the plane); ``cov_yz`` (2, 2) m^2 and ``ttc_std_s`` their
+    uncertainty. NaN (and ``case == ''``) in state ``'no_ball'``.
+    """
+
+    state: str
+    t_s: float
+    """Time (s) the TTC is counted from (the step's ``t_ref_s``)."""
+    y_m: float
+    z_m: float
+    ttc_s: float
+    cov_yz: np.ndarray
+    ttc_std_s: float
+    case: str
+    """``'crossing'`` or ``'closest'`` (the label rule's cases), ``''`` without a track."""
+    n_updates: int
+    """Detections taken in by the track (its first included)."""
+    windows_since_update: int
+    """Steps since the last taken detection (0: updated in this one)."""
+
+
+@dataclass
+class TrackerStats:
+    """Counters of a tracker since it was made (never reset by :meth:`BallTracker.reset`)."""
+
+    windows: int = 0
+    detections: int = 0
+    updates: int = 0
+    """Detections taken in by an update (a track's first one starts it: ``tracks``)."""
+    rejected: int = 0
+    """Detections gated out (or of a ball the camera cannot see: behind its plane)."""
+    tracks: int = 0
+    """Tracks started (a detection without a track)."""
+    ended_passed: int = 0
+    """The ball more than ``pass_margin_m`` behind the drone's plane."""
+    ended_lost: int = 0
+    """Coasted longer than ``max_coast_s``."""
+    ended_uncertain: int = 0
+    """Position covariance beyond ``max_position_std_m``."""
+    ended_rejects: int = 0
+    """``max_rejects`` gated-out detections in a row."""
+    resets: int = 0
+    """Tracks dropped by :meth:`BallTracker.reset`."""
+    restarts: int = 0
+    """Stamps that went backwards (a restarted stream): the track was dropped."""
+
+
+def _inv3(s: np.ndarray) -> np.ndarray:
+    """Inverse of a symmetric positive definite 3 x 3 matrix (adjugate: no LAPACK call)."""
+    (a, b, c), (_, d, e), (_, _, f) = s.tolist()
+    c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d
+    det = a * c00 + b * c01 + c * c02
+    return np.array([[c00, c01, c02],
+                     [c01, a * f - c * c, b * c - a * e],
+                     [c02, b * c - a * e, a * d - b * b]]) / det
+
+
+def _rk4(s: list[float], dt: float, k: float, g: float) -> list[float]:
+    """One state (x, y, z, vx, vy, vz) after dt s: RK4 on Python floats (for a single
+    flight, several times cheaper than numpy calls), steps of at most _MAX_STEP_S."""
+    n = max(1, math.ceil(abs(dt) / _MAX_STEP_S - 1e-9))
+    h = dt / n
+    x, y, z, vx, vy, vz = s
+
+    def acc(vx: float, vy: float, vz: float) -> tuple[float, float, float]:
+        c = -k * math.sqrt(vx * vx + vy * vy + vz * vz)
+        return c * vx, c * vy, c * vz - g
+
+    for _ in range(n):
+        a1 = acc(vx, vy, vz)
+        b = (vx + 0.5 * h * a1[0], vy + 0.5 * h * a1[1], vz + 0.5 * h * a1[2])
+        a2 = acc(*b)
+        c = (vx + 0.5 * h * a2[0], vy + 0.5 * h * a2[1], vz + 0.5 * h * a2[2])
+        a3 = acc(*c)
+        d = (vx + h * a3[0], vy + h * a3[1], vz + h * a3[2])
+        a4 = acc(*d)
+        x += h / 6 * (vx + 2 * (b[0] + c[0]) + d[0])
+        y += h / 6 * (vy + 2 * (b[1] + c[1]) + d[1])
+        z += h / 6 * (vz + 2 * (b[2] + c[2]) + d[2])
+        vx += h / 6 * (a1[0] + 2 * (a2[0] + a3[0]) + a4[0])
+        vy += h / 6 * (a1[1] + 2 * (a2[1] + a3[1]) + a4[1])
+        vz += h / 6 * (a1[2] + 2 * (a2[2] + a3[2]) + a4[2])
+    return [x, y, z, vx, vy, vz]
+
+
+class BallTracker:
+    """The ball's state across windows (module doc). One :meth:`step` per window.
+
+    Args:
+        config: parameters (validated here).
+        camera: the event camera's intrinsics and mounting (default: the simulator's).
+
+    Raises:
+        ConfigError: an invalid config.
+    """
+
+    def __init__(self, config: TrackerConfig | None = None,
+                 camera: CameraModel | None = None) -> None:
+        self.config = config or TrackerConfig()
+        self.config.validate()
+        self.camera = camera or CameraModel()
+        cam = self.camera
+        self._rot = cam.rotation()  # p_base = R p_opt + c
+        self._rot_t = np.ascontiguousarray(self._rot.T)
+        self._origin = np.asarray(cam.position, dtype=np.float64)
+        self._f = 0.5 * (cam.fx + cam.fy)  # of the apparent radius
+        self._stats = TrackerStats()
+        self._last_t: float | None = None
+        # k of the 15 sigma points (6 state dimensions and k): moved in the last two
+        self._k_sigma = np.full(15, self.config.drag_k)
+        self._k_sigma[13] += _UT_SPREAD * self.config.drag_k_std
+        self._k_sigma[14] -= _UT_SPREAD * self.config.drag_k_std
+        self._clear()
+
+    # -- state --------------------------------------------------------------------------
+
+    def _clear(self) -> None:
+        self._x = np.zeros(6)
+        self._p = np.zeros((6, 6))
+        self._t = math.nan
+        self._active = False
+        self._n_updates = 0
+        self._since_update = 0
+        self._t_update = math.nan
+        self._rejects = 0
+
+    def reset(self) -> None:
+        """Drop the track (a stream restart); the next detection starts a new one."""
+        if self._active:
+            self._stats.resets += 1
+        self._clear()
+        self._last_t = None
+
+    @property
+    def state(self) -> str:
+        """``'no_ball'``, ``'tracking'`` or ``'coasting'`` after the last step."""
+        if not self._active:
+            return NO_BALL
+        return TRACKING if self._since_update == 0 else COASTING
+
+    @property
+    def mean(self) -> np.ndarray:
+        """State estimate (6,): x, y, z (m), vx, vy, vz (m/s) in base_link (a copy)."""
+        return self._x.copy()
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """State covariance (6, 6) (a copy)."""
+        return self._p.copy()
+
+    @property
+    def stats(self) -> TrackerStats:
+        """A snapshot of the counters."""
+        return dataclasses.replace(self._stats)
+
+    # -- one window ---------------------------------------------------------------------
+
+    def step(self, t_s: float, detection: BallDetection | None,
+             t_ref_s: float | None = None) -> TrackEstimate:
+        """Advance the track to ``t_s`` (s, the time the detection refers to, e.g. the
+        window's middle), take in ``detection`` (None: none in this window) and predict
+        the collision; TTC is counted from ``t_ref_s`` (s, default ``t_s``; the window's
+        end for the labels' TTC).
+
+        Raises:
+            WindowError: a non-finite time, or a detection with a non-finite value, a
+                radius or standard deviation that is not positive.
+        """
+        t_s = float(t_s)
+        if not math.isfinite(t_s):
+            raise WindowError(f'step time {t_s!r} s is not finite')
+        t_ref = t_s if t_ref_s is None else float(t_ref_s)
+        if not math.isfinite(t_ref):
+            raise WindowError(f'reference time {t_ref_s!r} s is not finite')
+        z, sig = self._measurement(detection)
+        st = self._stats
+        st.windows += 1
+        if self._last_t is not None and t_s < self._last_t:
+            st.restarts += 1
+            self._clear()
+        self._last_t = t_s
+        if z is not None:
+            st.detections += 1
+        used = False
+        if self._active and t_s - self._t_update > self.config.max_coast_s + _EPS_S:
+            st.ended_lost += 1  # a gap in the stream: no need to fly it
+            self._clear()
+        if self._active:
+            self._predict(t_s)
+            self._since_update += 1
+            if z is not None and sig is not None:
+                used = self._update(z, sig)
+                if used:
+                    self._since_update = 0
+                    self._n_updates += 1
+                    self._t_update = t_s
+                    self._rejects = 0
+                    st.updates += 1
+                else:
+                    st.rejected += 1
+                    self._rejects += 1
+            self._end_if_done()
+        if not self._active and not used and z is not None and sig is not None:
+            self._start(t_s, z, sig)
+        return self._estimate(t_ref)
+
+    def _measurement(self, det: BallDetection | None
+                     ) -> tuple[np.ndarray | None, np.ndarray | None]:
+        if det is None:
+            return None, None
+        cfg = self.config
+        z = (float(det.u), float(det.v), float(det.r))
+        sig = (cfg.sigma_uv_px if det.sigma_u is None else float(det.sigma_u),
+               cfg.sigma_uv_px if det.sigma_v is None else float(det.sigma_v),
+               cfg.sigma_r_px if det.sigma_r is None else float(det.sigma_r))
+        if not all(math.isfinite(c) for c in z + sig):
+            raise WindowError(f'detection {det!r} has a non-finite value')
+        if not z[2] > 0:
+            raise WindowError(f'detection radius {z[2]!r} px must be positive')
+        if not min(sig) > 0:
+            raise WindowError(f'detection standard deviations {sig!r} px must be positive')
+        return np.array(z), np.array(sig)
+
+    def _start(self, t_s: float, z: np.ndarray, sig: np.ndarray) -> None:
+        """A new track from one detection: position by inverse projection (depth from
+        size), velocity prior towards the drone origin."""
+        cfg, cam = self.config, self.camera
+        u, v, r = z.tolist()
+        depth = self._f * cfg.ball_radius_m / r
+        px, py = depth * (u - cam.cx) / cam.fx, depth * (v - cam.cy) / cam.fy
+        # d(X, Y, Z)/d(u, v, r) in the optical frame
+        jac = np.array([[depth / cam.fx, 0.0, -px / r],
+                        [0.0, depth / cam.fy, -py / r],
+                        [0.0, 0.0, -depth / r]])
+        g = self._rot @ jac
+        pos = self._rot @ np.array([px, py, depth]) + self._origin
+        x = np.empty(6)
+        x[:3] = pos
+        x[3:] = -cfg.init_speed_mps * pos / max(float(np.linalg.norm(pos)), 1e-9)
+        p = np.zeros((6, 6))
+        p[:3, :3] = (g * (sig * sig)) @ g.T
+        p[3:, 3:] = np.eye(3) * cfg.init_speed_std_mps**2
+        self._x, self._p, self._t = x, p, t_s
+        self._active = True
+        self._n_updates = 1
+        self._since_update = 0
+        self._t_update = t_s
+        self._rejects = 0
+        self._stats.tracks += 1
+
+    def _predict(self, t_s: float) -> None:
+        """Mean by RK4 over dt; covariance through Phi = d(state)/d(state) to second
+        order in dt of the drag's Jacobian, plus the process noise (module doc).
+
+        With J = d(-k |v| v)/dv = -k (|v| I + v v^T / |v|) and J^2 = k^2 (|v|^2 I +
+        3 v v^T), every 3 x 3 block is a I + b v v^T:
+        Phi = [[I, dt I + dt^2/2 J], [0, I + dt J + dt^2/2 J^2]]; noise spectral density
+        M = accel_noise I + drag_k_std^2 |v|^2 drag_noise_s v v^T, Q = [[dt^3/3 M,
+        dt^2/2 M], [dt^2/2 M, dt M]].
+        """
+        dt = t_s - self._t
+        if dt == 0.0:
+            return
+        cfg = self.config
+        k, g = cfg.drag_k, cfg.gravity
+        x = self._x.tolist()
+        v = self._x[3:]
+        s2 = x[3] * x[3] + x[4] * x[4] + x[5] * x[5]
+        s = math.sqrt(s2)
+        ks, k_s = k * s, (k / s if s > 0.0 else 0.0)
+        h2 = 0.5 * dt * dt
+        qv = cfg.drag_k_std * cfg.drag_k_std * s2 * cfg.drag_noise_s
+        a = abs(dt)
+        c3, c2 = a * a * a / 3, a * a / 2
+        qa = cfg.accel_noise
+        coef = np.array([
+            [dt - h2 * ks, 1.0 - dt * ks + h2 * ks * ks, c3 * qa, c2 * qa, a * qa],
+            [-h2 * k_s, -dt * k_s + 3.0 * h2 * k * k, c3 * qv, c2 * qv, a * qv],
+        ])
+        blocks = coef[0, :, None, None] * _EYE3 + coef[1, :, None, None] * np.outer(v, v)
+        phi = _EYE6.copy()
+        phi[:3, 3:] = blocks[0]
+        phi[3:, 3:] = blocks[1]
+        q = np.empty((6, 6))
+        q[:3, :3] = blocks[2]
+        q[:3, 3:] = q[3:, :3] = blocks[3]
+        q[3:, 3:] = blocks[4]
+        self._x = np.array(_rk4(x, dt, k, g))
+        self._p = phi @ self._p @ phi.T + q
+        self._t = t_s
+
+    def _observe(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray, float] | None:
+        """h (3,) = (u, v, r) px of a ball at pos (base_link, m), dh/dpos (3, 3) and its
+        depth Z (m); None for a ball (nearly) on or behind the camera's plane."""
+        cam = self.camera
+        px, py, depth = (self._rot_t @ (pos - self._origin)).tolist()
+        if depth < _MIN_DEPTH_M:
+            return None
+        iz = 1.0 / depth
+        fx, fy = cam.fx, cam.fy
+        u, v, r = fx * px * iz, fy * py * iz, self._f * self.config.ball_radius_m * iz
+        both = np.array([[u + cam.cx, v + cam.cy, r],
+                         [fx * iz, 0.0, -u * iz],
+                         [0.0, fy * iz, -v * iz],
+                         [0.0, 0.0, -r * iz]])
+        return both[0], both[1:] @ self._rot_t, depth
+
+    def _update(self, z: np.ndarray, sig: np.ndarray) -> bool:
+        """Gated, iterated EKF update; True if the detection was taken in.
+
+        The gate is on the innovation at the prediction. The update is relinearised at
+        its own result (Gauss-Newton on the posterior, at most _MAX_ITER times) while the
+        projection's second-order term over the correction, ~ fx |dp|^2 / Z^2 px, is
+        above a tenth of the smallest sigma: precise detections after a poor prior
+        (a new track's velocity) would otherwise leave the estimate many sigmas off.
+        """
+        x_pred, p_pred = self._x, self._p
+        obs = self._observe(x_pred[:3])
+        if obs is None:
+            return False
+        r_meas = np.diag(sig * sig)
+        limit = 0.1 * float(sig.min()) / max(self.camera.fx, self.camera.fy)
+        x_i = x_pred
+        for it in range(_MAX_ITER):
+            h, hp, depth = obs
+            pht = p_pred[:, :3] @ hp.T  # (6, 3)
+            s_inv = _inv3(hp @ pht[:3] + r_meas)
+            nu = z - h
+            if it == 0:
+                if float(nu @ s_inv @ nu) > self.config.gate_chi2:
+                    return False
+            else:
+                nu -= hp @ (x_pred[:3] - x_i[:3])
+            gain = pht @ s_inv
+            x_new = x_pred + gain @ nu
+            dp = x_new[:3] - x_i[:3]
+            x_i = x_new
+            if float(dp @ dp) <= limit * depth * depth:
+                break
+            step = self._observe(x_i[:3])
+            if step is None:
+                break
+            obs = step
+        self._x = x_i
+        p = p_pred - gain @ pht.T
+        self._p = 0.5 * (p + p.T)
+        return True
+
+    def _end_if_done(self) -> None:
+        cfg, st = self.config, self._stats
+        if self._x[0] < -cfg.pass_margin_m:
+            st.ended_passed += 1
+        elif math.sqrt(max(float(np.trace(self._p[:3, :3])), 0.0)) > cfg.max_position_std_m:
+            st.ended_uncertain += 1
+        elif self._rejects >= cfg.max_rejects:
+            st.ended_rejects += 1
+        else:
+            return
+        self._clear()
+
+    # -- collision ----------------------------------------------------------------------
+
+    def _sigma_points(self) -> np.ndarray:
+        """(6, 15): the mean, the mean +- sqrt(3) times each column of chol(P), and the
+        mean twice more (the last two move k instead: self._k_sigma)."""
+        try:
+            root = np.linalg.cholesky(self._p)
+        except np.linalg.LinAlgError:
+            w, vec = np.linalg.eigh(self._p)
+            root = vec * np.sqrt(np.clip(w, 0.0, None))
+        root *= _UT_SPREAD
+        pts = np.empty((6, 15))
+        pts[:] = self._x[:, None]
+        pts[:, 1:7] += root
+        pts[:, 7:13] -= root
+        return pts
+
+    def _collision(self) -> tuple[str, float, float, float, np.ndarray, float]:
+        """(case, y m, z m, t s from the state's time, cov_yz (2, 2) m^2, t std s) of the
+        active track by the label rule (module doc)."""
+        cfg = self.config
+        k, g = self._k_sigma, cfg.gravity
+        pts = self._sigma_points()
+        x0, vx0 = self._x[0], self._x[3]
+        # |vx| only falls under drag: x0 / |vx0| bounds the crossing time from below.
+        crosses = vx0 < -cfg.min_approach_mps and x0 < -vx0 * cfg.horizon_s
+        if crosses:
+            steps = min(8, max(1, math.ceil(abs(x0 / vx0) / cfg.crossing_step_s)))
+            approach = pts.copy()
+            np.minimum(approach[3], -cfg.min_approach_mps, out=approach[3])
+            q = flight.crossing(approach, k, g, steps)
+            crosses = q[0, 0] <= cfg.horizon_s
+            out = q[:3]
+            vx_end = -q[3, 0]
+        if not crosses:
+            t, pos = flight.closest(pts, k, g, cfg.horizon_s)
+            out = np.vstack((t, pos[1:]))
+        dev = out[:, 1:] - out[:, :1]  # about the centre point: the reported prediction
+        cov = (dev @ dev.T) * (0.5 / _UT_SPREAD**2)
+        t0, y0, z0 = out[:, 0].tolist()
+        ahead = max(t0, 0.0)
+        extra = cfg.accel_noise * ahead * ahead * ahead / 3
+        var_t = cov[0, 0]
+        if crosses:  # the along-track part of the future white acceleration
+            var_t += extra / (vx_end * vx_end)
+        cov_yz = cov[1:, 1:]
+        cov_yz[0, 0] += extra
+        cov_yz[1, 1] += extra
+        return (CROSSING if crosses else CLOSEST), y0, z0, t0, cov_yz, math.sqrt(var_t)
+
+    def _estimate(self, t_ref: float) -> TrackEstimate:
+        if not self._active:
+            nan = math.nan
+            cov = np.full((2, 2), nan)
+            cov.flags.writeable = False
+            return TrackEstimate(NO_BALL, t_ref, nan, nan, nan, cov, nan, '', 0, 0)
+        case, y, z, t_c, cov, t_std = self._collision()
+        cov.flags.writeable = False
+        return TrackEstimate(self.state, t_ref, y, z, t_c - (t_ref - self._t), cov, t_std,
+                             case, self._n_updates, self._since_update)

@@ -1,0 +1,341 @@
+"""The tracker: convergence on exact detections, calibration under noise, coasting,
+track starts and ends, gating, errors.
+
+Truths are flown by the tests' own RK4 (track_helpers) and projected with CameraModel;
+the crossing of x = 0 is found on that reference flight, not by the code under test.
+"""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from track_helpers import fly, project, sample_throw, true_crossing, visible
+
+from eva_ros.errors import ConfigError, WindowError
+from eva_ros.track import (
+    DRAG_K,
+    GRAVITY,
+    TRACK_STATES,
+    BallDetection,
+    BallTracker,
+    CameraModel,
+    TrackerConfig,
+)
+
+WINDOW_S = 0.02
+EXACT = dict(sigma_uv_px=0.01, sigma_r_px=0.01)  # detections known to be (nearly) exact
+THROW = ((3.0, 0.2, 0.1), (-6.0, -0.3, 2.0))  # the labels' worked drag example
+TILTED = CameraModel(fx=225.0, fy=231.0, cx=161.2, cy=158.3, position=(0.08, -0.02, 0.05),
+                     rpy=(0.02, -0.15, 0.1))
+
+
+def _windows(p0, v0, k, g, cam, t_end=None):
+    """Window times (s), true positions (n, 3) and exact detections (None: not visible)."""
+    tc, _, _ = true_crossing(p0, v0, k, g)
+    times = np.arange(0.0, (t_end if t_end is not None else tc + 0.2), WINDOW_S)
+    pos, _ = fly(p0, v0, k, g, times)
+    dets = []
+    for p in pos:
+        uvr = project(cam, p)
+        dets.append(BallDetection(*uvr) if visible(cam, uvr) else None)
+    return times, pos, dets
+
+
+@pytest.mark.parametrize('cam', [CameraModel(), TILTED], ids=['default', 'tilted'])
+@pytest.mark.parametrize('drag', [False, True], ids=['drag-free', 'drag'])
+def test_exact_detections_converge_to_the_true_crossing(cam, drag):
+    k, g = (DRAG_K, GRAVITY) if drag else (0.0, 9.81)
+    config = TrackerConfig(drag_k=k, gravity=g, drag_k_std=0.007 if drag else 0.0, **EXACT)
+    tc, yc, zc = true_crossing(*THROW, k, g)
+    if not drag:  # the parabola: x = 3 - 6t = 0 at 0.5 s
+        assert (tc, yc, zc) == pytest.approx((0.5, 0.05, 0.1 + 1.0 - 4.905 * 0.25), abs=1e-9)
+    times, _, dets = _windows(*THROW, k, g, cam, t_end=0.4)
+    tracker = BallTracker(config, cam)
+    errors = []
+    for t, det in zip(times, dets, strict=True):
+        est = tracker.step(t, det)
+        assert est.state == 'tracking' and est.case == 'crossing'
+        errors.append((est.n_updates, est.y_m - yc, est.z_m - zc, est.ttc_s - (tc - t)))
+    for n, dy, dz, dt in errors:
+        if n >= 5:  # ~5 windows: within a few mm and ms
+            assert abs(dy) < 2e-3 and abs(dz) < 3e-3 and abs(dt) < 1e-3, (n, dy, dz, dt)
+    _, dy, dz, dt = errors[-1]  # 20 windows: well under a millimetre
+    assert abs(dy) < 2e-4 and abs(dz) < 3e-4 and abs(dt) < 1e-4
+    st = tracker.stats
+    assert st.tracks == 1 and st.rejected == 0 and st.updates == len(times) - 1
+
+
+def _coverage(seeds, vary_k):
+    """Normalised errors of (y, z) and TTC over tracking windows with >= 5 updates of
+    seeded noisy throws: Mahalanobis d^2 of (y, z), |e_y| / sd, |e_z| / sd, |e_t| / sd."""
+    cam, config = CameraModel(), TrackerConfig()
+    rows, sizes = [], []
+    for seed in seeds:
+        rng = np.random.default_rng(seed)
+        k = rng.uniform(0.0653, 0.0897) if vary_k else config.drag_k  # the simulator's Cd
+        p0, v0 = sample_throw(rng, config.gravity)
+        tc, yc, zc = true_crossing(p0, v0, k, config.gravity)
+        times = np.arange(0.0, tc, WINDOW_S)
+        pos, _ = fly(p0, v0, k, config.gravity, times)
+        tracker = BallTracker(config, cam)
+        for t, p in zip(times, pos, strict=True):
+            uvr = project(cam, p)
+            det = None
+            if visible(cam, uvr):
+                u, v, r = np.asarray(uvr) + rng.normal(0.0, (1.0, 1.0, 0.5))
+                det = BallDetection(u, v, r)  # the tracker's default sigmas
+            est = tracker.step(t, det)
+            if est.state == 'tracking' and est.n_updates >= 5 and est.case == 'crossing':
+                e = np.array([est.y_m - yc, est.z_m - zc])
+                sd = np.sqrt(np.diag(est.cov_yz))
+                rows.append((e @ np.linalg.solve(est.cov_yz, e), *(np.abs(e) / sd),
+                             abs(est.ttc_s - (tc - t)) / est.ttc_std_s))
+                sizes.append(sd)
+    return np.array(rows), np.array(sizes)
+
+
+@pytest.mark.parametrize('vary_k', [False, True], ids=['k-known', 'k-of-the-simulator'])
+def test_noisy_detections_give_calibrated_uncertainty(vary_k):
+    """40 seeded throws, noise 1 px on the centre and 0.5 px on the radius. For a Gaussian
+    error the 1-sigma interval of one coordinate holds 68.3 %, 2 sigma 95.4 %; the
+    ellipses d^2 <= 2.30 and 5.99 (chi^2, 2 dof) hold 68.3 % and 95 %. Seen on seeds
+    0-119: 71-84 % and 94-99 %, slightly conservative (the velocity prior is broader
+    than these throws; k's spread is carried even when k is known). A covariance off by
+    a factor 2 either way would give ~44 % or ~90 % inside the 68 % ellipse and fail."""
+    r, sd = _coverage(range(40), vary_k)
+    assert len(r) > 400
+    for name, inside in [('ellipse 68', r[:, 0] <= 2.30), ('y 1 sd', r[:, 1] <= 1),
+                         ('z 1 sd', r[:, 2] <= 1), ('ttc 1 sd', r[:, 3] <= 1)]:
+        assert 0.55 <= inside.mean() <= 0.88, (name, inside.mean())
+    for name, inside in [('ellipse 95', r[:, 0] <= 5.99), ('y 2 sd', r[:, 1] <= 2),
+                         ('z 2 sd', r[:, 2] <= 2), ('ttc 2 sd', r[:, 3] <= 2)]:
+        assert 0.88 <= inside.mean() <= 0.995, (name, inside.mean())
+    # not calibrated by being vague: median sd ~2 cm (y), ~10 cm (z: depth from size)
+    assert np.median(sd[:, 0]) < 0.04 and np.median(sd[:, 1]) < 0.15
+
+
+def _run(tracker, times, dets):
+    return [tracker.step(t, d) for t, d in zip(times, dets, strict=True)]
+
+
+def test_coasting_keeps_the_prediction_and_reacquires():
+    times, _, dets = _windows(*THROW, DRAG_K, GRAVITY, CameraModel(), t_end=0.4)
+    tc, yc, zc = true_crossing(*THROW, DRAG_K, GRAVITY)
+    dropped = [d if not 8 <= i < 13 else None for i, d in enumerate(dets)]
+    tracker = BallTracker(TrackerConfig(**EXACT))
+    out = _run(tracker, times, dropped)
+    before, gap, after = out[7], out[8:13], out[13:]
+    assert before.state == 'tracking'
+    assert [e.state for e in gap] == ['coasting'] * 5
+    assert [e.windows_since_update for e in gap] == [1, 2, 3, 4, 5]
+    assert all(e.n_updates == 8 for e in gap)
+    # more uncertain than with the detections (the state's covariance grows: next test)
+    clean = _run(BallTracker(TrackerConfig(**EXACT)), times, dets)[8:13]
+    for e, c in zip(gap, clean, strict=True):
+        assert np.trace(e.cov_yz) > np.trace(c.cov_yz) and e.ttc_std_s > c.ttc_std_s
+    assert np.trace(gap[-1].cov_yz) > 2 * np.trace(clean[-1].cov_yz)
+    for e, t in zip(gap, times[8:13], strict=True):  # still close: a few mm, ms
+        assert abs(e.y_m - yc) < 3e-3 and abs(e.z_m - zc) < 5e-3
+        assert abs(e.ttc_s - (tc - t)) < 2e-3
+    assert after[0].state == 'tracking' and after[0].n_updates == 9
+    assert after[0].windows_since_update == 0
+    assert tracker.stats.tracks == 1 and tracker.stats.rejected == 0
+
+
+def test_coasting_grows_the_state_covariance():
+    times, _, dets = _windows(*THROW, DRAG_K, GRAVITY, CameraModel(), t_end=0.3)
+    tracker = BallTracker(TrackerConfig(**EXACT))
+    _run(tracker, times[:8], dets[:8])
+    traces = [np.trace(tracker.covariance[:3, :3])]
+    for t in times[8:13]:
+        est = tracker.step(t, None)
+        traces.append(np.trace(tracker.covariance[:3, :3]))
+        assert est.state == 'coasting'
+    assert all(b > a for a, b in zip(traces, traces[1:], strict=False))
+
+
+def test_coasting_longer_than_the_limit_ends_the_track():
+    times, _, dets = _windows(*THROW, DRAG_K, GRAVITY, CameraModel(), t_end=0.4)
+    tracker = BallTracker(TrackerConfig(max_coast_s=0.1))
+    lost = [d if i < 6 else None for i, d in enumerate(dets)]
+    states = [e.state for e in _run(tracker, times, lost)]
+    # the last update at window 5; coasting through 0.1 s (windows 6-10), ended at 11
+    assert states[5] == 'tracking' and states[6:11] == ['coasting'] * 5
+    assert set(states[11:]) == {'no_ball'}
+    assert tracker.stats.ended_lost == 1
+
+
+def test_the_track_ends_after_the_ball_passes_the_plane():
+    times, pos, dets = _windows(*THROW, DRAG_K, GRAVITY, CameraModel())
+    tracker = BallTracker()
+    out = _run(tracker, times, dets)
+    states = [e.state for e in out]
+    first_gone = states.index('no_ball')
+    margin = TrackerConfig().pass_margin_m
+    assert pos[first_gone - 1, 0] > -margin - 0.15 and pos[first_gone, 0] < -margin + 0.15
+    assert set(states[first_gone:]) == {'no_ball'}
+    assert 'coasting' in states[:first_gone]  # too close to be seen, then behind the camera
+    assert tracker.stats.ended_passed == 1 and tracker.stats.tracks == 1
+    nan = out[-1]
+    assert math.isnan(nan.y_m) and math.isnan(nan.ttc_s) and nan.case == ''
+    assert nan.n_updates == 0 and np.isnan(nan.cov_yz).all()
+
+
+def test_a_crossing_just_past_is_reported_with_a_negative_ttc():
+    times, _, dets = _windows(*THROW, DRAG_K, GRAVITY, CameraModel())
+    tc, yc, zc = true_crossing(*THROW, DRAG_K, GRAVITY)
+    tracker = BallTracker(TrackerConfig(**EXACT))
+    for t, d in zip(times, dets, strict=True):
+        est = tracker.step(t, d)
+        if est.state != 'no_ball' and t > tc:
+            assert est.ttc_s < 0 and est.ttc_s == pytest.approx(tc - t, abs=2e-3)
+            assert (est.y_m, est.z_m) == pytest.approx((yc, zc), abs=5e-3)
+
+
+def test_reset_drops_the_track_and_the_next_detection_starts_one():
+    times, _, dets = _windows(*THROW, DRAG_K, GRAVITY, CameraModel(), t_end=0.3)
+    tracker = BallTracker()
+    _run(tracker, times[:6], dets[:6])
+    assert tracker.state == 'tracking'
+    tracker.reset()
+    assert tracker.state == 'no_ball'
+    assert tracker.step(0.0, None).state == 'no_ball'  # time may start again after reset
+    est = tracker.step(0.02, dets[1])
+    assert est.state == 'tracking' and est.n_updates == 1
+    st = tracker.stats
+    assert st.resets == 1 and st.tracks == 2 and st.restarts == 0
+
+
+def test_a_stamp_going_backwards_restarts_and_says_so():
+    times, _, dets = _windows(*THROW, DRAG_K, GRAVITY, CameraModel(), t_end=0.3)
+    tracker = BallTracker()
+    _run(tracker, times[:6], dets[:6])
+    est = tracker.step(0.0, dets[0])  # the bag looped
+    assert est.state == 'tracking' and est.n_updates == 1
+    assert tracker.stats.restarts == 1 and tracker.stats.tracks == 2
+
+
+def test_an_outlier_is_gated_out_and_counted():
+    times, _, dets = _windows(*THROW, DRAG_K, GRAVITY, CameraModel(), t_end=0.4)
+    clean = _run(BallTracker(TrackerConfig(**EXACT)), times, dets)
+    bad = list(dets)
+    d = bad[9]
+    bad[9] = BallDetection(d.u + 30.0, d.v - 20.0, d.r * 1.5)  # another blob
+    tracker = BallTracker(TrackerConfig(**EXACT))
+    out = _run(tracker, times, bad)
+    assert out[9].state == 'coasting' and out[9].windows_since_update == 1
+    assert tracker.stats.rejected == 1 and tracker.stats.tracks == 1
+    assert out[10].state == 'tracking'
+    for a, b in zip(clean[10:], out[10:], strict=True):
+        assert abs(a.y_m - b.y_m) < 1e-3 and abs(a.z_m - b.z_m) < 1e-3
+        assert abs(a.ttc_s - b.ttc_s) < 1e-3
+
+
+def test_rejects_in_a_row_end_the_track_and_start_a_new_one():
+    times, _, dets = _windows(*THROW, DRAG_K, GRAVITY, CameraModel(), t_end=0.3)
+    tracker = BallTracker(TrackerConfig(max_rejects=3))
+    _run(tracker, times[:6], dets[:6])
+    other = BallDetection(40.0, 250.0, 12.0)  # a second ball, elsewhere
+    states = [tracker.step(t, other).state for t in times[6:9]]
+    assert states == ['coasting', 'coasting', 'tracking']
+    st = tracker.stats
+    assert st.ended_rejects == 1 and st.rejected == 3 and st.tracks == 2
+
+
+def test_a_ball_moving_away_gets_its_closest_approach():
+    p0, v0 = (1.5, 0.3, 0.2), (2.0, 0.0, 1.0)
+    times = np.arange(0.0, 0.2, WINDOW_S)
+    pos, _ = fly(p0, v0, DRAG_K, GRAVITY, times)
+    tracker = BallTracker(TrackerConfig(**EXACT))
+    for t, p in zip(times, pos, strict=True):
+        est = tracker.step(t, BallDetection(*project(CameraModel(), p)))
+    assert est.case == 'closest'
+    assert est.ttc_s == pytest.approx(0.0, abs=1e-3)  # it only gets further: now
+    assert (est.y_m, est.z_m) == pytest.approx((pos[-1, 1], pos[-1, 2]), abs=2e-3)
+
+
+def test_ttc_is_counted_from_the_reference_time():
+    times, _, dets = _windows(*THROW, DRAG_K, GRAVITY, CameraModel(), t_end=0.2)
+    a, b = BallTracker(), BallTracker()
+    for t, d in zip(times, dets, strict=True):
+        ea, eb = a.step(t, d), b.step(t, d, t_ref_s=t + 0.01)  # the window's end
+    assert eb.ttc_s == pytest.approx(ea.ttc_s - 0.01, abs=1e-12)
+    assert eb.t_s == pytest.approx(times[-1] + 0.01) and eb.y_m == ea.y_m
+
+
+def test_no_detection_no_ball():
+    tracker = BallTracker()
+    est = tracker.step(1.0, None)
+    assert est.state == 'no_ball' and est.t_s == 1.0 and est.windows_since_update == 0
+    assert tracker.stats.windows == 1 and tracker.stats.tracks == 0
+    assert set(TRACK_STATES) == {'no_ball', 'tracking', 'coasting'}
+
+
+def test_the_estimate_is_frozen():
+    est = BallTracker().step(0.0, BallDetection(160.0, 150.0, 6.0))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        est.y_m = 0.0  # type: ignore[misc]
+    with pytest.raises(ValueError, match='read-only'):
+        est.cov_yz[0, 0] = 0.0
+
+
+def test_a_new_track_starts_at_the_detection_with_depth_from_size():
+    cam = CameraModel()
+    r = cam.fx * 0.075 / 2.94  # a ball centred 3 m in front of the camera
+    tracker = BallTracker(camera=cam)
+    tracker.step(0.0, BallDetection(cam.cx, cam.cy, r))
+    x = tracker.mean
+    np.testing.assert_allclose(x[:3], np.add(cam.position, (2.94, 0.0, 0.0)), atol=1e-12)
+    speed = TrackerConfig().init_speed_mps  # towards the drone origin
+    np.testing.assert_allclose(x[3:], -speed * x[:3] / np.linalg.norm(x[:3]), atol=1e-12)
+    # depth sd = Z sigma_r / r, lateral sd = Z sigma_u / fx (on the optical axis)
+    p = tracker.covariance
+    assert np.sqrt(p[0, 0]) == pytest.approx(2.94 * TrackerConfig().sigma_r_px / r, rel=1e-9)
+    assert np.sqrt(p[1, 1]) == pytest.approx(2.94 * TrackerConfig().sigma_uv_px / cam.fx)
+    # a detection's own sigmas replace the defaults
+    tracker = BallTracker(camera=cam)
+    tracker.step(0.0, BallDetection(cam.cx, cam.cy, r, sigma_u=0.2, sigma_v=3.0, sigma_r=2.0))
+    sd = np.sqrt(np.diag(tracker.covariance)[:3])
+    np.testing.assert_allclose(sd, 2.94 * np.array([2.0 / r, 0.2 / cam.fx, 3.0 / cam.fy]))
+
+
+@pytest.mark.parametrize(('field', 'value', 'message'), [
+    ('sigma_r_px', 0.0, 'sigma_r_px 0.0 must be a positive number'),
+    ('horizon_s', math.nan, 'horizon_s nan must be a positive number'),
+    ('drag_k', -0.1, 'drag_k -0.1 must be a non-negative number'),
+    ('gate_chi2', -1, 'gate_chi2 -1 must be a positive number'),
+    ('max_rejects', 0, 'max_rejects 0 must be an integer >= 1'),
+    ('max_rejects', 2.5, 'max_rejects 2.5 must be an integer >= 1'),
+])
+def test_bad_parameters_raise_config_error_naming_them(field, value, message):
+    with pytest.raises(ConfigError, match=f'^{message}$'):
+        BallTracker(TrackerConfig(**{field: value}))
+
+
+@pytest.mark.parametrize(('det', 'message'), [
+    (BallDetection(1.0, 2.0, 0.0), 'detection radius 0.0 px must be positive'),
+    (BallDetection(1.0, 2.0, -3.0), 'detection radius -3.0 px must be positive'),
+    (BallDetection(math.nan, 2.0, 3.0), 'has a non-finite value'),
+    (BallDetection(1.0, 2.0, 3.0, sigma_r=0.0), r'standard deviations \(1.0, 1.0, 0.0\) px'),
+])
+def test_bad_detections_raise_window_error_naming_them(det, message):
+    with pytest.raises(WindowError, match=message):
+        BallTracker().step(0.0, det)
+
+
+def test_bad_times_raise_window_error():
+    with pytest.raises(WindowError, match='step time nan s is not finite'):
+        BallTracker().step(math.nan, None)
+    with pytest.raises(WindowError, match='reference time inf s is not finite'):
+        BallTracker().step(0.0, None, t_ref_s=math.inf)
+
+
+def test_a_track_too_uncertain_ends():
+    cam = CameraModel()
+    tracker = BallTracker(TrackerConfig(max_position_std_m=0.05, max_coast_s=10.0), cam)
+    assert tracker.step(0.0, BallDetection(*project(cam, (3.0, 0.0, 0.0)))).state == 'tracking'
+    # predicting only: the velocity prior (3 m/s each axis) spreads the position by
+    # sqrt(3) * 3 m/s * 20 ms = 10 cm > 5 cm in the first window without a detection
+    assert tracker.step(0.02, None).state == 'no_ball'
+    assert tracker.stats.ended_uncertain == 1
