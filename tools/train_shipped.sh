@@ -1,12 +1,13 @@
 #!/usr/bin/env bash
 # Reproduce the shipped models (eva_ros/models/shipped/) and their evaluation (docs/):
-# simulate 300 throws, cache the windows, train EVS, RGB and Fusion (and the 25 Hz EVS for
-# the frame-rate comparison), export ONNX, evaluate on test1 and test2.
+# simulate 300 throws, cache the windows, train the tracker's ball detectors (events only,
+# events + RGB) and the paper's EVS, RGB and Fusion (and the 25 Hz EVS for the frame-rate
+# comparison), export ONNX and int8, evaluate on test1 and test2.
 #
 #   tools/train_shipped.sh [simulate|dataset|train|export|evaluate|compress|compress-report|all]
 #   (default: all = simulate, dataset, train, export, evaluate)
 #
-# Sized for a 2-core CPU machine: ~9 min of simulation and caching, ~20 min of training
+# Sized for a 2-core CPU machine: ~15 min of simulation and caching, ~26 min of training
 # (the budgets below are minutes of wall time; early stopping ended every shipped run
 # sooner), ~6 min of export and evaluation; the compression study ~40 min more.
 set -euo pipefail
@@ -59,17 +60,26 @@ train() {
   # Two runs at a time, one core each (faster in all than one run on two cores); Fusion
   # starts its branches from the trained EVS and RGB encoders and keeps them fixed, training
   # attention and output layer: trained end to end it over-fits in 2-3 epochs (docs/models.md).
+  # The ball detectors of the tracker (events only; events + RGB, half-width encoders)
+  # in one lane, the paper's models in the other: two runs at a time, one core each.
   mkdir -p "$DATA/runs"
   local common=(--data "$DATA/cache" --dropout 0.1 --threads 1 --no-progress)
   local r="$DATA/runs"
-  $EVA train "${common[@]}" --modality evs --out "$r/evs.pt" --max-minutes 18 > "$r/evs.log" 2>&1 &
-  { $EVA train "${common[@]}" --modality rgb --out "$r/rgb.pt" --max-minutes 10 > "$r/rgb.log" 2>&1 &&
+  local m=${TRAIN_MINUTES_SCALE:-1}
+  { $EVA train "${common[@]}" --task detect --modality evs --out "$r/evs_det.pt" \
+      --max-minutes "$((14 * m))" > "$r/evs_det.log" 2>&1 &&
+    $EVA train "${common[@]}" --task detect --modality fusion --out "$r/fusion_det.pt" \
+      --max-minutes "$((10 * m))" > "$r/fusion_det.log" 2>&1; } &
+  { $EVA train "${common[@]}" --modality evs --out "$r/evs.pt" --max-minutes "$((10 * m))" \
+      > "$r/evs.log" 2>&1 &&
+    $EVA train "${common[@]}" --modality rgb --out "$r/rgb.pt" --max-minutes "$((6 * m))" \
+      > "$r/rgb.log" 2>&1 &&
+    $EVA train "${common[@]}" --modality fusion --init-events "$r/evs.pt" --init-rgb "$r/rgb.pt" \
+      --freeze-branches --out "$r/fusion.pt" --max-minutes "$((5 * m))" > "$r/fusion.log" 2>&1 &&
     $EVA train "${common[@]}" --modality evs --windows 2 --out "$r/evs25.pt" \
-      --max-minutes "${EVS25_MINUTES:-8}" > "$r/evs25.log" 2>&1; } &
+      --max-minutes "$((5 * m))" > "$r/evs25.log" 2>&1; } &
   wait_all
-  $EVA train "${common[@]}" --modality fusion --init-events "$r/evs.pt" --init-rgb "$r/rgb.pt" \
-    --freeze-branches --out "$r/fusion.pt" --max-minutes 20 > "$r/fusion.log" 2>&1
-  tail -n 1 "$r"/{evs,rgb,evs25,fusion}.log
+  tail -n 1 "$r"/{evs_det,fusion_det,evs,rgb,fusion,evs25}.log
 }
 
 wait_all() {  # wait for every background job; fail if one failed
@@ -80,13 +90,14 @@ wait_all() {  # wait for every background job; fail if one failed
 
 export_models() {
   mkdir -p "$OUT"
-  for m in evs rgb fusion; do
+  for m in evs rgb fusion evs_det fusion_det; do
     cp "$DATA/runs/$m.pt" "$OUT/$m.pt"
     $EVA export "$OUT/$m.pt"
   done
   cp "$DATA/runs/evs25.pt" "$OUT/evs25.pt"  # for the frame-rate comparison (no ONNX: size)
-  # the integer graphs (models evs-int8, fusion-int8), calibrated on 256 training windows
-  for m in evs fusion; do
+  # the integer graphs (models evs-int8, fusion-int8, and the trackers' detectors),
+  # calibrated on 256 training windows
+  for m in evs fusion evs_det fusion_det; do
     $EVA int8 "$OUT/$m.pt" -o "$OUT/$m.int8.onnx" --calib "$DATA/cache"
   done
 }
@@ -95,7 +106,8 @@ evaluate() {
   for split in test1 test2; do
     $EVA evaluate --data "$DATA/cache" --split "$split" --out-dir docs \
       --model "EVS=$OUT/evs.pt" --model "RGB=$OUT/rgb.pt" --model "Fusion=$OUT/fusion.pt" \
-      --model "EVS 25 Hz=$OUT/evs25.pt" --baseline
+      --model "EVS 25 Hz=$OUT/evs25.pt" --model "Tracker EVS=$OUT/evs_det.pt" \
+      --model "Tracker Fusion=$OUT/fusion_det.pt" --baseline
   done
 }
 

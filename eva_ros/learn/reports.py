@@ -31,7 +31,7 @@ def report_rows(cache_dir: str, split: str, models: list[tuple[str, str]],
     """One row (see :data:`COLUMNS`) per (label, checkpoint path).
 
     Raises:
-        ConfigError: no models, or an empty split.
+        ConfigError: no models, an empty split, or a ball detector.
         ModelLoadError: a checkpoint that cannot be loaded.
     """
     from eva_ros.learn.dataset import Cache
@@ -48,6 +48,10 @@ def report_rows(cache_dir: str, split: str, models: list[tuple[str, str]],
     rows_out = []
     for label, path in models:
         ckpt = load_checkpoint(path)
+        if ckpt.config.task != 'regress':
+            raise ConfigError(f'model {label!r} ({ckpt.config.name}) is a ball detector, not a '
+                              'collision predictor: score it with eva_ros evaluate (detector + '
+                              'tracker)')
         spec = parse_compression(getattr(ckpt.config, 'compression', ''))
         cost = model_cost(ckpt.build(), example_inputs(ckpt.config), label)
         with load_backend(path, 'onnxruntime', threads=1) as pred:

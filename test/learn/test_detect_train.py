@@ -128,16 +128,6 @@ def test_errors(cache, tmp_path, capsys):
     assert 'has no ball targets for a detector; rebuild it' in capsys.readouterr().err
 
 
-def test_evaluate_refuses_a_detector(cache, tmp_path):
-    from eva_ros.learn.evaluate import evaluate
-
-    out = tmp_path / 'det.pt'
-    assert _run(cache, out, '--channels', SMALL, '--epochs', '1') == 0
-    with pytest.raises(ConfigError, match=r"model 'D' \(evs-detect-50Hz\) is a ball detector"):
-        evaluate(str(cache), 'test1', [('D', str(out))], False, str(tmp_path), 'x',
-                 log=lambda *a: None)
-
-
 def test_architectures_of_the_two_detectors(cache):
     from eva_ros.learn.dataset import Cache
     from eva_ros.learn.train import _new_config

@@ -10,8 +10,10 @@ from cache_helpers import make_cache
 
 from eva_ros.learn.evaluate import (
     Entry,
+    best_constant,
     describe,
     errors,
+    floor_predictions,
     geometric_median,
     main,
     markdown,
@@ -48,6 +50,21 @@ def test_visibility_bound_known_answer():
     m = geometric_median(pts)
     for c in ([0.0, 0.0], [0.5, 0.5], [0.1, 0.1], [0.6, 0.6]):
         assert np.linalg.norm(pts - m, axis=1).sum() <= np.linalg.norm(pts - c, axis=1).sum() + 1e-9
+
+
+def test_floor_predictions_are_exact_where_known_and_the_best_constant_elsewhere():
+    true = np.array([[0.0, 0.0, 0.5], [1.0, 1.0, 0.1], [0.0, 0.0, 0.2], [0.3, 0.4, 0.6],
+                     [0.0, 0.0, 0.3]])
+    known = np.array([True, True, False, False, False])
+    pred = floor_predictions(true, known)
+    np.testing.assert_array_equal(pred[known], true[known])
+    # unknown (0, 0) twice and (0.3, 0.4): geometric median (0, 0); TTC median of
+    # 0.2, 0.6, 0.3 is 0.3
+    np.testing.assert_allclose(pred[~known], [[0, 0, 0.3]] * 3, atol=1e-6)
+    # the constant chosen over the windows of a mask: the unknown 3 and 4 only
+    masked = floor_predictions(true, known, np.array([True, True, False, True, True]))
+    np.testing.assert_allclose(masked[2:, 2], [0.45] * 3)
+    np.testing.assert_allclose(best_constant(true[2:]), [0, 0, 0.3], atol=1e-6)
 
 
 def test_errors_are_2d_norm_and_abs_time():
@@ -98,12 +115,17 @@ def test_evaluate_command_writes_tables_and_plots(tmp_path, capsys):
     assert '| EVS | Fusion 25 Hz | Baseline |' in md and '## Time error (ms)' in md
     assert "## Mean errors, ball in the event camera's view" in md
     assert 'no one-window model can do better than exact where it is seen' in md
+    assert '# Evaluation on test1, the paper\'s protocol' in md
     rows = list(csv.DictReader((out / 'eval_test1.csv').open()))
-    assert {r['model'] for r in rows} == {'EVS', 'Fusion 25 Hz', 'Baseline'}
-    assert {r['subset'] for r in rows} == {'all', 'visible'}
+    assert {r['model'] for r in rows} == {'EVS', 'Fusion 25 Hz', 'Baseline',
+                                          'Floor (one window)', 'Floor (temporal)'}
+    assert {r['view'] for r in rows} == {'all', 'paper'}
+    assert {'all', 'visible'} < {r['subset'] for r in rows}
     # every entry scored on the same windows (those with a previous window: 15 of 16)
-    n_all = {r['model']: r['n'] for r in rows if r['range_m'] == 'all' and r['subset'] == 'all'}
+    n_all = {r['model']: r['n'] for r in rows if r['range_m'] == 'all' and r['subset'] == 'all'
+             and r['view'] == 'all'}
     assert len(set(n_all.values())) == 1
+    assert not (out / 'eval_test1_calibration.csv').exists()  # no tracker
     for png in ('error_vs_distance', 'pred_vs_true', 'framerate'):
         assert (out / f'eval_test1_{png}.png').stat().st_size > 1000
 
