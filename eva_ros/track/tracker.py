@@ -118,8 +118,11 @@ class TrackerConfig:
     """Gate on the squared Mahalanobis distance of a detection (3 dof; 16.27: p = 0.999)."""
     max_rejects: int = 3
     """Gated-out detections in a row that end a track (the last one starts a new one)."""
-    max_coast_s: float = 0.2
-    """Longest time (s) a track coasts without an update before it ends."""
+    max_coast_s: float = 1.0
+    """Longest time (s) a track coasts without an update before it ends. Without a
+    barrier the ball leaves the event camera's 70 deg view a median 346 ms (90th
+    percentile 747 ms) before it crosses the drone's plane (docs/simulator.md): the track
+    must carry it there."""
     pass_margin_m: float = 0.3
     """A track ends when the ball is this far (m) behind the drone's plane (x < -margin)."""
     max_position_std_m: float = 1.0
