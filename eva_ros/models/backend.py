@@ -5,9 +5,14 @@
 
 ``predict`` takes one sample (batch 1): ``events`` (k, 80, 80) and/or ``rgb``
 (3k, 80, 80), float32 (or float16/float64, converted) in [-1, 1], and returns the
-collision point y, z (m, drone frame) and the time to collision (s) as floats.
-Inputs a model does not use are ignored. Input buffers are allocated once; a call
-copies the arrays in and runs the graph, nothing else.
+model's outputs (``config.outputs``) as floats: for a collision predictor the
+collision point y, z (m, drone frame) and the time to collision (s); for a ball
+detector (``task='detect'``) the seven values of
+:data:`eva_ros.models.config.DETECT_OUTPUTS` (visibility probability, centre, radius
+and their standard deviations in sensor px). Inputs a model does not use are
+ignored. Input and output buffers are allocated once (the output sized from the
+config, checked against the ONNX graph); a call copies the arrays in and runs the
+graph, nothing else.
 
 Backends:
 - ``'onnxruntime'``: an ``.onnx`` file from ``eva_ros export``, or a ``.pt``
@@ -57,7 +62,7 @@ class Predictor:
         self.source = source
         self._inputs = {n: np.zeros((1, *config.input_shape(n)), np.float32)
                         for n in config.input_names}
-        self._output = np.zeros((1, 3), np.float32)
+        self._output = np.zeros((1, len(config.outputs)), np.float32)
 
     @property
     def name(self) -> str:
@@ -65,8 +70,10 @@ class Predictor:
         return self.config.name
 
     def predict(self, events: np.ndarray | None = None,
-                rgb: np.ndarray | None = None) -> tuple[float, float, float]:
-        """(y m, z m, ttc s) for one sample; see the module docstring for shapes.
+                rgb: np.ndarray | None = None) -> tuple[float, ...]:
+        """The outputs (``config.outputs``: y m, z m, ttc s for a collision predictor,
+        the seven detection values for a detector) for one sample; see the module
+        docstring for shapes.
 
         Raises:
             ConfigError: a needed input is missing or has the wrong shape.
@@ -74,12 +81,12 @@ class Predictor:
         self._fill('events', events)
         self._fill('rgb', rgb)
         self._run()
-        out = self._output[0]
-        return float(out[0]), float(out[1]), float(out[2])
+        return tuple(self._output[0].tolist())
 
     def predict_batch(self, events: np.ndarray | None = None,
                       rgb: np.ndarray | None = None) -> np.ndarray:
-        """(B, 3) float32 array of y, z (m), ttc (s) for a batch (B, C, 80, 80).
+        """(B, n) float32 array of the n outputs (``config.outputs``: y, z (m), ttc (s)
+        for a collision predictor) for a batch (B, C, 80, 80).
 
         Raises:
             ConfigError: a needed input is missing or has the wrong shape.
@@ -142,6 +149,7 @@ class OrtPredictor(Predictor):
         if sorted(names) != sorted(config.input_names):
             raise ModelLoadError(f'ONNX file {source!r} has inputs {names}, its config says '
                                  f'{config.input_names}')
+        _check_output(self._session, config, source)
         self._binding = self._session.io_binding()
         for name, buf in self._inputs.items():
             self._binding.bind_cpu_input(name, buf)
@@ -195,6 +203,22 @@ class TorchPredictor(Predictor):
 
     def close(self) -> None:
         self._model = None
+
+
+def _check_output(session: onnxruntime.InferenceSession, config: ModelConfig,
+                  source: str) -> None:
+    """Raise ModelLoadError unless the graph's output ``prediction`` has one column per
+    name of ``config.outputs`` (a symbolic width is taken on trust)."""
+    outs = {o.name: o.shape for o in session.get_outputs()}
+    if 'prediction' not in outs:
+        raise ModelLoadError(f'ONNX file {source!r} has no output named prediction (it has '
+                             f'{sorted(outs)})')
+    shape = outs['prediction']
+    width = shape[-1] if shape else None
+    if len(shape) != 2 or (isinstance(width, int) and width != len(config.outputs)):
+        raise ModelLoadError(f'ONNX file {source!r} has an output of shape {shape}, its '
+                             f'config says (batch, {len(config.outputs)}): '
+                             f'{", ".join(config.outputs)}')
 
 
 def onnxruntime_available() -> bool:

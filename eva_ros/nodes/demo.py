@@ -51,8 +51,9 @@ def build_parser() -> argparse.ArgumentParser:
                                 + '. Two processes over DDS (replayer, predictor); predictions '
                                 'shown against the Vicon ground truth.')
     p.add_argument('bag', help='bag folder (e.g. bags/throw_000), or a single .mcap / .db3 file')
-    p.add_argument('--model', default='fusion', help='evs, rgb, fusion (shipped) or a path '
-                   '(default fusion)')
+    p.add_argument('--model', default='fusion', help='evs, rgb, fusion, track-evs, '
+                   'track-fusion (shipped) or a path (default fusion); a tracker model '
+                   'predicts while it has a track')
     p.add_argument('--backend', default='auto', help='auto, onnxruntime or torch')
     p.add_argument('--rate', type=float, default=1.0, help='replay rate (default 1.0)')
     p.add_argument('--every', type=int, default=1, metavar='N',

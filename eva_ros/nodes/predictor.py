@@ -8,13 +8,20 @@ metavision_driver; rename by remapping), and publishes, one per closed 20 ms win
   frame_id = ``drone_frame``, point = (0, y, z) m;
 - ``~/time_to_collision`` sensor_msgs/TimeReference: same stamp, time_ref = stamp + TTC,
   source = the model's name;
+- ``~/collision_estimate`` eva_ros_msgs/CollisionEstimate, tracker models only
+  (``track-evs``, ``track-fusion``, a ball detector file): the tracker's state (no ball,
+  tracking, coasting) and uncertainty, one per window, stamped as the two above.
+  A tracker model publishes ``collision_point`` and ``time_to_collision`` only while it
+  has a track (tracking or coasting), with source ``<detector>+tracker``; a collision
+  predictor (the paper's models) has no ``collision_estimate`` publisher at all (the
+  topic does not exist rather than stays silent);
 - ``~/marker`` visualization_msgs/Marker (``publish_marker``, off by default);
 - ``/diagnostics`` diagnostic_msgs/DiagnosticArray at 1 Hz (wall time).
 
 All the work is in :mod:`eva_ros.runtime.engine` (queues, worker, statistics); callbacks here
 only hand the serialized bytes over. Contract: msg_docs/README.md.
 
-    predictor [--model evs|rgb|fusion|PATH] [--backend auto|onnxruntime|torch] [...]
+    predictor [--model evs|rgb|fusion|track-evs|track-fusion|PATH] [--backend ...] [...]
               [--ros-args ...]
 
 Command-line options set the ROS parameters of the same names and win over
@@ -25,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import struct
 import sys
 import threading
 
@@ -32,6 +40,7 @@ import rclpy
 from builtin_interfaces.msg import Duration as DurationMsg
 from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from eva_ros_msgs.msg import CollisionEstimate
 from event_camera_msgs.msg import EventPacket
 from geometry_msgs.msg import PointStamped
 from rclpy._rclpy_pybind11 import RCLError
@@ -50,6 +59,7 @@ from eva_ros.nodes.declare import declare_parameters, overrides, qos_profile
 from eva_ros.nodes.intake import IntakeGroup, SensorIntake
 from eva_ros.runtime.engine import (
     Engine,
+    Estimate,
     Prediction,
     PredictorConfig,
     Snapshot,
@@ -59,6 +69,7 @@ from eva_ros.runtime.engine import (
 from eva_ros.runtime.params import Value, add_options, declarations, given_options
 from eva_ros.stream.cdr import OutputWriter
 from eva_ros.topics import (
+    COLLISION_ESTIMATE,
     COLLISION_POINT,
     DIAGNOSTICS,
     EVENTS,
@@ -67,6 +78,7 @@ from eva_ros.topics import (
     PREDICTOR_NODE,
     TIME_TO_COLLISION,
 )
+from eva_ros.track.tracker import COASTING, NO_BALL, TRACKING
 
 PARAMS = declarations(PredictorConfig)
 """Every parameter: descriptor, option and validation come from these."""
@@ -79,7 +91,8 @@ def build_parser() -> argparse.ArgumentParser:
         description='Predict where and when a thrown ball hits the drone, from an event camera '
         'and an RGB camera, one prediction per 20 ms window. Topics: in '
         f'{EVENTS.name}, {IMAGES.name} (best_effort); out {COLLISION_POINT.name}, '
-        f'{TIME_TO_COLLISION.name}, {MARKER.name}, {DIAGNOSTICS.name}. Options set the ROS '
+        f'{TIME_TO_COLLISION.name}, {COLLISION_ESTIMATE.name} (tracker models), '
+        f'{MARKER.name}, {DIAGNOSTICS.name}. Options set the ROS '
         'parameters of the same names (--ros-args -p model:=evs works too; options given '
         'here win).',
         epilog='Exit codes: 0 stopped, 2 bad parameter, model or usage.')
@@ -92,6 +105,37 @@ def _time_msg(ns: int) -> TimeMsg:
     return TimeMsg(sec=sec, nanosec=nanosec)
 
 
+class EstimateWriter:
+    """``eva_ros_msgs/msg/CollisionEstimate`` as little-endian CDR bytes, for
+    ``publish(bytes)``, as :class:`eva_ros.stream.cdr.OutputWriter` writes the other two
+    outputs (building and converting a Python message costs ~50 us a window, these
+    bytes ~2 us). Layout (XCDR1, msg_docs/CollisionEstimate.msg): header (stamp int32
+    sec + uint32 nanosec, frame_id string), state uint8, padding to 8, point (3
+    float64), point_covariance (4 float64, a fixed array: no length), time_to_collision,
+    time_to_collision_std (float64), updates, windows_since_update (uint32); alignment
+    counts from the end of the 4-byte encapsulation header.
+    """
+
+    STATES = {NO_BALL: CollisionEstimate.NO_BALL, TRACKING: CollisionEstimate.TRACKING,
+              COASTING: CollisionEstimate.COASTING}
+    """The tracker's states (eva_ros.track.tracker) as the message's constants."""
+
+    _BODY = struct.Struct('<3d4d2d2I')
+
+    def __init__(self, frame_id: str):
+        text = frame_id.encode() + b'\x00'
+        self._frame = struct.pack('<I', len(text)) + text
+        end_of_state = 8 + len(self._frame) + 1  # stamp, frame_id, state
+        self._pad = b'\x00' * (-end_of_state % 8)  # point.x (float64) aligned to 8
+
+    def estimate(self, est: Estimate) -> bytes:
+        sec, nanosec = divmod(int(est.stamp_ns), 1_000_000_000)
+        return (b'\x00\x01\x00\x00' + struct.pack('<iI', sec, nanosec) + self._frame
+                + bytes((self.STATES[est.state],)) + self._pad
+                + self._BODY.pack(0.0, est.y, est.z, *est.cov_yz, est.ttc, est.ttc_std,
+                                  est.updates, est.windows_since_update))
+
+
 class PredictorNode(Node):
     """Wires topics, parameters, clock and diagnostics around :class:`~eva_ros.runtime.Engine`."""
 
@@ -100,7 +144,8 @@ class PredictorNode(Node):
         self.config = PredictorConfig(**declare_parameters(self, PARAMS)).validate()
         self.model = load_model(self.config)
         self.engine = Engine(self.config, self.model, self._publish, self._now_ns,
-                             log=self._warn, events_topic=EVENTS.name, images_topic=IMAGES.name)
+                             log=self._warn, events_topic=EVENTS.name, images_topic=IMAGES.name,
+                             publish_estimate=self._publish_estimate)
         warm = self.engine.warm_up()  # before subscribing: see Engine.warm_up
 
         overridable = QoSOverridingOptions.with_default_policies()
@@ -126,13 +171,19 @@ class PredictorNode(Node):
         self._ttc_pub = self.create_publisher(TimeReference, TIME_TO_COLLISION.name,
                                               qos_profile(TIME_TO_COLLISION.qos),
                                               qos_overriding_options=overridable)
+        # only a tracker has a state and an uncertainty to tell
+        self._estimate_pub = (self.create_publisher(CollisionEstimate, COLLISION_ESTIMATE.name,
+                                                    qos_profile(COLLISION_ESTIMATE.qos),
+                                                    qos_overriding_options=overridable)
+                              if self.engine.tracker is not None else None)
         self._marker_pub = (self.create_publisher(Marker, MARKER.name, qos_profile(MARKER.qos))
                             if self.config.publish_marker else None)
         self._diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS.name,
                                                qos_profile(DIAGNOSTICS.qos))
         # the outputs go out as CDR bytes written directly: building and converting two
         # Python messages per prediction cost more than the int8 model's inference
-        self._out = OutputWriter(self.config.drone_frame, self.model.name)
+        self._out = OutputWriter(self.config.drone_frame, self.engine.model_name)
+        self._estimates = EstimateWriter(self.config.drone_frame)
         self._marker = self._marker_template()
         self._diag_name = f'{self.get_name()}: collision prediction'
         self._prev: Snapshot | None = None
@@ -143,12 +194,14 @@ class PredictorNode(Node):
                                         daemon=True)
         self._worker.start()
         self._intake.start()
+        outputs = [self._point_pub.topic_name, self._ttc_pub.topic_name]
+        if self._estimate_pub is not None:
+            outputs.append(self._estimate_pub.topic_name)
         self.get_logger().info(
-            f'model {self.model.name} ({self.model.backend}, {self.config.threads} thread(s)) '
-            f'from {self.model.source}; {EVENTS.name}'
+            f'model {self.engine.model_name} ({self.model.backend}, {self.config.threads} '
+            f'thread(s)) from {self.model.source}; {EVENTS.name}'
             + (f' + {IMAGES.name}' if self.engine.uses_images else '')
-            + f' -> {self._point_pub.topic_name}, {self._ttc_pub.topic_name} (warm-up '
-            f'{warm * 1e3:.0f} ms)')
+            + f' -> {", ".join(outputs)} (warm-up {warm * 1e3:.0f} ms)')
 
     # -- callbacks (intake thread): hand the bytes over, nothing else ------------------
     def _on_packet(self, raw: bytes) -> None:
@@ -177,6 +230,11 @@ class PredictorNode(Node):
             self._marker.text = f'TTC {pred.ttc * 1e3:.0f} ms'
             self._marker_pub.publish(self._marker)
 
+    def _publish_estimate(self, est: Estimate) -> None:
+        if self._estimate_pub is None or not self.context.ok():
+            return
+        self._estimate_pub.publish(self._estimates.estimate(est))
+
     def _marker_template(self) -> Marker:
         m = Marker()
         m.header.frame_id = self.config.drone_frame
@@ -196,7 +254,7 @@ class PredictorNode(Node):
         level, message, values = diagnostics(self._prev, cur, IMAGES.name, EVENTS.name)
         self._prev = cur
         status = DiagnosticStatus(level=bytes([level]), name=self._diag_name, message=message,
-                                  hardware_id=self.model.name,
+                                  hardware_id=self.engine.model_name,
                                   values=[KeyValue(key=k, value=v) for k, v in values])
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()

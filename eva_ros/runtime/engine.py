@@ -10,6 +10,23 @@ every closed window, in order. If inference falls behind, the oldest pending win
 are dropped (counted) so that the newest are predicted; nothing grows without bound.
 Each prediction goes to the ``publish`` callback (the node's publishers).
 
+Two kinds of model:
+
+- a collision predictor (the paper's networks, ``task='regress'``): its output is the
+  :class:`Prediction` of the window;
+- a ball detector (``task='detect'``: ``track-evs``, ``track-fusion`` or a detector
+  file) followed by a :class:`~eva_ros.track.tracker.BallTracker`. Each window's
+  detection (when its visibility probability is at least ``detect_threshold``, with
+  the detector's standard deviations times ``detect_sigma_scale``) is fed to the tracker
+  in window order, at the window's middle in sensor time, TTC counted from its end (the
+  stamp, as the labels). Every window gives an :class:`Estimate` (the tracker's state,
+  ``publish_estimate``), and a :class:`Prediction` while a track exists (state
+  tracking or coasting). The tracker is reset when the input side reports a stream
+  restart (:attr:`EventInput.stats.restarts <eva_ros.stream.input.InputStats.restarts>`:
+  seq or stamps went back, the sensor changed) and when sensor time goes back (a
+  loop: the window grid starts again). The camera (intrinsics, position in the drone
+  frame) comes from the ``camera_*`` parameters, by default the simulator's.
+
 :func:`diagnostics` turns two :meth:`Engine.snapshot` calls into the key/value list
 and level of the ``/diagnostics`` status.
 
@@ -31,22 +48,31 @@ from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 
-from eva_ros.errors import ConfigError, DecodeError, ModelLoadError
+from eva_ros.errors import ConfigError, DecodeError, ModelLoadError, WindowError
 from eva_ros.models import backend as _backend
 from eva_ros.runtime.params import check_all, param
 from eva_ros.stream.sync import MISSING_POLICIES
 from eva_ros.topics import EVENTS, IMAGES
+from eva_ros.track.camera import CameraModel
 
 if TYPE_CHECKING:
     from eva_ros.models.backend import Predictor
     from eva_ros.models.config import ModelConfig
     from eva_ros.stream.image import ImageConfig
     from eva_ros.stream.windows import EventTensorConfig, Window
+    from eva_ros.track.tracker import BallDetection, BallTracker, TrackerStats
 
-SHIPPED = ('evs', 'evs-int8', 'rgb', 'fusion', 'fusion-int8')
+TRACKERS = ('track-evs', 'track-fusion')
+"""Shipped tracker models: the ball tracker over the events-only or the events + RGB
+ball detector."""
+SHIPPED = ('evs', 'evs-int8', 'rgb', 'fusion', 'fusion-int8', *TRACKERS)
 # the integer ONNX graphs of the EVS and fusion models
 _SHIPPED_STEM = {'evs-int8': 'evs.int8', 'fusion-int8': 'fusion.int8'}
 BACKENDS = _backend.BACKENDS  # written once, in eva_ros.models.backend
+TRACKER_SUFFIX = '+tracker'
+"""Appended to a detector's name for the outputs' ``source`` and the diagnostics, e.g.
+``evs-detect-50Hz+tracker``: what is published comes from the tracker."""
+_CAMERA = CameraModel()  # the simulator's event camera: the camera_* defaults
 
 
 @dataclasses.dataclass(frozen=True)
@@ -92,6 +118,38 @@ class PredictorConfig:
                              min=1, max=1000)
     pending_windows: int = param(8, 'closed windows waiting for inference (8: 160 ms); older '
                                  'ones dropped (counted)', min=1, max=1000)
+    # -- tracker models only (a ball detector: track-evs, track-fusion, a detector file) --
+    detect_threshold: float = param(0.5, "a window's detection goes to the tracker when the "
+                                    "detector's visibility probability is at least this "
+                                    '(tracker models)', min=0.0, max=1.0)
+    detect_sigma_scale: float = param(1.0, "factor on the detector's standard deviations of "
+                                      'the ball centre and radius (tracker models; > 1 '
+                                      'trusts it less)', min=0.01, max=100.0)
+    # The tracker's own default (0.2 s) would end most tracks before the collision: with
+    # no barrier, the ball leaves the camera's view a median 346 ms before it crosses the
+    # drone's plane, so a track must coast for up to ~0.8 s.
+    max_coast_s: float = param(1.0, 'longest time a track goes on without a detection '
+                               '(tracker models)', unit='s', min=0.02, max=10.0)
+    camera_width: int = param(_CAMERA.width, 'event sensor width (tracker models; must '
+                              "equal the detector's)", unit='px', min=1, max=2048)
+    camera_height: int = param(_CAMERA.height, 'event sensor height (tracker models; must '
+                               "equal the detector's)", unit='px', min=1, max=2048)
+    camera_fx: float = param(_CAMERA.fx, 'event camera focal length along u (tracker models; '
+                             'default: the simulated camera, 70 deg)', unit='px', min=1.0,
+                             max=100_000.0)
+    camera_fy: float = param(_CAMERA.fy, 'event camera focal length along v (tracker models)',
+                             unit='px', min=1.0, max=100_000.0)
+    camera_cx: float = param(_CAMERA.cx, 'event camera principal point u, pixel centres at '
+                             'integers (tracker models)', unit='px', min=-0.5, max=2047.5)
+    camera_cy: float = param(_CAMERA.cy, 'event camera principal point v (tracker models)',
+                             unit='px', min=-0.5, max=2047.5)
+    camera_x: float = param(_CAMERA.position[0], 'event camera position in drone_frame, x '
+                            '(forward; tracker models; optical axis along x)', unit='m',
+                            min=-10.0, max=10.0)
+    camera_y: float = param(_CAMERA.position[1], 'event camera position in drone_frame, y '
+                            '(left; tracker models)', unit='m', min=-10.0, max=10.0)
+    camera_z: float = param(_CAMERA.position[2], 'event camera position in drone_frame, z '
+                            '(up; tracker models)', unit='m', min=-10.0, max=10.0)
 
     def validate(self) -> PredictorConfig:
         """Return self, or raise ConfigError naming the first bad value: a value outside
@@ -106,25 +164,52 @@ class PredictorConfig:
         if not self.drone_frame or self.drone_frame.startswith('/') or ' ' in self.drone_frame:
             raise ConfigError(f'drone_frame {self.drone_frame!r} is not a frame id (no leading '
                               "'/', no spaces)")
+        for name, size in (('camera_cx', self.camera_width), ('camera_cy', self.camera_height)):
+            value = getattr(self, name)
+            if not -0.5 <= value <= size - 0.5:
+                raise ConfigError(f'{name} {value:g} px is outside the sensor [-0.5, '
+                                  f'{size - 0.5:g}] (camera_width x camera_height '
+                                  f'{self.camera_width}x{self.camera_height})')
         return self
+
+    def camera(self) -> CameraModel:
+        """The event camera of the ``camera_*`` parameters (mounted without rotation: the
+        optical axis along the drone frame's x)."""
+        return CameraModel(width=self.camera_width, height=self.camera_height,
+                           fx=self.camera_fx, fy=self.camera_fy, cx=self.camera_cx,
+                           cy=self.camera_cy,
+                           position=(self.camera_x, self.camera_y, self.camera_z))
+
+
+def _shipped_files(model: str) -> tuple[str, ...]:
+    """The files that may hold shipped ``model``, in order of preference: a tracker's
+    detector as its integer ONNX graph, its float graph, its checkpoint (the ONNX ones
+    load without torch); a collision predictor's checkpoint, then its graph."""
+    if model in TRACKERS:
+        stem = model.removeprefix('track-') + '_det'
+        return (f'{stem}.int8.onnx', f'{stem}.onnx', f'{stem}.pt')
+    stem = _SHIPPED_STEM.get(model, model)
+    return (f'{stem}.pt', f'{stem}.onnx')
 
 
 def resolve_model(model: str) -> Path:
-    """The file of ``model``: a shipped name (evs / evs-int8 / rgb / fusion / fusion-int8)
-    or a path.
+    """The file of ``model``: a shipped name (evs / evs-int8 / rgb / fusion / fusion-int8,
+    track-evs / track-fusion: the tracker over the events-only / events + RGB ball
+    detector, files ``evs_det.int8.onnx``, else ``evs_det.onnx`` or ``evs_det.pt``, and
+    ``fusion_det.*`` likewise) or a path.
 
     Raises:
         ModelLoadError: the file does not exist (naming it, and the shipped names).
     """
     if model in SHIPPED:
         shipped = Path(__file__).resolve().parents[1] / 'models' / 'shipped'
-        stem = _SHIPPED_STEM.get(model, model)
-        for suffix in ('.pt', '.onnx'):
-            path = shipped / f'{stem}{suffix}'
+        files = _shipped_files(model)
+        for name in files:
+            path = shipped / name
             if path.is_file():
                 return path
-        raise ModelLoadError(f'shipped model {model!r} is not installed (no {stem}.pt or '
-                             f'{stem}.onnx in {str(shipped)!r})')
+        raise ModelLoadError(f'shipped model {model!r} is not installed (none of '
+                             f'{", ".join(files)} in {str(shipped)!r})')
     path = Path(model).expanduser()
     if not path.is_file():
         raise ModelLoadError(f'model {model!r} does not exist (give a .pt / .onnx path or one '
@@ -178,19 +263,47 @@ def _contract(cls: type[_ContractT], text: str, name: str) -> _ContractT:
 
 
 def load_model(config: PredictorConfig) -> Predictor:
-    """Load the model named by ``config`` and check window_ms / windows_stacked.
+    """Load the model named by ``config`` and check window_ms / windows_stacked (and that
+    a shipped tracker name holds a ball detector of its modality).
 
     Raises:
         ModelLoadError: missing or bad file, or its windows differ from the parameters.
         ConfigError: bad backend or threads.
     """
-    expect: dict[str, int] = {}
+    expect: dict[str, object] = {}
     if config.window_ms:
         expect['window_us'] = round(config.window_ms * 1000)
     if config.windows_stacked:
         expect['windows_stacked'] = config.windows_stacked
+    if config.model in TRACKERS:
+        expect['task'] = 'detect'
+        expect['modality'] = config.model.removeprefix('track-')
     return _backend.load_backend(resolve_model(config.model), config.backend, config.threads,
                                  expect)
+
+
+def make_tracker(config: PredictorConfig, model_config: ModelConfig) -> BallTracker:
+    """The ball tracker of a detector ``model_config``: the camera of the ``camera_*``
+    parameters, ``max_coast_s`` from them, the other TrackerConfig values at their
+    defaults.
+
+    The camera is checked against what the detector records of the geometry it was
+    trained for: the event sensor's width and height (``event_width``,
+    ``event_height``: its outputs are pixels of that sensor). A checkpoint records
+    neither intrinsics nor mounting, so those are taken from the parameters unchecked.
+
+    Raises:
+        ModelLoadError: the camera's sensor size differs from the detector's.
+    """
+    from eva_ros.track.tracker import BallTracker, TrackerConfig
+
+    cam = config.camera()
+    trained = (model_config.event_width, model_config.event_height)
+    if (cam.width, cam.height) != trained:
+        raise ModelLoadError(f'model {model_config.name} detects the ball on a '
+                             f'{trained[0]}x{trained[1]} event sensor, camera_width x '
+                             f'camera_height is {cam.width}x{cam.height}')
+    return BallTracker(TrackerConfig(max_coast_s=config.max_coast_s), cam)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -213,6 +326,34 @@ class Prediction:
     latency_ns: int | None
 
 
+@dataclasses.dataclass(frozen=True)
+class Estimate:
+    """The tracker's state after one window (tracker models), as ``~/collision_estimate``
+    carries it (msg_docs/README.md): published for every window, no ball included.
+
+    ``state`` is one of :data:`eva_ros.track.tracker.TRACK_STATES` (``'no_ball'``,
+    ``'tracking'``, ``'coasting'``); ``y``, ``z`` (m, drone frame), ``cov_yz`` (m^2,
+    row-major (yy, yz, zy, zz)), ``ttc`` and ``ttc_std`` (s, from ``stamp_ns``, the
+    window's end) are NaN when there is no ball. ``updates``: detections taken in by
+    the track (0 without one); ``windows_since_update``: 0 when tracking.
+    ``visible_p``: the detector's probability that the ball is in view in this window
+    (a detection when at least ``detect_threshold``).
+    """
+
+    stamp_ns: int
+    state: str
+    y: float
+    z: float
+    cov_yz: tuple[float, float, float, float]
+    ttc: float
+    ttc_std: float
+    updates: int
+    windows_since_update: int
+    window_index: int
+    t_end_us: int
+    visible_p: float
+
+
 @dataclasses.dataclass
 class EngineCounters:
     """Counts since start (what /diagnostics reports as totals and rates)."""
@@ -228,6 +369,8 @@ class EngineCounters:
     inference_errors: int = 0  # the model raised or gave a non-finite value
     publish_errors: int = 0
     events: int = 0  # CD events in closed windows
+    estimates: int = 0  # tracker models: collision estimates published (one per window)
+    coasting_windows: int = 0  # tracker models: estimates in state coasting
 
 
 @dataclasses.dataclass(frozen=True)
@@ -247,6 +390,7 @@ class Snapshot:
     clock_source: str
     uses_images: bool
     windows_per_s: float  # the model's nominal rate (1000 / window_ms)
+    tracker: TrackerStats | None = None  # tracker models: its counters
 
 
 class Engine:
@@ -254,11 +398,21 @@ class Engine:
 
     Args:
         config: validated parameters.
-        model: a loaded backend (``predict(events, rgb) -> (y, z, ttc)``, ``config``,
-            ``name``, ``backend``).
+        model: a loaded backend (``predict(events, rgb)`` -> its outputs, ``config``,
+            ``name``, ``backend``): a collision predictor or a ball detector.
         publish: called with each :class:`Prediction`, from the worker thread.
         now_ros_ns: the ROS clock (sim time when use_sim_time), ns.
         log: called with one warning line (already rate limited by the input side).
+        publish_estimate: tracker models: called with the :class:`Estimate` of every
+            window, after ``publish`` of its prediction (if any), from the worker thread.
+
+    Attributes:
+        tracker: the :class:`~eva_ros.track.tracker.BallTracker` of a detector, else None.
+        model_name: the model's name, ``+tracker`` for a detector (:data:`TRACKER_SUFFIX`).
+
+    Raises:
+        ModelLoadError: a detector trained for another sensor size than the camera's
+            (:func:`make_tracker`), or a bad input contract (:func:`input_configs`).
     """
 
     LATENCY_KEPT = 1000
@@ -267,15 +421,24 @@ class Engine:
     def __init__(self, config: PredictorConfig, model: Predictor,
                  publish: Callable[[Prediction], None], now_ros_ns: Callable[[], int],
                  log: Callable[[str], None] | None = None, events_topic: str = EVENTS.name,
-                 images_topic: str = IMAGES.name):
+                 images_topic: str = IMAGES.name,
+                 publish_estimate: Callable[[Estimate], None] | None = None):
         from eva_ros.stream.input import EventInput, InputParams
 
         self.config = config
         self.model = model
         self._publish = publish
+        self._publish_estimate = publish_estimate
         self._now_ros = now_ros_ns
         self._log = log or (lambda _line: None)
         mcfg = model.config
+        self.tracker = make_tracker(config, mcfg) if mcfg.task == 'detect' else None
+        self.model_name = mcfg.name + (TRACKER_SUFFIX if self.tracker is not None else '')
+        self._tracker_stats = None if self.tracker is None else self.tracker.stats
+        self._restarts_seen = 0  # EventInput.stats.restarts already acted on
+        self._restart_pending = False  # a restart whose first window has not come yet
+        self._last_track_index: int | None = None  # grid index of the last tracked window
+        self._sensor_warned: tuple[int, int] | None = None
         self.uses_images = bool(mcfg.uses_rgb)
         event_cfg, image_cfg = input_configs(mcfg)
         self.window_us = event_cfg.window_us
@@ -343,6 +506,13 @@ class Engine:
                if self.uses_images else None)
         for _ in range(5):
             self.model.predict(events=frame if self.model.config.uses_events else None, rgb=rgb)
+        if self.tracker is not None:  # a track's start, update and collision, on a copy
+            from eva_ros.track.tracker import BallDetection, BallTracker
+
+            cam = self.tracker.camera
+            scratch_tracker = BallTracker(self.tracker.config, cam)
+            for k in range(3):
+                scratch_tracker.step(0.02 * k, BallDetection(cam.cx, cam.cy, 10.0 + k))
         return time.monotonic() - start
 
     # -- callbacks (executor thread): append only ------------------------------------
@@ -389,16 +559,19 @@ class Engine:
     def step(self) -> list[Prediction]:
         """Process what is queued, tick the input with the ROS clock, predict; return
         the predictions published (also used directly by tests and the benchmark)."""
-        pending: list[tuple[Window, int | None]] = []  # (window, release mono ns or None)
+        # (window, release mono ns or None, first window after a stream restart)
+        pending: list[tuple[Window, int | None, bool]] = []
         while True:
             item = self._next_item()
             if item is None:
                 break
             kind, recv, raw = item
-            for window in self._push(kind, raw, recv):
-                pending.append((window, recv))
+            windows = self._push(kind, raw, recv)
+            self._note_restart()
+            for window in windows:
+                pending.append((window, recv, self._take_restart()))
         for window in self.input.tick(self._tick_clock()):
-            pending.append((window, None))
+            pending.append((window, None, self._take_restart()))
         if not pending:
             return []
         excess = len(pending) - self.config.pending_windows
@@ -407,8 +580,27 @@ class Engine:
             if excess > 0:
                 self.counters.dropped_windows += excess
         if excess > 0:
+            restarted = any(r for _, _, r in pending[:excess])
             pending = pending[excess:]
-        return [p for w, recv in pending if (p := self._predict(w, recv)) is not None]
+            if restarted:  # the restart is still to be acted on, at the first kept window
+                first, first_recv, _ = pending[0]
+                pending[0] = (first, first_recv, True)
+        return [p for w, released, restart in pending
+                if (p := self._predict(w, released, restart)) is not None]
+
+    def _note_restart(self) -> None:
+        """After a push: did the input side restart the stream (seq or stamps went back,
+        the sensor changed)? Then every window it gives from now on is of the new
+        stream (the old stream's open and waiting windows were dropped)."""
+        restarts = self.input.stats.restarts
+        if restarts != self._restarts_seen:
+            self._restarts_seen = restarts
+            self._restart_pending = True
+
+    def _take_restart(self) -> bool:
+        """True for the first window after a restart (once)."""
+        restart, self._restart_pending = self._restart_pending, False
+        return restart
 
     def _tick_clock(self) -> int:
         """The ROS time (ns) that closes quiet windows: the ROS clock, unless it is far
@@ -466,9 +658,28 @@ class Engine:
                 self._log(f'dropped unreadable {kind} ({self.counters.garbage} so far): {exc}')
             return []
 
-    def _predict(self, window: Window, recv_mono: int | None) -> Prediction | None:
+    def _predict(self, window: Window, recv_mono: int | None,
+                 restart: bool = False) -> Prediction | None:
+        """Run the model on ``window`` and publish; the published prediction or None.
+        A detector's window goes through the tracker (:meth:`_track`)."""
+        if self.tracker is not None:
+            return self._track(window, recv_mono, restart)
+        out = self._infer(window)
+        if out is None:
+            return None
+        y, z, ttc = out[:3]
+        pred = Prediction(window.stamp_ns, y, z, ttc, window.index, window.t_end_us,
+                          window.n_events, window.rgb_stamp_ns, self._latency_of(recv_mono))
+        if not self._emit(pred, None):
+            return None
+        self._count(window, pred, pred.latency_ns)
+        return pred
+
+    def _infer(self, window: Window) -> tuple[float, ...] | None:
+        """The model's outputs for ``window``, or None (counted, logged) when it raised
+        or gave a non-finite value."""
         try:
-            y, z, ttc = self.model.predict(events=window.frame, rgb=window.rgb)
+            out = self.model.predict(events=window.frame, rgb=window.rgb)
         except Exception as exc:  # a model failure must not kill the node; counted
             with self._lock:
                 self.counters.inference_errors += 1
@@ -476,32 +687,113 @@ class Engine:
             if n == 1 or n % 100 == 0:
                 self._log(f'inference failed ({n} so far): {type(exc).__name__}: {exc}')
             return None
-        if not (math.isfinite(y) and math.isfinite(z) and math.isfinite(ttc)):
+        if not all(math.isfinite(v) for v in out):
             with self._lock:
                 self.counters.inference_errors += 1
-            self._log(f'model gave a non-finite prediction ({y}, {z}, {ttc}): not published')
+            self._log(f'model gave a non-finite prediction {out}: not published')
             return None
-        latency = None if recv_mono is None else time.monotonic_ns() - recv_mono
-        pred = Prediction(window.stamp_ns, y, z, ttc, window.index, window.t_end_us,
-                          window.n_events, window.rgb_stamp_ns, latency)
+        return out
+
+    def _track(self, window: Window, recv_mono: int | None,
+               restart: bool) -> Prediction | None:
+        """A detector's window: its detection into the tracker (at the window's middle in
+        sensor time, TTC from its end), the estimate published, and a prediction while
+        there is a track. Reset first on a stream restart or when the window grid went
+        back (sensor time went back: a looping bag, a restarted camera)."""
+        from eva_ros.track.tracker import NO_BALL, TRACKING, BallDetection
+
+        tracker = self.tracker
+        assert tracker is not None
+        last = self._last_track_index
+        if restart or (last is not None and window.index <= last):
+            tracker.reset()
+        self._last_track_index = window.index
+        self._check_sensor()
+        out = self._infer(window)
+        if out is None:
+            return None
+        p_visible, u, v, r, sigma_u, sigma_v, sigma_r = out[:7]
+        det: BallDetection | None = None
+        if p_visible >= self.config.detect_threshold:
+            k = self.config.detect_sigma_scale
+            det = BallDetection(u, v, r, sigma_u * k, sigma_v * k, sigma_r * k)
         try:
-            self._publish(pred)
+            track = tracker.step((window.t_start_us + window.t_end_us) * 5e-7, det,
+                                 window.t_end_us * 1e-6)
+        except WindowError as exc:  # e.g. a radius or sigma of 0 out of an int8 graph
+            with self._lock:
+                self.counters.inference_errors += 1
+                n = self.counters.inference_errors
+            if n == 1 or n % 100 == 0:
+                self._log(f'detection not usable ({n} so far): {exc}')
+            return None
+        latency = self._latency_of(recv_mono)
+        cov = track.cov_yz
+        est = Estimate(window.stamp_ns, track.state, track.y_m, track.z_m,
+                       (float(cov[0, 0]), float(cov[0, 1]), float(cov[1, 0]), float(cov[1, 1])),
+                       track.ttc_s, track.ttc_std_s, track.n_updates,
+                       track.windows_since_update, window.index, window.t_end_us, p_visible)
+        pred = None
+        if track.state != NO_BALL:
+            pred = Prediction(window.stamp_ns, track.y_m, track.z_m, track.ttc_s, window.index,
+                              window.t_end_us, window.n_events, window.rgb_stamp_ns, latency)
+        if not self._emit(pred, est):
+            return None
+        self._count(window, pred, latency, coasting=track.state not in (NO_BALL, TRACKING))
+        return pred
+
+    def _check_sensor(self) -> None:
+        """Warn once per sensor size that differs from the tracker's camera: the
+        detector's pixels would not be the camera's."""
+        builder = self.input.builder
+        assert self.tracker is not None
+        if builder is None:
+            return
+        size = (builder.grid.width, builder.grid.height)
+        cam = self.tracker.camera
+        if size != (cam.width, cam.height) and size != self._sensor_warned:
+            self._sensor_warned = size
+            self._log(f'event sensor is {size[0]}x{size[1]}, the tracker\'s camera and '
+                      f'detector {cam.width}x{cam.height}: its detections are meaningless')
+
+    def _latency_of(self, recv_mono: int | None) -> int | None:
+        return None if recv_mono is None else time.monotonic_ns() - recv_mono
+
+    def _emit(self, pred: Prediction | None, est: Estimate | None) -> bool:
+        """Publish ``pred`` and ``est`` (those given); False when publishing raised
+        (counted; logged once unless stopping)."""
+        try:
+            if pred is not None:
+                self._publish(pred)
+            if est is not None and self._publish_estimate is not None:
+                self._publish_estimate(est)
         except Exception as exc:  # e.g. the context is shutting down; counted, not fatal
             with self._lock:
                 self.counters.publish_errors += 1
                 n = self.counters.publish_errors
             if n == 1 and not self._stop.is_set():
                 self._log(f'publishing failed: {type(exc).__name__}: {exc}')
-            return None
+            return False
+        return True
+
+    def _count(self, window: Window, pred: Prediction | None, latency: int | None,
+               coasting: bool = False) -> None:
+        """Count one window's published outputs (its prediction if any; a tracker
+        model's estimate); keep the window's latency (ns, None: released by the clock)."""
+        tracker = self.tracker
         with self._lock:
             c = self.counters
-            c.predictions += 1
             c.events += window.n_events
-            self._last_prediction = pred
+            if pred is not None:
+                c.predictions += 1
+                self._last_prediction = pred
+            if tracker is not None:
+                c.estimates += 1
+                c.coasting_windows += int(coasting)
+                self._tracker_stats = tracker.stats
             if latency is not None:
                 self._latency[self._latency_n % self.LATENCY_KEPT] = latency / 1e6
                 self._latency_n += 1
-        return pred
 
     # -- statistics ------------------------------------------------------------------
     def snapshot(self) -> Snapshot:
@@ -513,12 +805,13 @@ class Engine:
             counters = dataclasses.replace(self.counters)
             last_packet, last_image = self._last_packet_mono, self._last_image_mono
             last_pred = self._last_prediction
+            tracker = self._tracker_stats  # a copy, taken by the worker after each step
         stats = dataclasses.asdict(self.input.stats)
         sync = self.input.sync
         missing = 0 if sync is None else sync.stats.zeros + sync.stats.skipped
         return Snapshot(time.monotonic_ns(), counters, stats, missing, lat, last_packet,
-                        last_image, last_pred, self.model.name, self.model.backend,
-                        self.clock_source, self.uses_images, 1e6 / self.window_us)
+                        last_image, last_pred, self.model_name, self.model.backend,
+                        self.clock_source, self.uses_images, 1e6 / self.window_us, tracker)
 
 
 def diagnostics(prev: Snapshot | None, cur: Snapshot, images_topic: str = IMAGES.name,
@@ -527,7 +820,10 @@ def diagnostics(prev: Snapshot | None, cur: Snapshot, images_topic: str = IMAGES
 
     level: 0 OK, 1 WARN (input missing or lost, windows dropped, predictions below the
     nominal rate, missing images for an image model), 2 ERROR (inference failing).
-    Rates are per second over the period; totals since start.
+    Rates are per second over the period; totals since start. A tracker model publishes
+    predictions only while it has a track: its rate is that of its estimates (one per
+    window), and its counters are added (detections, tracks, track updates, rejected
+    detections, coasting windows, track resets).
     """
     c, inp = cur.counters, cur.input
     if prev is None:
@@ -564,13 +860,26 @@ def diagnostics(prev: Snapshot | None, cur: Snapshot, images_topic: str = IMAGES
         ('inference errors', str(c.inference_errors)),
         ('predictions', str(c.predictions)),
     ]
+    t = cur.tracker
+    # what is published once per window: a tracker's estimates, else the predictions
+    per_window, per_window_before, what = (
+        (c.estimates, pc.estimates, 'estimates') if t is not None
+        else (c.predictions, pc.predictions, 'predictions'))
+    if t is not None:
+        values += [
+            ('estimates/s', f'{rate(c.estimates, pc.estimates):.1f}'),
+            ('detections', str(t.detections)), ('tracks', str(t.tracks)),
+            ('track updates', str(t.updates)), ('rejected detections', str(t.rejected)),
+            ('coasting windows', str(c.coasting_windows)),
+            ('track resets', str(t.resets + t.restarts)),
+        ]
     problems, level = [], 0
     now = cur.mono_ns
     if cur.last_packet_mono_ns is None or now - cur.last_packet_mono_ns > 1e9:
         problems.append(f'no event packets on {events_topic}')
     if dt > 0:
-        if rate(c.predictions, pc.predictions) < 0.9 * cur.windows_per_s and not problems:
-            problems.append(f'{rate(c.predictions, pc.predictions):.1f} predictions/s, below '
+        if rate(per_window, per_window_before) < 0.9 * cur.windows_per_s and not problems:
+            problems.append(f'{rate(per_window, per_window_before):.1f} {what}/s, below '
                             f'{cur.windows_per_s:.0f}')
         for key, label in (('lost_packets', 'lost packets'), ('restarts', 'stream restarted'),
                            ('unknown_encoding', 'unknown encodings'),
@@ -598,7 +907,7 @@ def diagnostics(prev: Snapshot | None, cur: Snapshot, images_topic: str = IMAGES
         level = 2
         problems.insert(0, f'inference failing (+{c.inference_errors - pc.inference_errors})')
     message = '; '.join(problems) if problems else (
-        f'{rate(c.predictions, pc.predictions):.1f} predictions/s, latency p50 {p50:.2f} ms')
+        f'{rate(per_window, per_window_before):.1f} {what}/s, latency p50 {p50:.2f} ms')
     return level, message, values
 
 

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import math
 import subprocess
 import time
 
 import numpy as np
 import pytest
+from detector_helpers import raw_outputs, tiny_detector
 from ros_helpers import (
     PY,
     ROOT,
@@ -14,6 +16,7 @@ from ros_helpers import (
     event_packet,
     fresh_diag_values,
     image_msg,
+    output_qos,
     probe,
     sensor_messages,
     spawn,
@@ -101,7 +104,104 @@ def test_node_predicts_50hz_over_a_replayed_bag(tmp_path, spawn, probe, models):
         assert t.source == 'evs-50Hz'
         assert t.time_ref.sec * 10**9 + t.time_ref.nanosec >= 0
     assert values['model'] == 'evs-50Hz' and float(values['latency p50 ms']) > 0
+    assert 'tracks' not in values
+    # a collision predictor has no tracker: no collision_estimate topic at all
+    assert '/predictor/collision_estimate' not in dict(probe.node.get_topic_names_and_types())
     assert node.stop() == 0 and 'Traceback' not in node.stderr()  # Ctrl-C: clean exit
+
+
+# -- a tracker model: a ball detector and the tracker ------------------------------------
+@pytest.mark.parametrize('frame_id', ['', 'b', 'base_link', 'drone1/base_link', 'abcdefgh'])
+@pytest.mark.parametrize('state', ['no_ball', 'tracking', 'coasting'])
+def test_collision_estimate_bytes_are_what_rosbags_and_rclpy_write(frame_id, state):
+    """EstimateWriter against the two serialisers, over every padding after frame_id."""
+    from eva_ros_msgs.msg import CollisionEstimate
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from eva_ros.bag.types import COLLISION_ESTIMATE
+    from eva_ros.nodes.predictor import EstimateWriter
+    from eva_ros.runtime.engine import Estimate
+
+    nan = math.nan
+    values = ((nan, nan, (nan,) * 4, nan, nan, 0, 0) if state == 'no_ball' else
+              (-0.25, 1.5, (0.04, 0.01, 0.01, 0.09), 0.18, 0.03, 7, 2))
+    y, z, cov, ttc, ttc_std, updates, since = values
+    est = Estimate(12_340_000_000, state, y, z, cov, ttc, ttc_std, updates, since, 5, 100_000,
+                   0.9)
+    ours = EstimateWriter(frame_id).estimate(est)
+    store = typestore()
+    types = store.types
+    cls = types[COLLISION_ESTIMATE]
+    code = {'no_ball': cls.NO_BALL, 'tracking': cls.TRACKING, 'coasting': cls.COASTING}[state]
+    msg = cls(header=types['std_msgs/msg/Header'](
+                  stamp=types['builtin_interfaces/msg/Time'](sec=12, nanosec=340_000_000),
+                  frame_id=frame_id),
+              state=code, point=types['geometry_msgs/msg/Point'](x=0.0, y=y, z=z),
+              point_covariance=np.array(cov), time_to_collision=ttc,
+              time_to_collision_std=ttc_std, updates=updates, windows_since_update=since)
+    assert ours == bytes(store.serialize_cdr(msg, COLLISION_ESTIMATE))
+    theirs = deserialize_message(ours, CollisionEstimate)
+    assert theirs.state == code and theirs.header.frame_id == frame_id
+    assert (theirs.header.stamp.sec, theirs.header.stamp.nanosec) == (12, 340_000_000)
+    got = [theirs.point.x, theirs.point.y, theirs.point.z, *theirs.point_covariance,
+           theirs.time_to_collision, theirs.time_to_collision_std]
+    np.testing.assert_array_equal(got, [0.0, y, z, *cov, ttc, ttc_std])  # NaN == NaN here
+    assert (theirs.updates, theirs.windows_since_update) == (updates, since)
+    # rclpy writes the same bytes but for its padding (not zeroed, unlike rosbags and us)
+    assert len(serialize_message(theirs)) == len(ours)
+
+
+def test_tracker_model_publishes_collision_estimates(tmp_path, spawn, probe):
+    """replayer -> predictor --model <detector> -> probe: a CollisionEstimate per window on
+    ~/collision_estimate, stamped as the collision_point of the same window; the
+    tracker's counters in /diagnostics."""
+    from eva_ros_msgs.msg import CollisionEstimate
+
+    # a detector that sees the ball at the same place in every window (output layer
+    # set so): the tracker has a track from the first window on
+    detector = tiny_detector(tmp_path, raw=raw_outputs(0.9, 180.0, 140.0, 12.0, 0.5, 0.5, 0.2))
+    bag = write_bag(tmp_path / 'bag', SENSOR_TOPICS, sensor_messages(1.0, 2e5, T0))
+    subscribe_outputs(probe)
+    probe.subscribe('/predictor/collision_estimate', CollisionEstimate, output_qos())
+    node = spawn('eva_ros.nodes.predictor', '--model', str(detector.with_suffix('.onnx')),
+                 name='predictor')
+    probe.wait_for_publisher('/predictor/collision_estimate', timeout=30)
+    probe.wait_for_publisher('/predictor/collision_point', timeout=10)
+    types = dict(probe.node.get_topic_names_and_types())
+    assert types['/predictor/collision_estimate'] == ['eva_ros_msgs/msg/CollisionEstimate']
+    player = spawn('eva_ros.nodes.replayer', str(bag), '--wait-for', '/event_camera/events',
+                   name='replayer')
+    assert player.wait(timeout=30) == 0
+    estimates = probe.wait_for_count('/predictor/collision_estimate', 45, timeout=10)
+    values = fresh_diag_values(probe)
+    estimates = probe.messages('/predictor/collision_estimate')
+    points = probe.messages('/predictor/collision_point')
+    ttcs = probe.messages('/predictor/time_to_collision')
+
+    def stamp(m):
+        return m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+
+    by_stamp = {stamp(m): m for _, m in estimates}
+    assert len(by_stamp) == len(estimates)  # one per window
+    k = (np.array(sorted(by_stamp)) - T0) / 20_000_000
+    assert np.all(np.abs(k - np.round(k)) < 1e-4)  # window ends
+    assert all(m.header.frame_id == 'base_link' for _, m in estimates)
+    assert points and len(points) == len(ttcs)
+    for _, p in points:  # every collision point has the estimate of its window
+        e = by_stamp[stamp(p)]
+        assert e.state in (CollisionEstimate.TRACKING, CollisionEstimate.COASTING)
+        assert (p.point.x, p.point.y, p.point.z) == (0.0, e.point.y, e.point.z)
+        assert e.updates >= 1 and math.isfinite(e.time_to_collision_std)
+    for _, t in ttcs:
+        assert t.source == 'evs-detect-50Hz+tracker'
+        e = by_stamp[stamp(t)]
+        ttc_ns = t.time_ref.sec * 10**9 + t.time_ref.nanosec - stamp(t)
+        assert abs(ttc_ns - e.time_to_collision * 1e9) <= 1
+    assert values['model'] == 'evs-detect-50Hz+tracker'
+    assert int(values['tracks']) >= 1 and int(values['track updates']) >= 1
+    assert 'rejected detections' in values and 'coasting windows' in values
+    assert int(values['predictions']) == len(points)
+    assert node.stop() == 0 and 'Traceback' not in node.stderr()
 
 
 def test_intake_thread_serves_its_subscriptions_and_the_executor_does_not(probe):
