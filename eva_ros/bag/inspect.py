@@ -73,12 +73,15 @@ class ImageTopic:
 
 @dataclass
 class PoseTopic:
-    """Summary of one pose topic; rate in samples/s from header stamps."""
+    """Summary of one pose topic; rate in samples/s from header stamps (of the good
+    samples); ``bad_samples`` could not be read (the first one's error kept)."""
 
     topic: str
     type: str
     samples: int = 0
     rate: float = 0.0
+    bad_samples: int = 0
+    first_error: str = ''
 
 
 @dataclass
@@ -149,8 +152,18 @@ class _EventAccumulator:
         if s.sensor is None:
             s.sensor = [msg.width, msg.height]
             s.encodings = ['event array']
+        try:
+            events = decode_legacy_array(msg)
+        except DecodeError as e:
+            self.bad(e)
+            return
         s.packets += 1
-        self._events(decode_legacy_array(msg))
+        self._events(events)
+
+    def bad(self, error: EvaError) -> None:
+        """Count a packet that cannot be read or decoded (the first error kept)."""
+        self.s.bad_packets += 1
+        self.s.first_error = self.s.first_error or str(error)
 
     def finish(self) -> EventTopic:
         s = self.s
@@ -188,11 +201,15 @@ def summarise(path: str) -> BagSummary:
                     try:
                         acc.packet(read_event_packet(r.data))
                     except DecodeError as e:
-                        acc.s.bad_packets += 1
-                        acc.s.first_error = acc.s.first_error or str(e)
+                        acc.bad(e)
                 elif msgtype in LEGACY_ARRAYS:
                     acc = events.setdefault(topic, _EventAccumulator(topic, msgtype))
-                    acc.legacy(bag.deserialize(r))
+                    try:
+                        array = bag.deserialize(r)
+                    except BagError as e:  # this message's bytes, not the storage
+                        acc.bad(e)
+                        continue
+                    acc.legacy(array)
                 elif msgtype in IMAGE_TYPES:
                     im, im_stamps = images.setdefault(topic, (ImageTopic(topic, msgtype), []))
                     try:
@@ -208,8 +225,14 @@ def summarise(path: str) -> BagSummary:
                         im.sizes.append([f.width, f.height])
                 elif msgtype in POSE_TYPES:
                     pose, stamps = poses.setdefault(topic, (PoseTopic(topic, msgtype), []))
+                    try:
+                        stamp = stamp_ns(bag.deserialize(r).header.stamp)
+                    except BagError as e:  # this message's bytes, not the storage
+                        pose.bad_samples += 1
+                        pose.first_error = pose.first_error or str(e)
+                        continue
                     pose.samples += 1
-                    stamps.append(stamp_ns(bag.deserialize(r).header.stamp))
+                    stamps.append(stamp)
                 else:
                     entry = other.setdefault(topic, {'topic': topic, 'type': msgtype,
                                                      'messages': 0})  # fmt: skip
@@ -261,8 +284,11 @@ def format_text(s: BagSummary) -> str:
     for p in s.poses:
         lines += [
             f'pose topic {p.topic} ({p.type})',
-            f'  samples: {p.samples}, rate: {p.rate:.2f} Hz',
+            f'  samples: {p.samples}, rate: {p.rate:.2f} Hz'
+            + (f', bad: {p.bad_samples}' if p.bad_samples else ''),
         ]
+        if p.first_error:
+            lines.append(f'  first bad sample: {p.first_error}')
     for o in s.other:
         lines.append(f'other topic {o["topic"]} ({o["type"]}): {o["messages"]} messages')
     return '\n'.join(lines)

@@ -17,7 +17,7 @@ import dataclasses
 import fnmatch
 import os
 import tempfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Generator, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
@@ -158,9 +158,13 @@ class Bag:
         try:
             self._reader = Reader(target)
             self._reader.open()
-        except (ReaderError, OSError, KeyError, ValueError) as exc:
+        except ReaderError as exc:
             self._cleanup()
-            raise BagError(f'cannot read bag {str(self.path)!r}: {exc}') from None
+            raise BagError(f'cannot read bag {str(self.path)!r}: {_one_line(exc)}') from None
+        except Exception as exc:  # a corrupt file fails in many ways inside rosbags
+            self._cleanup()
+            raise BagError(f'cannot read bag {str(self.path)!r}: {type(exc).__name__}: '
+                           f'{_one_line(exc)}') from None
         self.topics: dict[str, TopicInfo] = {}
         for conn in self._reader.connections:
             offers = getattr(conn.ext, 'offered_qos_profiles', []) or []
@@ -183,13 +187,18 @@ class Bag:
         from ruamel.yaml.error import YAMLError
 
         yaml = YAML(typ='safe')
+        raw = b''
         try:
-            meta = yaml.load((path / 'metadata.yaml').read_text())
+            raw = (path / 'metadata.yaml').read_bytes()
+            meta = yaml.load(raw.decode('utf-8'))
             info = meta['rosbag2_bagfile_information']
             files = [str(f) for f in info.get('relative_file_paths', [])]
-        except (OSError, YAMLError, KeyError, TypeError, AttributeError) as exc:
+        except UnicodeDecodeError as exc:
+            raise BagError(f'cannot read bag {str(path)!r}: metadata.yaml is not UTF-8 text '
+                           f'(byte 0x{raw[exc.start]:02x} at offset {exc.start})') from None
+        except (OSError, YAMLError, KeyError, TypeError, AttributeError, ValueError) as exc:
             raise BagError(f'cannot read bag {str(path)!r}: metadata.yaml is not rosbag2 '
-                           f'metadata ({type(exc).__name__}: {exc})') from None
+                           f'metadata ({type(exc).__name__}: {_one_line(exc)})') from None
         storage = info.get('storage_identifier')
         if storage:
             self.storage = str(storage)
@@ -232,23 +241,60 @@ class Bag:
         return int(self._reader.message_count)
 
     def records(self, topics: Sequence[str] | None = None,
-                start_ns: int | None = None) -> Iterator[Record]:
+                start_ns: int | None = None) -> Generator[Record, None, None]:
         """Yield the records of ``topics`` (default all) from ``start_ns`` on, in time order.
 
-        Raises BagError when the storage turns out to be corrupt while reading.
+        Raises:
+            BagError: the storage turns out to be corrupt while reading, naming the bag
+                and the index (0-based, in this read) of the message it could not read:
+                anything rosbags raises (ReaderError, but also OverflowError, zstd or
+                sqlite3 errors from a damaged file), a message stamped outside the bag's
+                time range, or, for a read from the start, fewer or more messages of a
+                topic than the bag's index counts (a damaged record rosbags skipped).
         """
-        from rosbags.rosbag2 import ReaderError
-
         wanted = set(self.topics if topics is None else topics)
         conns = [c for c in self._reader.connections if c.topic in wanted]
         if not conns:
             return
+        whole = start_ns is None or start_ns <= self.start_ns
+        expected = sum(c.msgcount for c in conns) if whole else None
+        t0, t1 = self._reader.start_time, self._reader.end_time
+        counts = dict.fromkeys((c.id for c in conns), 0)
+        index = 0
+        source = self._reader.messages(conns, start=start_ns)
         try:
-            for conn, stamp, data in self._reader.messages(conns, start=start_ns):
+            while True:
+                try:
+                    item = next(source, None)
+                except Exception as exc:  # a corrupt file fails in many ways inside rosbags
+                    raise self._read_error(index, expected, f'{type(exc).__name__}: '
+                                           f'{_one_line(exc)}') from None
+                if item is None:
+                    break
+                conn, stamp, data = item
+                if not t0 <= stamp <= t1:
+                    raise self._read_error(index, expected, f'its time {stamp} ns is outside '
+                                           f'the bag ({t0} to {t1})')
+                counts[conn.id] = counts.get(conn.id, 0) + 1
                 info = self.topics[conn.topic]
                 yield Record(conn.topic, conn.msgtype, info.qos, stamp, bytes(data))
-        except (ReaderError, OSError) as exc:
-            raise BagError(f'cannot read bag {str(self.path)!r}: {exc}') from None
+                index += 1
+        finally:
+            source.close()  # also when the caller stops early
+        if expected is not None and any(counts[c.id] != c.msgcount for c in conns):
+            per_topic: dict[str, list[int]] = {}
+            for c in conns:
+                got_want = per_topic.setdefault(c.topic, [0, 0])
+                got_want[0] += counts[c.id]
+                got_want[1] += c.msgcount
+            short = ', '.join(f'{t}: {got} of {want}' for t, (got, want) in per_topic.items()
+                              if got != want)
+            raise BagError(f'cannot read bag {str(self.path)!r}: it holds {index} messages '
+                           f'where its index counts {expected} ({short})')
+
+    def _read_error(self, index: int, expected: int | None, why: str) -> BagError:
+        of = f' (of {expected})' if expected is not None else ''
+        return BagError(f'cannot read bag {str(self.path)!r} at message index {index}{of}: {why}')
 
     def deserialize(self, record: Record) -> Any:
         """The message of ``record``, deserialised with the shared typestore.
@@ -291,6 +337,11 @@ class Bag:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _one_line(exc: BaseException) -> str:
+    """The message of ``exc`` on one line (some library errors span several)."""
+    return ' '.join(str(exc).split())
 
 
 def _storage_of(name: str) -> str | None:

@@ -11,22 +11,35 @@ nodes. The schedule itself lives in :mod:`eva_ros.runtime.player` (no rclpy ther
 Command-line options set the ROS parameters of the same names (and win over
 ``--ros-args -p``). Services ``~/pause`` and ``~/resume`` (std_srvs/Trigger) control
 playback. On exit it prints one summary line on stdout.
+
+Before playing it waits, up to ``wait_timeout`` (5 s), for subscribers on the sensor
+topics it plays (or the ``wait_for`` topics), so that a short bag is not over before a
+subscriber has matched; ``--no-wait`` plays at once, as ``ros2 bag play`` does.
+
+Ctrl-C (SIGINT) and SIGTERM only set a flag here (rclpy's own handlers, which shut the
+context down at once, are not installed): the main loop then stops the player thread
+and joins it before the node and the context go, so the thread never publishes on a
+dead context. A bag that turns out unreadable while playing ends playback with one line
+on stderr naming the bag and the message index, and exit code 1.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import rclpy
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
@@ -36,14 +49,17 @@ from eva_ros.errors import BagError, ConfigError, EvaError, user_error
 from eva_ros.nodes.dds import use_large_shm_segments
 from eva_ros.nodes.declare import declare_parameters, overrides, qos_profile
 from eva_ros.runtime.params import Value, add_options, declarations, given_options
-from eva_ros.runtime.player import Player, ReplayConfig
+from eva_ros.runtime.player import Player, ReplayConfig, wait_topics
 from eva_ros.topics import CLOCK, REPLAYER_NODE, Qos
 
 PARAMS = declarations(ReplayConfig)
 """Every parameter: descriptor, option and validation come from these."""
 
 SETTLE_S = 0.3
-"""Seconds played late after ``--wait-for`` is satisfied (see main)."""
+"""Seconds played late after the wait for subscribers is satisfied (see main)."""
+
+JOIN_S = 5.0
+"""How long the end of main waits for the player thread to stop."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -52,10 +68,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog='replayer',
         description='Play a ROS 2 bag (mcap or sqlite3) as recorded: serialized bytes, recorded '
-        f'QoS, recorded timing scaled by --rate, {CLOCK.name} for use_sim_time. ROS parameters '
-        'of the same names work too (--ros-args -p rate:=2.0); options given here win.',
+        f'QoS, recorded timing scaled by --rate, {CLOCK.name} for use_sim_time. Before '
+        'playing, it waits up to --wait-timeout for subscribers on the sensor topics it plays '
+        '(or the --wait-for topics), so that a short bag is not lost to discovery; --no-wait '
+        'plays at once, as ros2 bag play does. ROS parameters of the same names work too '
+        '(--ros-args -p rate:=2.0); options given here win.',
         epilog='services: ~/pause, ~/resume (std_srvs/Trigger). Exit codes: 0 done or '
-        'interrupted, 2 bad bag, parameter or usage.')
+        'interrupted, 1 the bag could not be read to its end (one line naming the bag and the '
+        'message index; the summary says how many messages were not played), 2 bad bag, '
+        'parameter or usage.')
     add_options(p, PARAMS, positional=['bag'])
     return p
 
@@ -85,6 +106,7 @@ class ReplayerNode(Node):
         self.config = ReplayConfig(**declare_parameters(self, PARAMS)).validate()
 
         self.bag = Bag(self.config.bag)
+        self.thread_error: BaseException | None = None
         try:
             self._setup_playback()
         except BaseException:
@@ -150,14 +172,21 @@ class ReplayerNode(Node):
         response.message = 'resumed' if response.success else 'not paused'
         return response
 
-    def missing_subscribers(self) -> list[str]:
-        """The ``wait_for`` topics that have fewer than ``wait_count`` subscribers yet."""
+    def missing_subscribers(self, topics: list[str]) -> list[str]:
+        """The ``topics`` that have fewer than ``wait_count`` subscribers yet."""
         out = []
-        for topic in self.config.wait_for:
+        for topic in topics:
             pub = self._pubs.get(topic) or (self._clock_pub if topic == CLOCK.name else None)
             if pub is None or pub.get_subscription_count() < self.config.wait_count:
                 out.append(topic)
         return out
+
+    def play(self) -> None:
+        """The player thread: plays the bag; an exception is kept for main's exit code."""
+        try:
+            self.player.run()
+        except BaseException as exc:  # re-raised by main: a bug must not exit 0
+            self.thread_error = exc
 
     def destroy_node(self) -> None:
         if hasattr(self, 'player'):
@@ -167,58 +196,103 @@ class ReplayerNode(Node):
         return super().destroy_node()
 
 
+@contextmanager
+def stop_on_signals() -> Iterator[threading.Event]:
+    """An event set by SIGINT or SIGTERM while in the block (the previous handlers are
+    restored after it). Only the main thread can take signals; elsewhere it is never set."""
+    stop = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+    previous = {sig: signal.signal(sig, lambda *_: stop.set())
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stop
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Console script ``replayer``; returns the exit code."""
     argv = sys.argv if argv is None else ['replayer', *argv]
     ns = build_parser().parse_args(remove_ros_args(argv)[1:])
 
     use_large_shm_segments()  # camera frames through shared memory, not UDP fragments
-    rclpy.init(args=argv)
+    with stop_on_signals() as stop:
+        # no rclpy signal handlers: they would shut the context down under the player
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+        return _run(given_options(ns, PARAMS), stop)
+
+
+def _run(given: dict, stop: threading.Event) -> int:
     node = None
     thread = None
     code = 0
     try:
-        node = ReplayerNode(given_options(ns, PARAMS))
+        node = ReplayerNode(given)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        deadline = time.monotonic() + node.config.wait_timeout
-        while (missing := node.missing_subscribers()) and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.02)
-        if missing:
-            node.get_logger().warning(f'fewer than {node.config.wait_count} subscriber(s) on '
-                                      f'{missing} after {node.config.wait_timeout:g} s; '
-                                      'playing anyway')
-        elif node.config.wait_for:
-            # Discovery is two-sided: this writer seeing the reader does not mean the
-            # reader has matched this writer yet, and a best_effort reader drops what
-            # comes before that (the bag's first packets). Give it a moment.
-            settle = time.monotonic() + SETTLE_S
-            while time.monotonic() < settle:
-                executor.spin_once(timeout_sec=0.02)
-        thread = threading.Thread(target=node.player.run, name='replayer-player', daemon=True)
-        thread.start()
-        while thread.is_alive():
+        _wait_for_subscribers(node, executor, stop)
+        if not stop.is_set():
+            thread = threading.Thread(target=node.play, name='replayer-player', daemon=True)
+            thread.start()
+        while thread is not None and thread.is_alive() and not stop.is_set():
             executor.spin_once(timeout_sec=0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RCLError:
-        # Ctrl-C / SIGTERM: rclpy's handler shut the context down while the executor
-        # was building its wait set; anything else is a real error
-        if rclpy.ok():
-            raise
     except (BagError, ConfigError, EvaError, ParameterException) as exc:
         code = user_error('replayer: error', exc)
     finally:
         if node is not None:
             if hasattr(node, 'player'):
+                # stop and join the player before the publishers and the context go
                 node.player.stop()
                 if thread is not None:
-                    thread.join(timeout=2.0)
-                print(node.player.stats.summary(node.config.rate, node.config.late_ms),
-                      flush=True)
+                    thread.join(timeout=JOIN_S)
+                stats = node.player.stats
+                print(stats.summary(node.config.rate, node.config.late_ms), flush=True)
+                if stats.error:
+                    print(f'replayer: error: {stats.error}', file=sys.stderr, flush=True)
+                    code = 1
             node.destroy_node()
         rclpy.try_shutdown()
+    if node is not None and node.thread_error is not None:
+        raise node.thread_error
     return code
+
+
+def _wait_for_subscribers(node: ReplayerNode, executor: SingleThreadedExecutor,
+                          stop: threading.Event) -> None:
+    """Serve the executor until the topics to wait for have their subscribers (then a
+    moment more), ``wait_timeout`` passes, or a signal comes."""
+    config = node.config
+    topics, unpublished = wait_topics(config, list(node.player.topics))
+    log = node.get_logger()
+    if unpublished:
+        log.warning(f'not waiting for subscribers on {unpublished}: this bag plays no such '
+                    'topic')
+    start = time.monotonic()
+    deadline = start + config.wait_timeout
+    missing = node.missing_subscribers(topics)
+    while missing and time.monotonic() < deadline and not stop.is_set():
+        executor.spin_once(timeout_sec=0.02)
+        missing = node.missing_subscribers(topics)
+    if stop.is_set():
+        return
+    if missing:
+        log.warning(f'fewer than {config.wait_count} subscriber(s) on {missing} after '
+                    f'{config.wait_timeout:g} s; playing anyway'
+                    + ('' if config.wait_for else ' (--no-wait plays at once)'))
+    elif topics:
+        log.info(f'{topics} matched {config.wait_count} subscriber(s) after '
+                 f'{time.monotonic() - start:.2f} s')
+        # Discovery is two-sided: this writer seeing the reader does not mean the
+        # reader has matched this writer yet, and a best_effort reader drops what
+        # comes before that (the bag's first packets). Give it a moment.
+        settle = time.monotonic() + SETTLE_S
+        while time.monotonic() < settle and not stop.is_set():
+            executor.spin_once(timeout_sec=0.02)
 
 
 if __name__ == '__main__':

@@ -6,6 +6,11 @@ jumps (a loop restarts bag time). :class:`Player` runs the schedule over a
 divided by the rate, ticks ``/clock`` on a wall grid, loops, pauses and counts late
 messages. The node only supplies the publish functions, so the whole schedule is
 testable with a fake clock.
+
+A bag that cannot be read to its end ends playback: :attr:`ReplayStats.error` says where
+(the bag, the message index) and the summary how many messages of the pass were not
+played. A playback that would play nothing (a start offset past the end, topics without
+messages) is refused up front, naming the value.
 """
 
 from __future__ import annotations
@@ -17,8 +22,12 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 from eva_ros.bag.reader import Bag, Record
-from eva_ros.errors import ConfigError
+from eva_ros.errors import BagError, ConfigError
 from eva_ros.runtime.params import check_all, param
+from eva_ros.topics import CLOCK, EVENTS, IMAGES
+
+SENSOR_TOPICS = (EVENTS.name, IMAGES.name)
+"""What the replayer waits for subscribers on unless told otherwise (``wait_for``)."""
 
 
 class PlaybackClock:
@@ -84,13 +93,17 @@ class ReplayConfig:
     start_paused: bool = param(False, 'start paused; call ~/resume to play')
     late_ms: float = param(1.0, 'a message published more than this after its due time '
                            'counts as late', unit='ms', min=0.001, max=1e6)
-    wait_for: tuple[str, ...] = param((), 'before playing, wait until each of these topics '
-                                      'has wait_count subscribers (then a moment more, for '
-                                      'them to match this publisher)')
+    wait: bool = param(True, 'before playing, wait up to wait_timeout for subscribers on the '
+                       'wait_for topics, so that a short bag is not lost to discovery '
+                       '(--no-wait: play at once, as ros2 bag play does)')
+    wait_for: tuple[str, ...] = param((), 'the topics to wait for, each until it has wait_count '
+                                      'subscribers (then a moment more, for them to match this '
+                                      'publisher); not given: the sensor topics the bag plays, '
+                                      + ' and '.join(SENSOR_TOPICS))
     wait_count: int = param(1, 'subscribers each wait_for topic needs (e.g. 2 when a monitor '
                             'subscribes besides the node under test)', min=1, max=1000)
-    wait_timeout: float = param(10.0, 'give up waiting for subscribers after this long and '
-                                'play', unit='s', min=0.0, max=3600.0)
+    wait_timeout: float = param(5.0, 'give up waiting for subscribers after this long and '
+                                'play (saying so)', unit='s', min=0.0, max=3600.0)
     spin_us: float = param(200.0, 'busy-wait this long before each due time instead of '
                            'sleeping (timer wake-up jitter)', unit='us', min=0.0, max=5000.0)
 
@@ -116,6 +129,10 @@ class ReplayStats:
     wall_ns: int = 0  # wall time spent playing (pauses excluded)
     skipped: dict[str, str] = field(default_factory=dict)  # topic -> reason
     lateness_ns: list[int] = field(default_factory=list)  # kept up to a bound
+    error: str = ''  # why playback ended early (a read error), naming the bag and message
+    unplayed: int = 0  # messages of the failed pass not played (a bound when not exact)
+    unplayed_exact: bool = True  # False after a start offset (messages before it unknown)
+    pass_total: int = 0  # messages of the topics played, in the whole bag
 
     LATENESS_KEPT = 100_000
 
@@ -130,7 +147,30 @@ class ReplayStats:
             text += f', {self.loops} loops'
         if self.skipped:
             text += f', skipped {sorted(self.skipped)}'
+        if self.error:
+            if self.unplayed_exact:
+                text += (f', then a read error: {self.unplayed} of the {self.pass_total} '
+                         'messages not played')
+            else:
+                text += (f', then a read error: the rest of the pass (at most {self.unplayed} '
+                         'messages) not played')
         return text
+
+
+def wait_topics(config: ReplayConfig, played: Sequence[str]) -> tuple[list[str], list[str]]:
+    """The topics to wait for subscribers on before playing, and those of ``wait_for``
+    left out because they are not published (not in the bag, skipped, or /clock with
+    clock_hz 0).
+
+    Not ``wait``: none. ``wait_for`` empty: the :data:`SENSOR_TOPICS` among ``played``.
+    """
+    if not config.wait:
+        return [], []
+    if not config.wait_for:
+        return [t for t in SENSOR_TOPICS if t in played], []
+    published = set(played) | ({CLOCK.name} if config.clock_hz > 0 else set())
+    return ([t for t in config.wait_for if t in published],
+            [t for t in config.wait_for if t not in published])
 
 
 class Player:
@@ -163,7 +203,28 @@ class Player:
         self._next_tick = self._now()
         self._last_bag = self._start_bag
         self.stats = ReplayStats(per_topic={t: 0 for t in self.topics})
+        self.stats.pass_total = sum(bag.topics[t].count for t in self.topics if t in bag.topics)
         self._active_since: int | None = None if config.start_paused else self._now()
+        self._check_playable()
+
+    def _check_playable(self) -> None:
+        """Raise ConfigError, naming the value, when this playback would play nothing
+        (a typo or an offset must not end in a silent success); BagError when even the
+        first message to play cannot be read."""
+        if not self.stats.pass_total:
+            raise ConfigError(f'nothing to play: {self.topics!r} hold'
+                              f'{"s" if len(self.topics) == 1 else ""} no messages')
+        offset = self.config.start_offset
+        if self._start_bag > self.bag.end_ns:
+            raise ConfigError(f'start_offset {offset:g} s is past the end of the bag '
+                              f'({(self.bag.end_ns - self.bag.start_ns) / 1e9:.3f} s long)')
+        if offset > 0:
+            records = self.bag.records(self.topics, self._start_bag)
+            first = next(records, None)
+            records.close()
+            if first is None:
+                raise ConfigError(f'nothing to play from start_offset {offset:g} s on: no '
+                                  f'message of {self.topics!r} after it')
 
     # -- control, from any thread ---------------------------------------------------
     @property
@@ -215,13 +276,17 @@ class Player:
             self._next_tick = now
         try:
             while True:
-                played_any = False
-                for record in self.bag.records(self.topics, self._start_bag):
-                    if not self._wait_until_due(record.timestamp):
-                        return self.stats
-                    self._emit(record)
-                    played_any = True
-                if not self.config.loop or not played_any:
+                played = 0
+                try:
+                    for record in self.bag.records(self.topics, self._start_bag):
+                        if not self._wait_until_due(record.timestamp):
+                            return self.stats
+                        self._emit(record)
+                        played += 1
+                except BagError as exc:
+                    self._failed(exc, played)
+                    return self.stats
+                if not self.config.loop or not played:
                     return self.stats
                 with self._cond:
                     if self._stop:
@@ -239,6 +304,13 @@ class Player:
                 self.stats.bag_ns += self._last_bag - self._start_bag
                 self._last_bag = self._start_bag
                 self._account(now)
+
+    def _failed(self, exc: BagError, played: int) -> None:
+        """Note the read error that ended the pass after ``played`` messages."""
+        stats = self.stats
+        stats.error = str(exc)
+        stats.unplayed = max(stats.pass_total - played, 0)
+        stats.unplayed_exact = self.config.start_offset == 0
 
     def _account(self, now: int) -> None:
         if self._active_since is not None:

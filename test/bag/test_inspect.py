@@ -141,3 +141,32 @@ def test_output_into_a_closed_pipe_is_not_an_error():
     proc.stdout.close()  # before it writes anything
     err = proc.stderr.read().decode()
     assert proc.wait(timeout=60) == 0 and 'Traceback' not in err, err
+
+
+def test_an_unreadable_pose_is_counted_bad_and_the_report_goes_on(tmp_path, capsys):
+    from rosbags.rosbag2 import Writer
+
+    store = typestore()
+    pose_cls = store.types['geometry_msgs/msg/PoseStamped']
+    point = store.types['geometry_msgs/msg/Point'](x=0.0, y=0.0, z=0.0)
+    quat = store.types['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=0.0, w=1.0)
+    pose = store.types['geometry_msgs/msg/Pose'](position=point, orientation=quat)
+    path = tmp_path / 'poses'
+    with Writer(path, version=9) as writer:
+        conn = writer.add_connection('/vicon/ball', pose_cls.__msgtype__, typestore=store)
+        other = writer.add_connection('/eva/scenario', 'std_msgs/msg/String', typestore=store)
+        for k in range(4):  # 100 Hz, the third one unreadable (a string length past the end)
+            stamp = 10**9 * 100 + k * 10 * 10**6
+            data = store.serialize_cdr(pose_cls(header=header(store, stamp, 'world'), pose=pose),
+                                       pose_cls.__msgtype__)
+            writer.write(conn, stamp, b'\0\1\0\0' + b'\xff' * 12 if k == 2 else data)
+        writer.write(other, 10**9 * 101, store.serialize_cdr(
+            store.types['std_msgs/msg/String'](data='after'), 'std_msgs/msg/String'))
+    (p,) = summarise(str(path)).poses
+    assert (p.samples, p.bad_samples) == (3, 1)
+    assert 'bad geometry_msgs/msg/PoseStamped message on /vicon/ball' in p.first_error
+    assert p.rate == pytest.approx(2 / 0.03)
+    assert main([str(path)]) == 0
+    text = capsys.readouterr().out
+    assert 'samples: 3, rate: 66.67 Hz, bad: 1' in text
+    assert 'other topic /eva/scenario (std_msgs/msg/String): 1 messages' in text

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+from corrupt_helpers import break_message, chunk_of, chunked_bag
 from ros_helpers import BAG_T0, EVENTS, SCENARIO, sensor_bag
 from ruamel.yaml import YAML
 
@@ -141,4 +142,70 @@ def test_playback_qos_follows_recorded_offers():
     assert mixed.reliability == 'reliable' and 'different QoS' in mixed.note
     assert playback_qos([]).reliability == 'reliable'
 
+
+
+
+
+# -- corrupt storage: every failure is one BagError naming the bag and the message index ----
+def test_an_error_inside_the_storage_is_a_bag_error_naming_the_message_index(tmp_path):
+    # Message 200 (in the second of three chunks) made an unknown record 2^64 - 16 bytes
+    # long: rosbags yields the first chunk's 128 messages, then its seek past the record
+    # overflows (OverflowError, not a ReaderError).
+    bag_path = chunked_bag(tmp_path / 'b')
+    mcap = next(bag_path.glob('*.mcap'))
+    first = [chunk_of(mcap, k) for k in range(301)].count(0)
+    assert first == 128 and chunk_of(mcap, 200) == 1
+    break_message(mcap, 200, 'overflow')
+    with Bag(bag_path) as bag:
+        got = []
+        with pytest.raises(BagError, match=r"cannot read bag '.*b' at message index 128 "
+                                           r'\(of 301\): OverflowError: '):
+            for record in bag.records():
+                got.append(record)
+    assert len(got) == 128
+
+
+@pytest.mark.parametrize('how', ['vanish', 'stamp'])
+def test_a_read_that_loses_messages_is_an_error(tmp_path, how):
+    # A message record turned into an unknown record, or its log time moved past the
+    # end of its chunk: rosbags skips it without a word.
+    bag_path = chunked_bag(tmp_path / 'b')
+    break_message(next(bag_path.glob('*.mcap')), 200, how)
+    with Bag(bag_path) as bag:
+        with pytest.raises(BagError, match=r"cannot read bag '.*b': it holds 300 messages "
+                                           r'where its index counts 301 \(/event_camera/events'
+                                           r': 299 of 300\)'):
+            for _ in bag.records():
+                pass
+        # a read of some topics, or from a later start, is not counted (it cannot be)
+        assert len(list(bag.records([SCENARIO]))) == 1
+        assert len(list(bag.records(start_ns=T0 + 1))) == 299
+
+
+def test_a_record_stamped_outside_the_bag_is_an_error(tmp_path):
+    # sqlite3 has no chunk times to filter by: the corrupt stamp comes out, last, and a
+    # player would wait 30 years for it.
+    import sqlite3
+
+    bag_path = sensor_bag(tmp_path / 'b', seconds=0.05, storage='sqlite3')
+    (db,) = bag_path.glob('*.db3')
+    with sqlite3.connect(db) as con:
+        con.execute('UPDATE messages SET timestamp = timestamp + 1000000000000000000 '
+                    'WHERE id = 5')
+    with Bag(bag_path) as bag:
+        n = bag.message_count
+        with pytest.raises(BagError, match=rf"cannot read bag '.*b' at message index {n - 1} "
+                                           rf'\(of {n}\): its time 2700000000\d+ ns is outside '
+                                           r'the bag \(1700000000000000000 to 17000000000\d+\)'):
+            list(bag.records())
+
+
+def test_metadata_that_is_not_utf8_is_a_bag_error(tmp_path):
+    bag_path = sensor_bag(tmp_path / 'b', seconds=0.05)
+    size = (bag_path / 'metadata.yaml').stat().st_size
+    with (bag_path / 'metadata.yaml').open('ab') as out:
+        out.write(b'# \xff\xfe\n')
+    with pytest.raises(BagError, match=rf"cannot read bag '.*b': metadata.yaml is not UTF-8 "
+                                       rf'text \(byte 0xff at offset {size + 2}\)'):
+        Bag(bag_path)
 

@@ -104,22 +104,24 @@ def test_replays_recorded_bytes_with_recorded_timing_and_qos(tmp_path, spawn, pr
 def test_wait_for_counts_subscribers(tmp_path, spawn, probe):
     # One subscriber (this probe) on the events topic: --wait-count 2 keeps the replayer
     # waiting (a monitor's subscription is not the node under test's), then it says so
-    # and plays anyway; --wait-count 1 plays at once.
+    # and plays anyway; --wait-count 1 plays once it has matched (discovery can take
+    # ~3.5 s here, hence the longer timeout of that run).
     from event_camera_msgs.msg import EventPacket
 
     bag_path = sensor_bag(tmp_path / 'b', seconds=0.2)
     probe.subscribe(EVENTS, EventPacket, _sensor_qos(), raw=True)
     waited = {}
-    for count in (2, 1):
+    for count, timeout in ((2, 2), (1, 20)):
         t0 = time.monotonic()
         node = spawn('eva_ros.nodes.replayer', str(bag_path), '--wait-for', EVENTS,
-                     '--wait-count', str(count), '--wait-timeout', '2', name=f'replayer{count}')
-        assert node.wait(timeout=30) == 0
+                     '--wait-count', str(count), '--wait-timeout', str(timeout),
+                     name=f'replayer{count}')
+        assert node.wait(timeout=60) == 0
         waited[count] = time.monotonic() - t0
         warned = "fewer than 2 subscriber(s) on ['/event_camera/events'] after 2 s" in node.stderr()
         assert warned == (count == 2), node.stderr()
         probe.wait(lambda: probe.subs[EVENTS].get_publisher_count() == 0, 10, 'replayer gone')
-    assert waited[2] > 2.0 and waited[1] < waited[2]
+    assert waited[2] > 2.0 and waited[1] < 20
 
 
 class JitterProbe:
@@ -143,3 +145,133 @@ class JitterProbe:
     def stop(self) -> float:
         out, _ = self.proc.communicate('stop\n', timeout=30)
         return round(float(out.strip()), 3)
+
+
+# -- failures and no-ops: one line, the right exit code ------------------------------------
+def run_replayer(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
+    return subprocess.run([PY, '-m', 'eva_ros.nodes.replayer', *args], capture_output=True,
+                          text=True, timeout=timeout, cwd=ROOT)
+
+
+def errors(stderr: str) -> list[str]:
+    """The lines of stderr that are not ROS log lines."""
+    return [line for line in stderr.splitlines() if not line.startswith(('[INFO]', '[WARN]'))]
+
+
+def test_a_bag_that_breaks_while_playing_exits_1_saying_where_and_how_much(tmp_path):
+    from corrupt_helpers import break_message, chunked_bag
+
+    bag_path = chunked_bag(tmp_path / 'b')
+    break_message(next(bag_path.glob('*.mcap')), 200, 'overflow')
+    out = run_replayer(str(bag_path), '--rate', '50', '--no-wait')
+    assert out.returncode == 1, out.stderr
+    (line,) = errors(out.stderr)
+    assert line.startswith(f"replayer: error: cannot read bag '{bag_path}' at message index 128 "
+                           '(of 301): OverflowError: ')
+    summary = out.stdout.strip().splitlines()[-1]
+    assert summary.startswith('replayed 128 messages on 2 topics')
+    assert summary.endswith('then a read error: 173 of the 301 messages not played')
+
+
+def test_metadata_that_is_not_utf8_exits_2_in_one_line(tmp_path):
+    bag_path = sensor_bag(tmp_path / 'b', seconds=0.05)
+    with (bag_path / 'metadata.yaml').open('ab') as out:
+        out.write(b'# \xff\n')
+    out = run_replayer(str(bag_path))
+    assert out.returncode == 2
+    assert errors(out.stderr) == [f"replayer: error: cannot read bag '{bag_path}': "
+                                  'metadata.yaml is not UTF-8 text '
+                                  f'(byte 0xff at offset {out.stderr.split("offset ")[1][:-2]})']
+    assert 'Traceback' not in out.stderr
+
+
+@pytest.mark.parametrize(('args', 'message'), [
+    (['--start-offset', '100'], 'start_offset 100 s is past the end of the bag (0.2'),
+    (['--exclude', '*'], "nothing to play from '"),
+    (['--topics', '/eva/scenario', '--start-offset', '0.1'],
+     "nothing to play from start_offset 0.1 s on: no message of ['/eva/scenario'] after it"),
+])
+def test_options_that_play_nothing_exit_2_naming_the_value(tmp_path, args, message):
+    bag_path = sensor_bag(tmp_path / 'b', seconds=0.2)
+    out = run_replayer(str(bag_path), *args)
+    assert out.returncode == 2, out.stderr
+    (line,) = errors(out.stderr)
+    assert line.startswith('replayer: error: ') and message in line, line
+
+
+def test_ctrl_c_while_looping_or_waiting_is_a_clean_exit(tmp_path, spawn):
+    """SIGINT at any moment: exit 0, a summary, no traceback (the player thread stops
+    before the ROS context goes, so it never publishes on a dead context)."""
+    bag_path = sensor_bag(tmp_path / 'b', seconds=0.2)
+    rng = np.random.default_rng(9)
+    for k, extra in enumerate([['--no-wait']] * 4 + [[]]):  # the last one while waiting
+        node = spawn('eva_ros.nodes.replayer', str(bag_path), '--loop', '--rate', '50', *extra,
+                     name=f'replayer{k}')
+        end = time.monotonic() + 30
+        while 'playing ' not in node.stderr():
+            assert node.running() and time.monotonic() < end, node.stderr()
+            time.sleep(0.02)
+        time.sleep(float(rng.uniform(0.05, 0.6)))  # the moment is the point of the test
+        t0 = time.monotonic()
+        assert node.stop() == 0, node.stderr()
+        assert time.monotonic() - t0 < 5
+        assert 'Traceback' not in node.stderr() and 'RCLError' not in node.stderr()
+        assert node.stdout().strip().splitlines()[-1].startswith('replayed ')
+
+
+def test_a_short_bag_is_not_lost_to_discovery(tmp_path, spawn, probe):
+    """By default the replayer waits (up to wait_timeout, 5 s) for a subscriber on each
+    sensor topic, and a moment more for it to match, so a subscriber that was there
+    first gets it all (discovery here takes up to ~3.5 s: a missed initial announcement
+    waits for the next periodic one)."""
+    from event_camera_msgs.msg import EventPacket
+    from sensor_msgs.msg import Image
+
+    bag_path = sensor_bag(tmp_path / 'b', seconds=0.2)
+    with Bag(bag_path) as bag:
+        n = {t: bag.topics[t].count for t in (EVENTS, IMAGES)}
+    probe.subscribe(EVENTS, EventPacket, _sensor_qos(), raw=True)
+    probe.subscribe(IMAGES, Image, _sensor_qos(), raw=True)
+    node = spawn('eva_ros.nodes.replayer', str(bag_path), name='replayer')
+    assert node.wait(timeout=30) == 0, node.stderr()
+    for topic, count in n.items():
+        probe.wait_for_count(topic, count, timeout=5)
+    assert 'playing anyway' not in node.stderr()  # it waited, and they matched in time
+
+
+def test_the_default_wait_gives_up_saying_so_and_no_wait_plays_at_once(tmp_path):
+    bag_path = sensor_bag(tmp_path / 'b', seconds=0.05)
+    t0 = time.monotonic()
+    out = run_replayer(str(bag_path), '--wait-timeout', '1.5')
+    waited = time.monotonic() - t0
+    assert out.returncode == 0
+    assert ("fewer than 1 subscriber(s) on ['/event_camera/events', '/camera/image_raw'] after "
+            '1.5 s; playing anyway (--no-wait plays at once)') in out.stderr
+    t0 = time.monotonic()
+    out = run_replayer(str(bag_path), '--no-wait')
+    assert out.returncode == 0 and 'subscriber' not in out.stderr
+    assert waited > 1.5 and time.monotonic() - t0 < waited
+
+
+@pytest.mark.parametrize('kind', ['single_file', 'empty_storage_identifier'])
+def test_plays_a_single_mcap_and_a_bag_without_storage_identifier(tmp_path, kind):
+    """What inspect, dataset and render open (test/bag/test_one_opener.py), the replayer
+    plays: a lone .mcap file, and a folder whose metadata leaves storage_identifier empty
+    (as the ROS event camera tools' recordings do)."""
+    from ruamel.yaml import YAML
+
+    bag_path = sensor_bag(tmp_path / 'b', seconds=0.05)
+    with Bag(bag_path) as bag:
+        n = bag.message_count
+    if kind == 'single_file':
+        target = next(bag_path.glob('*.mcap'))
+    else:
+        yaml = YAML(typ='safe')
+        meta = yaml.load((bag_path / 'metadata.yaml').read_text())
+        meta['rosbag2_bagfile_information']['storage_identifier'] = ''
+        with (bag_path / 'metadata.yaml').open('w') as out:
+            yaml.dump(meta, out)
+        target = bag_path
+    out = run_replayer(str(target), '--rate', '10', '--no-wait')
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1].startswith(f'replayed {n} messages on 3 topics')

@@ -108,3 +108,94 @@ def test_player_pause_holds_the_clock_and_resume_continues(tmp_path):
 
 
 # -- the node, over DDS ------------------------------------------------------------------
+def test_a_read_error_ends_playback_and_says_how_much_was_not_played(tmp_path):
+    from corrupt_helpers import break_message, chunked_bag
+
+    bag_path = chunked_bag(tmp_path / 'b')
+    break_message(next(bag_path.glob('*.mcap')), 200, 'overflow')
+    with Bag(bag_path) as bag:
+        out, _, stats = play_fake(bag, rate=1.0, clock_hz=0)
+    assert len(out) == stats.messages == 128
+    assert stats.error.startswith(f"cannot read bag '{bag_path}' at message index 128 (of 301): "
+                                  'OverflowError: ')
+    assert stats.unplayed == 173
+    assert stats.summary(1.0, 1.0).endswith(
+        'then a read error: 173 of the 301 messages not played')
+
+
+def test_a_read_error_after_a_start_offset_gives_a_bound(tmp_path):
+    from corrupt_helpers import break_message, chunked_bag
+
+    bag_path = chunked_bag(tmp_path / 'b')
+    break_message(next(bag_path.glob('*.mcap')), 200, 'overflow')
+    with Bag(bag_path) as bag:
+        out, _, stats = play_fake(bag, rate=1.0, clock_hz=0, start_offset=0.05)
+    assert len(out) == stats.messages == 128 - 50  # packets from 50 ms on, no String
+    assert stats.summary(1.0, 1.0).endswith(
+        'then a read error: the rest of the pass (at most 223 messages) not played')
+
+
+def test_a_read_error_in_a_later_loop_counts_that_pass(tmp_path):
+    from corrupt_helpers import break_message, chunked_bag
+
+    bag_path = chunked_bag(tmp_path / 'b')
+    mcap = next(bag_path.glob('*.mcap'))
+    with Bag(bag_path) as bag:
+        fake = FakeTime()
+        config = ReplayConfig(bag='x', loop=True, clock_hz=0, spin_us=0).validate()
+        got = []
+
+        def publish(record):
+            got.append(record.timestamp)
+            if len(got) == 301:  # the first pass is done: the file breaks under the player
+                break_message(mcap, 200, 'overflow')
+
+        player = Player(bag, config, list(bag.topics), publish, monotonic_ns=fake,
+                        wait=fake.wait)
+        stats = player.run()
+    assert stats.loops == 1 and stats.messages == 301 + 128
+    assert stats.summary(1.0, 1.0).endswith(', 1 loops, then a read error: 173 of the 301 '
+                                            'messages not played')
+
+
+def test_a_start_offset_past_the_end_is_an_error(tmp_path):
+    with Bag(sensor_bag(tmp_path / 'b', seconds=0.1)) as bag, pytest.raises(
+            ConfigError, match=r'start_offset 100 s is past the end of the bag \(0\.1\d+ s long\)'):
+        play_fake(bag, clock_hz=0, start_offset=100.0)
+
+
+def test_a_start_offset_after_the_topics_played_is_an_error(tmp_path):
+    from ros_helpers import SCENARIO
+
+    with Bag(sensor_bag(tmp_path / 'b', seconds=0.1)) as bag:
+        config = ReplayConfig(bag='x', clock_hz=0, start_offset=0.05).validate()
+        with pytest.raises(ConfigError, match=r"nothing to play from start_offset 0.05 s on: "
+                                              r"no message of \['/eva/scenario'\] after it"):
+            Player(bag, config, [SCENARIO], lambda r: None)
+
+
+def test_topics_without_messages_are_an_error(tmp_path):
+    from ros_helpers import EVENTS, SCENARIO, string_msg, write_bag
+
+    topics = {EVENTS: ('event_camera_msgs/msg/EventPacket', 'best_effort'),
+              SCENARIO: ('std_msgs/msg/String', 'reliable')}
+    path = write_bag(tmp_path / 'b', topics, [(SCENARIO, T0, string_msg('only'))])
+    with Bag(path) as bag:
+        config = ReplayConfig(bag='x', clock_hz=0).validate()
+        with pytest.raises(ConfigError, match=r"nothing to play: \['/event_camera/events'\] "
+                                              r'holds no messages'):
+            Player(bag, config, [EVENTS], lambda r: None)
+
+
+def test_wait_topics_default_to_the_sensor_topics_played():
+    from eva_ros.runtime.player import wait_topics
+
+    played = ['/camera/image_raw', '/eva/scenario', '/event_camera/events']
+    assert wait_topics(ReplayConfig(bag='b'), played) == (
+        ['/event_camera/events', '/camera/image_raw'], [])
+    assert wait_topics(ReplayConfig(bag='b'), ['/eva/scenario']) == ([], [])
+    assert wait_topics(ReplayConfig(bag='b', wait=False), played) == ([], [])
+    given = ReplayConfig(bag='b', wait_for=('/eva/scenario', '/clock', '/typo'))
+    assert wait_topics(given, played) == (['/eva/scenario', '/clock'], ['/typo'])
+    assert wait_topics(ReplayConfig(bag='b', wait_for=('/clock',), clock_hz=0), played) == (
+        [], ['/clock'])
