@@ -82,9 +82,15 @@ def main(argv: list[str] | None = None) -> int:
         out = Path(args.out) if args.out else Path(args.checkpoint).with_suffix('.int8.onnx')
         write_atomic(data, out)
         diff = compare_outputs(export_bytes(float_checkpoint(ckpt)), data, frames)
+        if ckpt.config.task == 'detect':  # outputs in px (and a probability)
+            versus = ', '.join(f'{name} {diff[f"max_{i}"]:.3g}'
+                               for i, name in enumerate(ckpt.config.outputs))
+            versus = f'max |int8 - float|: {versus}'
+        else:
+            versus = (f'max |dy,dz| {diff["max_yz_m"] * 1e3:.1f} mm, '
+                      f'max |dttc| {diff["max_ttc_s"] * 1e3:.1f} ms')
         print(f'wrote {out} ({out.stat().st_size / 1e3:.0f} kB, calibrated on {what}); '
-              f'vs float: max |dy,dz| {diff["max_yz_m"] * 1e3:.1f} mm, '
-              f'max |dttc| {diff["max_ttc_s"] * 1e3:.1f} ms')
+              f'vs float: {versus}')
     except EvaError as exc:
         return user_error('eva_ros int8', exc)
     return 0

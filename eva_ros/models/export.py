@@ -106,7 +106,10 @@ def read_metadata(custom: Mapping[str, str],
 
 def check_export(ckpt: Checkpoint, onnx_model: bytes | str | os.PathLike, batch: int = 4,
                  seed: int = 0) -> float:
-    """Max abs difference (m or s) between ONNX Runtime and torch on random inputs.
+    """Max difference between ONNX Runtime and torch on random inputs, in the outputs'
+    units (m, s; px for a detector), relative to an output's magnitude where it is above 1
+    (float32 carries ~7 digits: a centre at 300 px is good to ~3e-5 px, not to 1e-4 absolute).
+    NaN when either gives a non-finite value.
 
     Raises:
         ModelLoadError: when onnxruntime is missing.
@@ -130,7 +133,9 @@ def check_export(ckpt: Checkpoint, onnx_model: bytes | str | os.PathLike, batch:
     model = Denormalised(ckpt.build(), ckpt.norm).eval()
     with torch.no_grad():
         want = model(*(torch.from_numpy(feeds[n]) for n in cfg.input_names)).numpy()
-    return float(np.abs(got - want).max())
+    if not (np.isfinite(got).all() and np.isfinite(want).all()):
+        return float('nan')
+    return float((np.abs(got - want) / np.maximum(1.0, np.abs(want))).max())
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -147,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
         msg = f'wrote {out} ({out.stat().st_size / 1e6:.2f} MB, {ckpt.config.name})'
         if not args.no_check:
             diff = check_export(ckpt, out)
-            if diff >= CHECK_ATOL:
+            if not diff < CHECK_ATOL:  # NaN (non-finite outputs) fails too
                 print(f'eva_ros export: ONNX differs from torch by {diff:.2e} (limit '
                       f'{CHECK_ATOL:.0e})', file=sys.stderr)
                 return 1

@@ -322,4 +322,5 @@ def compare_outputs(float_model: bytes | str | os.PathLike, int8_model: bytes | 
 
     diff = np.abs(run(float_model) - run(int8_model))
     return {'max_yz_m': float(diff[:, :2].max()), 'mean_yz_m': float(diff[:, :2].mean()),
-            'max_ttc_s': float(diff[:, 2].max()), 'mean_ttc_s': float(diff[:, 2].mean())}
+            'max_ttc_s': float(diff[:, 2].max()), 'mean_ttc_s': float(diff[:, 2].mean()),
+            **{f'max_{i}': float(diff[:, i].max()) for i in range(diff.shape[1])}}

@@ -35,7 +35,7 @@ from eva_ros.track.tracker import TrackerConfig
 
 REPO = Path(__file__).resolve().parents[2]
 G = 9.81
-DRAG_FREE = TrackerConfig(drag_k=0.0, drag_k_std=0.0, gravity=G)
+DRAG_FREE = TrackerConfig(drag_k=0.0, drag_k_std=0.0, gravity=G, max_coast_s=0.2)
 TINY = {'channels': (4, 4, 4, 4, 4, 4), 'hidden': 8}
 
 # ----------------------------------------------------------------------------- floors
@@ -194,7 +194,7 @@ def perfect(cache):
     return detect
 
 
-def _expected_tracked(visible, t_mid, max_coast=0.2):
+def _expected_tracked(visible, t_mid, max_coast=DRAG_FREE.max_coast_s):
     """Windows with a track: from the first detection on, while the last one is at most
     ``max_coast`` s back (TrackerConfig.max_coast_s)."""
     out, last = [], None

@@ -16,7 +16,10 @@ from eva_ros.models.config import ModelConfig, TargetNorm
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / 'eva_ros' / 'models' / 'shipped'
-ONNX_MODELS = ['evs-int8', 'fusion-int8', *(str(p) for p in sorted(SHIPPED.glob('*.onnx')))]
+ONNX_MODELS = ['evs-int8', 'fusion-int8', 'track-evs', 'track-fusion',
+               *(str(p) for p in sorted(SHIPPED.glob('*.onnx')))]
+# outputs per model: 3 (y, z, ttc) for the paper's, 7 for a ball detector
+N_OUTPUTS = {'track-evs': 7, 'track-fusion': 7}
 
 # What the predictor node does with its model (eva_ros.nodes.predictor: load_model, then
 # the Engine and its warm-up), in a fresh interpreter; prints what was imported.
@@ -57,13 +60,15 @@ def test_onnx_path_modules_import_no_torch():
 
 @pytest.mark.slow
 def test_shipped_onnx_models_load_and_run_without_torch():
-    assert len(ONNX_MODELS) == 2 + 5  # evs, rgb, fusion and the two int8 graphs
+    # evs, rgb, fusion, the two detectors, the four int8 graphs; the shipped names
+    assert len(ONNX_MODELS) == 4 + 9
     got = _run(_LOAD, *ONNX_MODELS)
     assert got['torch'] == []
     assert sorted(got['results']) == sorted(ONNX_MODELS)
-    for name, (backend, *yzt) in got['results'].items():
+    for name, (backend, *out) in got['results'].items():
         assert backend == 'onnxruntime', name
-        assert len(yzt) == 3 and np.isfinite(yzt).all(), name
+        n = N_OUTPUTS.get(name, 7 if Path(name).name.startswith(('evs_det', 'fusion_det')) else 3)
+        assert len(out) == n and np.isfinite(out).all(), name
 
 
 def test_a_checkpoint_needs_torch_and_says_so_in_sys_modules(tmp_path):
