@@ -13,9 +13,7 @@ from ros_helpers import (
     PY,
     ROOT,
     SENSOR_TOPICS,
-    event_packet,
     fresh_diag_values,
-    image_msg,
     output_qos,
     probe,
     sensor_messages,
@@ -30,22 +28,12 @@ from eva_ros.bag.types import typestore
 __all__ = ['probe', 'spawn']
 
 T0 = 1_700_000_000 * 10**9
-PACKET = 'event_camera_msgs/msg/EventPacket'
 
 
 @pytest.fixture(scope='session')
 def models(tmp_path_factory):
     folder = tmp_path_factory.mktemp('models')
     return {m: tiny_model(folder, m) for m in ('evs', 'fusion')}
-
-
-def packet_bytes(stamp, seq, payload, encoding='evt3'):
-    return bytes(typestore().serialize_cdr(event_packet(stamp, seq, payload, encoding), PACKET))
-
-
-def image_bytes(stamp, value=0):
-    return bytes(typestore().serialize_cdr(image_msg(stamp, 64, 48, value),
-                                           'sensor_msgs/msg/Image'))
 
 
 # -- the node ---------------------------------------------------------------------------
