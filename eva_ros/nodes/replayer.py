@@ -12,7 +12,7 @@ Command-line options set the ROS parameters of the same names (and win over
 ``--ros-args -p``). Services ``~/pause`` and ``~/resume`` (std_srvs/Trigger) control
 playback. On exit it prints one summary line on stdout.
 
-Before playing it waits, up to ``wait_timeout`` (5 s), for subscribers on the sensor
+Before playing it waits, up to ``wait_timeout`` (10 s), for subscribers on the sensor
 topics it plays (or the ``wait_for`` topics), so that a short bag is not over before a
 subscriber has matched; ``--no-wait`` plays at once, as ``ros2 bag play`` does.
 

@@ -102,7 +102,7 @@ class ReplayConfig:
                                       + ' and '.join(SENSOR_TOPICS))
     wait_count: int = param(1, 'subscribers each wait_for topic needs (e.g. 2 when a monitor '
                             'subscribes besides the node under test)', min=1, max=1000)
-    wait_timeout: float = param(5.0, 'give up waiting for subscribers after this long and '
+    wait_timeout: float = param(10.0, 'give up waiting for subscribers after this long and '
                                 'play (saying so)', unit='s', min=0.0, max=3600.0)
     spin_us: float = param(200.0, 'busy-wait this long before each due time instead of '
                            'sleeping (timer wake-up jitter)', unit='us', min=0.0, max=5000.0)

@@ -220,7 +220,7 @@ def test_ctrl_c_while_looping_or_waiting_is_a_clean_exit(tmp_path, spawn):
 
 
 def test_a_short_bag_is_not_lost_to_discovery(tmp_path, spawn, probe):
-    """By default the replayer waits (up to wait_timeout, 5 s) for a subscriber on each
+    """By default the replayer waits (up to wait_timeout, 10 s) for a subscriber on each
     sensor topic, and a moment more for it to match, so a subscriber that was there
     first gets it all (discovery here takes up to ~3.5 s: a missed initial announcement
     waits for the next periodic one)."""
