@@ -16,8 +16,9 @@ graph, nothing else.
 
 Backends:
 - ``'onnxruntime'``: an ``.onnx`` file from ``eva_ros export``, or a ``.pt``
-  checkpoint (its sibling ``.onnx`` when that was exported from the same weights,
-  else exported in memory at load time, ~1 s).
+  checkpoint (its sibling ``.onnx`` when that was exported from the same weights, as
+  its metadata states and as its outputs on the export's probe input show, else
+  exported in memory at load time, ~1 s).
 - ``'torch'``: a ``.pt`` checkpoint run eagerly (``torch.set_num_threads`` is set
   process-wide to ``threads``).
 - ``'auto'``: ONNX Runtime if it is installed, else torch.
@@ -149,6 +150,7 @@ class OrtPredictor(Predictor):
         if sorted(names) != sorted(config.input_names):
             raise ModelLoadError(f'ONNX file {source!r} has inputs {names}, its config says '
                                  f'{config.input_names}')
+        _check_inputs(self._session, config, source)
         _check_output(self._session, config, source)
         self._binding = self._session.io_binding()
         for name, buf in self._inputs.items():
@@ -203,6 +205,24 @@ class TorchPredictor(Predictor):
 
     def close(self) -> None:
         self._model = None
+
+
+def _check_inputs(session: onnxruntime.InferenceSession, config: ModelConfig,
+                  source: str) -> None:
+    """Raise ModelLoadError unless each input of the graph is float32 of the shape its
+    metadata says, (batch, C, H, W) (a symbolic size is taken on trust): metadata of
+    another model on a graph would otherwise fail at the first run."""
+    for i in session.get_inputs():
+        want = config.input_shape(i.name)
+        shape = list(i.shape)
+        if len(shape) != 4 or any(isinstance(got, int) and got != w
+                                  for got, w in zip(shape[1:], want)):
+            raise ModelLoadError(f'ONNX file {source!r} has input {i.name} of shape {shape}, '
+                                 f'its metadata ({config.name}) says (batch, '
+                                 f'{", ".join(map(str, want))})')
+        if i.type != 'tensor(float)':
+            raise ModelLoadError(f'ONNX file {source!r} has input {i.name} of type {i.type}, '
+                                 'eva_ros feeds tensor(float)')
 
 
 def _check_output(session: onnxruntime.InferenceSession, config: ModelConfig,
@@ -264,13 +284,29 @@ def load_backend(path: str | os.PathLike, backend: str = 'auto', threads: int = 
     if sibling.exists():
         pred = _load_onnx(sibling, threads, expect)
         if pred.weights_sha256 != ckpt.weights_sha256:
+            pred.close()
             raise ModelLoadError(f'{str(sibling)!r} was exported from other weights than '
                                  f'{str(path)!r}; re-export it with eva_ros export')
+        _check_sibling(pred, ckpt, sibling, path)
         return pred
     from eva_ros.models.export import export_bytes
 
     session = _ort_session(export_bytes(ckpt), threads, str(path))
     return OrtPredictor(session, ckpt.config, ckpt.norm, str(path), ckpt.weights_sha256)
+
+
+def _check_sibling(pred: OrtPredictor, ckpt: Checkpoint, sibling: Path, path: Path) -> None:
+    """Raise ModelLoadError (closing ``pred``) unless the sibling graph gives the
+    checkpoint's outputs on the export's probe: its stated digest is only metadata (a
+    graph whose weights were edited keeps it)."""
+    from eva_ros.models.export import CHECK_ATOL, probe_difference
+
+    diff = probe_difference(ckpt, lambda feeds: pred.predict_batch(**feeds))
+    if not diff < CHECK_ATOL:  # NaN (non-finite or other-shaped outputs) fails too
+        pred.close()
+        raise ModelLoadError(f'{str(sibling)!r} states the weights of {str(path)!r} but differs '
+                             f'from them by {diff:.2e} on a probe input; re-export it with '
+                             'eva_ros export (or remove it)')
 
 
 def _ort_session(model: bytes | str, threads: int,

@@ -59,6 +59,22 @@ def weights_digest(state_dict: dict[str, torch.Tensor]) -> str:
     return h.hexdigest()
 
 
+def check_finite(state_dict: Mapping[str, torch.Tensor], where: str) -> None:
+    """Raise ModelLoadError naming the first floating-point tensor (in ``state_dict``
+    order) that holds a NaN or an infinity: such a model never gives a usable output (a
+    diverged training run, a damaged file with a recomputed digest)."""
+    import torch
+
+    for name, t in state_dict.items():
+        if not (t.is_floating_point() or t.is_complex()):
+            continue
+        bad = int(t.numel() - torch.isfinite(t).sum())
+        if bad:
+            raise ModelLoadError(f'checkpoint {where!r} has non-finite weights: {name} holds '
+                                 f'{bad} NaN or inf value{"s" if bad > 1 else ""} (of '
+                                 f'{t.numel()})')
+
+
 @dataclass(frozen=True)
 class Checkpoint:
     """A loaded (verified) checkpoint."""
@@ -161,12 +177,15 @@ def load_checkpoint(path: str | os.PathLike,
                     expect: Mapping[str, object] | None = None) -> Checkpoint:
     """Load and verify a checkpoint; ``expect`` maps config fields to required values.
 
-    Nothing in the file is executed (``weights_only=True``). The weights are checked
-    against their digest and, strictly, against the architecture of the stored config.
+    Nothing in the file is executed (``weights_only=True``). The config is checked
+    (types and sizes: :class:`ModelConfig`) before anything is built; the weights against
+    their digest, for NaN and inf (:func:`check_finite`) and, strictly, against the
+    architecture of the stored config.
 
     Raises:
         ModelLoadError: the file is missing, corrupt, not an eva_ros checkpoint, from
-            a newer format, inconsistent with its config, or differs from ``expect``.
+            a newer format, has an invalid or too large config, non-finite weights, is
+            inconsistent with its config, or differs from ``expect``.
     """
     import torch
 
@@ -212,6 +231,7 @@ def load_checkpoint(path: str | os.PathLike,
     if digest != raw['weights_sha256']:
         raise ModelLoadError(f'checkpoint {where!r} is corrupt: weights digest {digest[:12]} '
                              f'differs from the stored {str(raw["weights_sha256"])[:12]}')
+    check_finite(state, where)
     for key, want in (expect or {}).items():
         if not hasattr(config, key):
             raise ModelLoadError(f'cannot check unknown config field {key!r}')

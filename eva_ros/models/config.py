@@ -20,6 +20,7 @@ regression models' de-normalisation is.
 from __future__ import annotations
 
 import dataclasses
+import numbers
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, TypeVar, overload
 
@@ -59,6 +60,24 @@ fusion encoders take about 1.5 ms there, its EVS encoder about 0.65 ms)."""
 LOG_SIGMA_RANGE = (-8.0, 3.0)
 """Bounds of a detector's predicted log standard deviations (normalised units), the same
 in the loss and in the decoding: e^-8 of half the sensor width is 0.05 px at 320 px."""
+SIZE_BOUNDS = {'window_us': (1, 1_000_000), 'in_size': (1, 1024), 'event_width': (1, 8192),
+               'event_height': (1, 8192), 'rgb_width': (1, 8192), 'rgb_height': (1, 8192),
+               'hidden': (1, 65536), 'embed': (1, 4096)}
+"""(lowest, highest) of each integer size of a :class:`ModelConfig` (a window up to 1 s,
+inputs up to 1024 px, sensors up to 8192 px): a config read from a file is checked
+against them before anything is built (a crafted ``hidden`` of 2**40 asked torch for
+petabytes). The paper's values are far inside."""
+MAX_CHANNELS = 4096
+"""Most channels of one conv block."""
+MAX_BLOCKS = 16
+"""Most conv blocks of one encoder."""
+MAX_PARAMETERS = 100_000_000
+"""Most parameters of a model (400 MB of float32; the paper's fusion model has about 0.4 M)."""
+MAX_FEATURE_VALUES = 64_000_000
+"""Most values of one feature map of one sample (256 MB of float32; the paper's largest,
+48 x 78 x 78, has 0.3 M)."""
+_INT_FIELDS = ('windows_stacked', *SIZE_BOUNDS)
+_STR_FIELDS = ('modality', 'task', 'event_scaling', 'rgb_scaling', 'compression')
 
 
 @dataclass(frozen=True)
@@ -97,22 +116,27 @@ class ModelConfig:
     compression: str = ''
 
     def __post_init__(self) -> None:
+        self._check_types()
         if self.modality not in MODALITIES:
             raise ConfigError(f'unknown modality {self.modality!r}; expected one of {MODALITIES}')
         if self.task not in TASKS:
             raise ConfigError(f'unknown task {self.task!r}; expected one of {TASKS}')
         if self.windows_stacked not in (1, 2):
             raise ConfigError(f'windows_stacked must be 1 or 2, got {self.windows_stacked!r}')
-        if self.window_us <= 0:
-            raise ConfigError(f'window_us must be positive, got {self.window_us!r}')
-        if not self.channels or any(c <= 0 for c in self.channels):
-            raise ConfigError(f'channels must be positive, got {self.channels!r}')
+        for name, (lo, hi) in SIZE_BOUNDS.items():
+            if not lo <= getattr(self, name) <= hi:
+                raise ConfigError(f'{name} {getattr(self, name)!r} is out of range [{lo}, {hi}]')
+        if not self.channels or len(self.channels) > MAX_BLOCKS:
+            raise ConfigError(f'channels has {len(self.channels)} blocks, at most {MAX_BLOCKS} '
+                              '(and at least 1)')
+        if any(not 1 <= c <= MAX_CHANNELS for c in self.channels):
+            raise ConfigError(f'channels {self.channels!r} must each be in [1, {MAX_CHANNELS}]')
         if any(not 1 <= b <= len(self.channels) for b in self.pool_after):
             raise ConfigError(f'pool_after {self.pool_after!r} names a block that does not exist')
         if not 0.0 <= self.dropout < 1.0:
             raise ConfigError(f'dropout must be in [0, 1), got {self.dropout!r}')
-        if self.hidden <= 0 or self.embed <= 0:
-            raise ConfigError(f'hidden and embed must be positive, got {self.hidden}, {self.embed}')
+        if not -1e6 < self.negative_slope < 1e6:  # NaN and inf fail too
+            raise ConfigError(f'negative_slope must be finite, got {self.negative_slope!r}')
         if self.compression:
             if self.task != 'regress':
                 raise ConfigError(f'compression is implemented for the collision predictors, '
@@ -124,6 +148,42 @@ class ModelConfig:
         if self.feature_size() < 1:
             raise ConfigError(f'in_size {self.in_size!r} is too small for {len(self.channels)} '
                               'unpadded 3x3 convolutions and the pooling')
+        params = self.parameter_estimate()
+        if params > MAX_PARAMETERS:
+            raise ConfigError(f'{self.modality} model of about {params:.1e} parameters, more '
+                              f'than {MAX_PARAMETERS:.1e} (channels {self.channels}, hidden '
+                              f'{self.hidden}, in_size {self.in_size})')
+        largest = self.largest_feature_map()
+        if largest > MAX_FEATURE_VALUES:
+            raise ConfigError(f'{self.modality} model with a feature map of {largest:.1e} '
+                              f'values per sample, more than {MAX_FEATURE_VALUES:.1e} '
+                              f'(channels {self.channels}, in_size {self.in_size})')
+
+    def _check_types(self) -> None:
+        """Raise ConfigError unless every field has its type (a config read from a file
+        may hold anything JSON or a pickle of plain data can)."""
+        def is_int(v: object) -> bool:  # numpy integers too, not bool (nor 8.0)
+            return isinstance(v, numbers.Integral) and not isinstance(v, bool)
+
+        for name in _INT_FIELDS:
+            v = getattr(self, name)
+            if not is_int(v):
+                raise ConfigError(f'{name} must be an int, got {v!r}')
+            object.__setattr__(self, name, int(v))
+        for name in _STR_FIELDS:
+            v = getattr(self, name)
+            if not isinstance(v, str):
+                raise ConfigError(f'{name} must be a str, got {v!r}')
+        for name in ('dropout', 'negative_slope'):
+            v = getattr(self, name)
+            if not isinstance(v, numbers.Real) or isinstance(v, bool):
+                raise ConfigError(f'{name} must be a number, got {v!r}')
+            object.__setattr__(self, name, float(v))
+        for name in ('channels', 'pool_after'):
+            v = getattr(self, name)
+            if not isinstance(v, (tuple, list)) or not all(is_int(c) for c in v):
+                raise ConfigError(f'{name} must be ints, got {v!r}')
+            object.__setattr__(self, name, tuple(int(c) for c in v))
 
     @property
     def uses_events(self) -> bool:
@@ -171,6 +231,35 @@ class ModelConfig:
         """Shape (C, H, W) of one input sample, ``name`` in :attr:`input_names`."""
         ch = {'events': self.event_channels, 'rgb': self.rgb_channels}[name]
         return (ch, self.in_size, self.in_size)
+
+    def parameter_estimate(self) -> int:
+        """Parameters of the float network of this config (a compressed one adds its
+        quantizers' few): the convolutions, batch norms, fully connected layers and, for
+        fusion, the attention. Computed from the sizes, before building anything."""
+        def encoder(c: int) -> int:
+            n = 0
+            for out in self.channels:
+                n += 9 * c * out + out + 2 * out  # conv weight and bias, batch norm
+                c = out
+            flat = c * self.feature_size() ** 2
+            return n + (flat + 1) * self.hidden + (self.hidden + 1) * self.embed
+
+        n_out = len(self.outputs)
+        if self.modality != 'fusion':
+            return encoder(self.event_channels or self.rgb_channels) + (self.embed + 1) * n_out
+        return (encoder(self.event_channels) + encoder(self.rgb_channels)
+                + 3 * (self.embed + 1) * self.embed + (2 * self.embed + 1) * n_out)
+
+    def largest_feature_map(self) -> int:
+        """Values of the largest conv feature map of one sample (channels x height x
+        width, before pooling)."""
+        s, largest = self.in_size, 0
+        for block, c in enumerate(self.channels, start=1):
+            s -= 2
+            largest = max(largest, c * max(s, 0) ** 2)
+            if block in self.pool_after:
+                s //= 2
+        return largest
 
     def feature_size(self) -> int:
         """Spatial size of the last feature map (2 for the paper's 80 x 80 input)."""

@@ -20,13 +20,19 @@ import json
 import os
 import sys
 import warnings
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import numpy as np
 
 from eva_ros.errors import ConfigError, EvaError, ModelLoadError, user_error
-from eva_ros.models.checkpoint import FORMAT_VERSION, Checkpoint, atomic_write, load_checkpoint
+from eva_ros.models.checkpoint import (
+    FORMAT_VERSION,
+    Checkpoint,
+    atomic_write,
+    check_finite,
+    load_checkpoint,
+)
 from eva_ros.models.config import ModelConfig, TargetNorm
 
 OUTPUT_NAME = 'prediction'
@@ -36,12 +42,18 @@ CHECK_ATOL = 1e-4
 
 
 def export_bytes(ckpt: Checkpoint, opset: int = OPSET) -> bytes:
-    """The ONNX model (with eva_ros metadata) for ``ckpt``, as bytes."""
+    """The ONNX model (with eva_ros metadata) for ``ckpt``, as bytes.
+
+    Raises:
+        ModelLoadError: the weights hold NaN or inf (checked here too: a checkpoint made
+            in memory has not been through :func:`load_checkpoint`).
+    """
     import onnx
     import torch
 
     from eva_ros.models.nets import Denormalised, example_inputs
 
+    check_finite(ckpt.state_dict, ckpt.path or 'in memory')
     cfg = ckpt.config
     model = Denormalised(ckpt.build(), ckpt.norm).eval()
     buf = io.BytesIO()
@@ -114,10 +126,6 @@ def check_export(ckpt: Checkpoint, onnx_model: bytes | str | os.PathLike, batch:
     Raises:
         ModelLoadError: when onnxruntime is missing.
     """
-    import torch
-
-    from eva_ros.models.nets import Denormalised
-
     try:
         import onnxruntime as ort
     except ImportError:
@@ -125,15 +133,30 @@ def check_export(ckpt: Checkpoint, onnx_model: bytes | str | os.PathLike, batch:
                              '(pip install onnxruntime)') from None
     src = onnx_model if isinstance(onnx_model, bytes) else str(onnx_model)
     session = ort.InferenceSession(src, providers=['CPUExecutionProvider'])
+    return probe_difference(ckpt, lambda feeds: session.run([OUTPUT_NAME], feeds)[0], batch,
+                            seed)
+
+
+def probe_difference(ckpt: Checkpoint, run: Callable[[dict[str, np.ndarray]], np.ndarray],
+                     batch: int = 4, seed: int = 0) -> float:
+    """Max difference between ``run(feeds)`` (an ONNX graph: {input name: (batch, C, 80,
+    80) float32} -> (batch, outputs)) and ``ckpt`` in torch on a fixed probe (seeded
+    uniform inputs in [-1, 1]), measured as :func:`check_export` says; NaN when either
+    gives a non-finite value (or ``run`` another shape). What the export gates on, and
+    what the ONNX backend checks a checkpoint's sibling .onnx with."""
+    import torch
+
+    from eva_ros.models.nets import Denormalised
+
     cfg = ckpt.config
     rng = np.random.default_rng(seed)
     feeds = {n: rng.uniform(-1, 1, (batch, *cfg.input_shape(n))).astype(np.float32)
              for n in cfg.input_names}
-    got = session.run([OUTPUT_NAME], feeds)[0]
+    got = np.asarray(run(feeds))
     model = Denormalised(ckpt.build(), ckpt.norm).eval()
     with torch.no_grad():
         want = model(*(torch.from_numpy(feeds[n]) for n in cfg.input_names)).numpy()
-    if not (np.isfinite(got).all() and np.isfinite(want).all()):
+    if got.shape != want.shape or not (np.isfinite(got).all() and np.isfinite(want).all()):
         return float('nan')
     return float((np.abs(got - want) / np.maximum(1.0, np.abs(want))).max())
 

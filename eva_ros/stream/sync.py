@@ -9,10 +9,18 @@ Rule, for a window covering ROS time [end - length, end) (ns):
 
 Frames later than the window's end are never used (that would be the future). A
 window waits until its frame is known: a frame inside it arrived, or a frame at or
-past its end arrived (frames come in stamp order, so none inside can follow), or the
+past its end is kept (frames come in stamp order, so none inside can follow), or the
 ROS clock passed end + ``max_wait_ns`` (:meth:`Synchronizer.tick`), or more than
-``max_windows`` windows wait (the oldest is decided with what is there). Frames are
-kept in a ring of ``max_frames``; nothing grows with run time.
+``max_windows`` windows wait (the oldest is decided with what is there).
+
+Frames are judged by the event clock, the end of the newest window pushed
+(:attr:`Synchronizer.clock_ns`): a frame stamped more than ``max_skew_ns`` from it,
+ahead or behind (a camera clock far off, a stamp glitch), is refused and counted
+(``SyncStats.frames_off_clock``); frames that came before the first window and are that
+far from it go (counted) when it comes. At most ``max_frames`` frames are kept: beyond,
+the one farthest from the event clock goes (normally the oldest; a frame from the far
+future would otherwise never leave, and push out every good one). Nothing grows with
+run time.
 """
 
 from __future__ import annotations
@@ -57,6 +65,8 @@ class SyncStats:
     """Frames pushed."""
     frames_out_of_order: int = 0
     """Frames stamped before an earlier-pushed one (kept in stamp order)."""
+    frames_off_clock: int = 0
+    """Frames dropped for a stamp more than max_skew_ns from the event clock."""
 
 
 class Synchronizer:
@@ -68,9 +78,12 @@ class Synchronizer:
         max_wait_ns: how long past its end a window waits for a frame (ROS time).
         image_shape: shape of the zero image for 'zeros'.
         max_windows, max_frames: buffer bounds.
+        max_skew_ns: farthest a frame's stamp may be from the event clock (the newest
+            window's end), ahead or behind; at least ``max_image_age_ns``.
 
     Raises:
-        ConfigError: unknown missing policy, negative durations, bounds < 1.
+        ConfigError: unknown missing policy, negative durations, bounds < 1, a skew
+            below the image age.
     """
 
     def __init__(
@@ -81,6 +94,7 @@ class Synchronizer:
         image_shape: tuple[int, ...] = (3, 80, 80),
         max_windows: int = 16,
         max_frames: int = 8,
+        max_skew_ns: int = 1_000_000_000,
     ) -> None:
         if missing not in MISSING_POLICIES:
             raise ConfigError(f'missing image policy {missing!r} is not one of {MISSING_POLICIES}')
@@ -91,25 +105,39 @@ class Synchronizer:
             )
         if max_windows < 1 or max_frames < 1:
             raise ConfigError(f'buffer sizes {max_windows}, {max_frames} must be >= 1')
+        if max_skew_ns < max_image_age_ns:
+            raise ConfigError(f'max_skew_ns {max_skew_ns} must be at least max_image_age_ns '
+                              f'{max_image_age_ns} (else frames old enough to use are refused)')
         self.max_image_age_ns = int(max_image_age_ns)
         self.missing = missing
         self.max_wait_ns = int(max_wait_ns)
         self.max_windows = int(max_windows)
         self.max_frames = int(max_frames)
+        self.max_skew_ns = int(max_skew_ns)
         self._zeros = np.zeros(image_shape, dtype=np.float32)
         self._zeros.flags.writeable = False
         self._stamps: list[int] = []
         self._images: list[np.ndarray] = []
+        self._arrivals: list[int] = []  # arrival number of each kept frame
         self._windows: collections.deque[Window] = collections.deque()
-        self._latest_stamp: int | None = None
+        self._latest_stamp: int | None = None  # of the frames pushed, for out-of-order
+        self._clock_ns: int | None = None
         self.stats = SyncStats()
 
     def reset(self) -> None:
         """Drop waiting windows and kept frames (e.g. time went back)."""
         self._stamps.clear()
         self._images.clear()
+        self._arrivals.clear()
         self._windows.clear()
         self._latest_stamp = None
+        self._clock_ns = None
+
+    @property
+    def clock_ns(self) -> int | None:
+        """The event clock: ROS stamp (ns) of the newest window's end since construction
+        or :meth:`reset`; None before the first window."""
+        return self._clock_ns
 
     @property
     def waiting(self) -> int:
@@ -117,28 +145,59 @@ class Synchronizer:
         return len(self._windows)
 
     def push_image(self, stamp_ns: int, image: np.ndarray) -> list[Pair]:
-        """Add a frame (stamp in ROS ns); return the pairs this decided."""
+        """Add a frame (stamp in ROS ns); return the pairs this decided. A frame more
+        than ``max_skew_ns`` from :attr:`clock_ns` is refused (counted, ``[]``)."""
         self.stats.frames += 1
+        clock = self._clock_ns
+        if clock is not None and abs(stamp_ns - clock) > self.max_skew_ns:
+            self.stats.frames_off_clock += 1
+            return []
         if self._latest_stamp is not None and stamp_ns < self._latest_stamp:
             self.stats.frames_out_of_order += 1
         k = bisect.bisect_right(self._stamps, stamp_ns)
         self._stamps.insert(k, stamp_ns)
         self._images.insert(k, image)
+        self._arrivals.insert(k, self.stats.frames)
         if len(self._stamps) > self.max_frames:
-            del self._stamps[0]
-            del self._images[0]
+            self._evict()
         if self._latest_stamp is None or stamp_ns > self._latest_stamp:
             self._latest_stamp = stamp_ns
         return self._release(now_ns=None)
 
     def push_window(self, window: Window) -> list[Pair]:
         """Add a closed window; return the pairs this decided (in window order)."""
+        if self._clock_ns is None:
+            # the first window: the frames that came before it are judged now
+            far = [i for i, t in enumerate(self._stamps)
+                   if abs(t - window.stamp_ns) > self.max_skew_ns]
+            for i in reversed(far):
+                self._drop(i)
+            self.stats.frames_off_clock += len(far)
+            if far:  # out of order is then judged against the frames kept
+                self._latest_stamp = self._stamps[-1] if self._stamps else None
+        if self._clock_ns is None or window.stamp_ns > self._clock_ns:
+            self._clock_ns = window.stamp_ns
         self._windows.append(window)
         out: list[Pair] = []
         while len(self._windows) > self.max_windows:
             self.stats.forced += 1
             self._decide(self._windows.popleft(), out)
         return out + self._release(now_ns=None)
+
+    def _evict(self) -> None:
+        """Drop the frame farthest from the event clock (the oldest of equals); before
+        the first window, with no clock to judge by, the first to arrive."""
+        clock = self._clock_ns
+        if clock is None:
+            k = self._arrivals.index(min(self._arrivals))
+        else:
+            k = max(range(len(self._stamps)), key=lambda i: (abs(self._stamps[i] - clock), -i))
+        self._drop(k)
+
+    def _drop(self, k: int) -> None:
+        del self._stamps[k]
+        del self._images[k]
+        del self._arrivals[k]
 
     def tick(self, now_ns: int) -> list[Pair]:
         """Decide the windows whose wait (end + max_wait_ns) the ROS clock has passed."""
@@ -173,7 +232,7 @@ class Synchronizer:
             w = self._windows[0]
             known = (
                 self._inside(w) is not None
-                or (self._latest_stamp is not None and self._latest_stamp >= w.stamp_ns)
+                or (bool(self._stamps) and self._stamps[-1] >= w.stamp_ns)
                 or (now_ns is not None and now_ns >= w.stamp_ns + self.max_wait_ns)
             )
             if not known:

@@ -114,7 +114,7 @@ def test_config_errors():
         ModelConfig(modality='ir')
     with pytest.raises(ConfigError, match='windows_stacked must be 1 or 2, got 3'):
         ModelConfig(windows_stacked=3)
-    with pytest.raises(ConfigError, match='window_us must be positive'):
+    with pytest.raises(ConfigError, match=r'window_us 0 is out of range \[1, 1000000\]'):
         ModelConfig(window_us=0)
     with pytest.raises(ConfigError, match=r'dropout must be in \[0, 1\)'):
         ModelConfig(dropout=1.0)

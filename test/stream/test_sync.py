@@ -77,10 +77,133 @@ def test_buffers_are_bounded():
     for i in range(100):
         out += sync.push_window(window(i, 20 * (i + 1)))
     assert sync.waiting == 4
-    assert len(out) == 96 and sync.stats.forced == 96
-    for i in range(50):
-        sync.push_image(10_000 * MS + i, image(0))
-    assert len(sync._stamps) == 3
+    assert [p.window.index for p in out] == list(range(96)) and sync.stats.forced == 96
+
+
+def test_frames_beyond_the_bound_go_farthest_from_the_event_clock_first():
+    """Ten frames ahead of the newest window, three kept: the three nearest its end
+    (120 ms), seen in which frames the next windows get."""
+    sync = Synchronizer(max_image_age_ns=20 * MS, max_frames=3)
+    sync.push_window(window(0, 120))  # no frame: zeros
+    for t in range(130, 180, 5):  # 130, 135, ..., 175 ms
+        sync.push_image(t * MS, image(t / 1000))
+    got = {}
+    for k, end in ((1, 140), (2, 160), (3, 180)):
+        got.update({p.window.index: p.image_stamp_ns for p in sync.push_window(window(k, end))})
+    got.update({p.window.index: p.image_stamp_ns for p in sync.tick(1 << 62)})
+    # kept: 130, 135, 140 ([120, 140) has 130 and 135; [140, 160) has 140; [160, 180) none,
+    # 140 is 40 ms old); unbounded, window 3 would have had 175
+    assert got == {1: 135 * MS, 2: 140 * MS, 3: None}
+
+
+# -- frames stamped far from the event clock (a camera clock off, a glitch) --------------
+HOUR = 3600 * 1000 * MS
+
+
+def stream(sync, n, extra=None, window_first=False):
+    """n windows of 20 ms ending at 1020, 1040, ... ms, each with its frame stamped 10 ms
+    before its end; ``extra(k)`` gives more frame stamps (ns) pushed beside window k's.
+    Returns {window index: stamp of the frame it got} (None: zeros)."""
+    got = {}
+
+    def take(pairs):
+        for p in pairs:
+            assert p.window.index not in got
+            got[p.window.index] = p.image_stamp_ns
+
+    for k in range(n):
+        end = 1000 + 20 * (k + 1)
+        if window_first:
+            take(sync.push_window(window(k, end)))
+        take(sync.push_image((end - 10) * MS, image(k)))
+        for stamp in (extra(k) if extra else ()):
+            take(sync.push_image(stamp, image(-1)))
+        if not window_first:
+            take(sync.push_window(window(k, end)))
+    take(sync.tick(1 << 62))
+    return got
+
+
+def own_frames(n):
+    return {k: (1000 + 20 * k + 10) * MS for k in range(n)}
+
+
+@pytest.mark.parametrize('window_first', [False, True])
+def test_frames_an_hour_ahead_are_refused_and_later_windows_get_their_own(window_first):
+    """0.2 s of frames stamped one hour ahead, beside the good ones (the issue: every
+    later window got a zero image, until a restart)."""
+    sync = Synchronizer()
+
+    def future(k):
+        return [(1000 + 20 * k + 10) * MS + HOUR] if 10 <= k < 20 else []
+
+    assert stream(sync, 40, future, window_first) == own_frames(40)
+    assert sync.stats.frames_off_clock == 10 and sync.stats.frames_out_of_order == 0
+
+
+def test_frames_an_hour_behind_are_refused_and_counted():
+    sync = Synchronizer()
+
+    def past(k):
+        return [(1000 + 20 * k + 10) * MS - HOUR] if 10 <= k < 20 else []
+
+    assert stream(sync, 40, past) == own_frames(40)
+    assert sync.stats.frames_off_clock == 10
+
+
+def test_frames_within_the_skew_but_ahead_do_not_push_out_the_good_ones():
+    """Ten frames 0.5 s ahead (within the default 1 s skew, so kept for now): at the
+    bound, they go before the frames near the windows (the oldest went before)."""
+    sync = Synchronizer()
+
+    def ahead(k):
+        return [(1000 + 20 * k + 10) * MS + 500 * MS] if 10 <= k < 20 else []
+
+    got = stream(sync, 40, ahead)
+    assert got == own_frames(40)
+    assert sync.stats.frames_off_clock == 0
+
+
+def test_frames_an_hour_ahead_before_the_first_window_go_when_it_comes():
+    """Before any window there is no event clock to judge a frame by: the first window
+    sets it, and the frames then an hour off go (counted)."""
+    sync = Synchronizer()
+    for i in range(6):
+        assert sync.push_image(HOUR + i * 20 * MS, image(-1)) == []
+    assert stream(sync, 20) == own_frames(20)
+    assert sync.stats.frames_off_clock == 6
+    # the first good frame came after (and before the stamps of) the hour-ahead ones; the
+    # later ones are judged against the frames kept
+    assert sync.stats.frames_out_of_order == 1
+    assert sync.clock_ns == 1400 * MS  # the newest window's end
+
+
+def test_the_skew_is_a_parameter():
+    sync = Synchronizer(max_skew_ns=100 * MS)
+
+    def ahead(k):
+        return [(1000 + 20 * k + 10) * MS + 200 * MS] if 10 <= k < 12 else []
+
+    assert stream(sync, 20, ahead) == own_frames(20)
+    assert sync.stats.frames_off_clock == 2
+    with pytest.raises(ConfigError, match='max_skew_ns 10000000 must be at least '
+                                          'max_image_age_ns 40000000'):
+        Synchronizer(max_image_age_ns=40 * MS, max_skew_ns=10 * MS)
+
+
+def test_reset_forgets_the_event_clock():
+    """A restart (time went back 5 s): the frames of the new pass are on the new clock."""
+    sync = Synchronizer()
+    assert stream(sync, 10) == own_frames(10)
+    sync.reset()
+    assert sync.clock_ns is None
+    got = {}
+    for k in range(5):  # 5 s earlier than the windows before the reset... and no refusal
+        end = 1000 + 20 * (k + 1) - 5000
+        sync.push_image((end - 10) * MS, image(k))
+        got.update({p.window.index: p.image_stamp_ns for p in sync.push_window(window(k, end))})
+    assert got == {k: (1000 + 20 * k + 10 - 5000) * MS for k in range(5)}
+    assert sync.stats.frames_off_clock == 0
 
 
 def test_out_of_order_frames_kept_sorted():
