@@ -13,7 +13,9 @@
 
   <buildtool_depend>ament_python</buildtool_depend>
 
+  <!-- ROS packages: the message packages and rclpy, as the modules are named -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
@@ -24,13 +26,21 @@
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>event_camera_msgs</exec_depend>
   <exec_depend>eva_ros_msgs</exec_depend>
+  <!-- Python libraries, one rosdep key each (test/test_declarations.py checks that every
+       module eva_ros imports has one, and a requirement in requirements/). The -pip keys,
+       and numba, llvmlite and onnx, come from requirements/ros-apt.txt in a venv on a
+       machine with ROS from apt: README, "Machine with ROS 2 Jazzy from apt". -->
+  <exec_depend>python3-llvmlite</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-onnx</exec_depend>
+  <exec_depend>python3-onnxruntime-pip</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-pytorch-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>python3-ruamel.yaml</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
-  <exec_depend>python3-matplotlib</exec_depend>
-  <exec_depend>python3-onnxruntime-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>ament_copyright</test_depend>

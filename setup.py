@@ -26,6 +26,9 @@ setup(
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),
         (f'share/{PACKAGE}/msg_docs', sorted(glob('msg_docs/*'))),
+        # ros2 launch eva_ros predictor.launch.py, and the parameters file it loads
+        (f'share/{PACKAGE}/launch', sorted(glob('launch/*.launch.py'))),
+        (f'share/{PACKAGE}/config', sorted(glob('config/*.yaml'))),
         *tree('bags'),
     ],
     install_requires=['setuptools'],

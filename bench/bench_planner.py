@@ -55,8 +55,8 @@ import numpy as np
 
 from eva_ros.bag.reader import Bag
 from eva_ros.errors import BagError, ConfigError, EvaError, user_error
-from eva_ros.nodes.demo import RANGES, Listener, Truth, _start, _stop, _tail
-from eva_ros.topics import COLLISION_ESTIMATE, EVENTS, IMAGES, resolved
+from eva_ros.nodes.demo import RANGES, Listener, Truth, _start, _stop, _tail, sensor_topics
+from eva_ros.topics import COLLISION_ESTIMATE, resolved
 
 PROG = 'bench_planner'
 ROOT = Path(__file__).resolve().parents[1]
@@ -253,8 +253,9 @@ def truths(bags: list[Path]) -> dict[Path, tuple[Truth, str]]:
 
 
 def run_one(bag: Path, truth: Truth, category: str, model: str, args, env: dict,
-            logs: Path) -> Throw:
-    """Predictor + replayer for one bag; this process scores. Raises RunError."""
+            logs: Path, topics: list[str]) -> Throw:
+    """Predictor + replayer for one bag; this process scores; the replayer waits for the
+    predictor on ``topics`` (:func:`eva_ros.nodes.demo.sensor_topics`). Raises RunError."""
     result = Throw(bag.name, category, model)
     log_p, log_r = logs / f'{model.replace("/", "_")}_{bag.name}_predictor.log', \
         logs / f'{model.replace("/", "_")}_{bag.name}_replayer.log'
@@ -281,7 +282,7 @@ def run_one(bag: Path, truth: Truth, category: str, model: str, args, env: dict,
             time.sleep(0.02)
         replayer = _start('eva_ros.nodes.replayer',
                           [str(bag), '--rate', str(args.rate), '--start-paused',
-                           '--wait-for', EVENTS.name, IMAGES.name, '--wait-count', '2'],
+                           '--wait-for', *topics, '--wait-count', '2'],
                           env, log_r)
         if not listener.resume_when_matched(replayer, deadline):
             raise RunError(f'the replayer did not come up: {_tail(log_r, 1)}')
@@ -473,12 +474,13 @@ def run(args) -> int:
     print(f'ROS_DOMAIN_ID={domain}, replay rate {args.rate:g}, logs in {logs}', flush=True)
     failed = 0
     results: dict[str, list[Throw]] = {}
+    topics = {model: sensor_topics(model, args.backend) for model in models}
     for model in models:
         print(f'\n-- {model}\n{THROW_HEADER}', flush=True)
         runs = results.setdefault(model, [])
         for bag in bags:
             try:
-                r = run_one(bag, *truth[bag], model, args, env, logs)
+                r = run_one(bag, *truth[bag], model, args, env, logs, topics[model])
             except RunError as exc:
                 r = Throw(bag.name, truth[bag][1], model, error=str(exc))
                 failed += 1

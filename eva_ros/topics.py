@@ -4,6 +4,12 @@ The nodes, the simulator's bag writer, the dataset builder, the demo and the ben
 take names and QoS from here (the nodes turn :class:`Qos` into an rclpy profile). The
 contract each topic follows is in ``msg_docs/README.md``. Output names starting with
 ``~/`` are relative to the predictor node (``/predictor/...`` by default).
+
+Namespaces: a :class:`Topic`'s ``name`` is its full name at the root namespace, as bags
+record it. The nodes use :attr:`Topic.node_name`: relative for the sensor inputs (and the
+replayer's bag topics, :func:`in_namespace`), so that ``-r __ns:=/drone1`` moves them to
+``/drone1/event_camera/events`` while at the root they stay ``/event_camera/events``;
+``/diagnostics`` and ``/clock`` stay global, as ROS tools expect them.
 """
 
 from __future__ import annotations
@@ -27,14 +33,28 @@ class Topic:
     name: str
     msgtype: str
     qos: Qos
+    relative: bool = False
+    """Used relative to the node's namespace (``name`` without its leading '/')."""
+
+    @property
+    def node_name(self) -> str:
+        """The name a node subscribes or publishes with: ``event_camera/events`` for a
+        relative topic (resolved in the node's namespace), else ``name``."""
+        return self.name[1:] if self.relative else self.name
 
 
 # -- sensors (as the drone's drivers publish them, and as bags record them) ------------
 EVENTS = Topic('/event_camera/events', 'event_camera_msgs/msg/EventPacket',
-               Qos(reliable=False, depth=1000))  # best_effort, as metavision_driver
-IMAGES = Topic('/camera/image_raw', 'sensor_msgs/msg/Image', Qos(reliable=False, depth=5))
+               Qos(reliable=False, depth=1000), relative=True)  # best_effort, as metavision_driver
+IMAGES = Topic('/camera/image_raw', 'sensor_msgs/msg/Image', Qos(reliable=False, depth=5),
+               relative=True)
+# image_transport's "compressed" transport of IMAGES: the base topic + '/compressed'
+COMPRESSED_IMAGES = Topic(IMAGES.name + '/compressed', 'sensor_msgs/msg/CompressedImage',
+                          Qos(reliable=False, depth=5), relative=True)
+IMAGE_TRANSPORTS = {'raw': IMAGES, 'compressed': COMPRESSED_IMAGES}
+"""The image input's topic for each transport (the predictor's ``image_transport``)."""
 CAMERA_INFO = Topic('/camera/camera_info', 'sensor_msgs/msg/CameraInfo',
-                    Qos(reliable=False, depth=5))
+                    Qos(reliable=False, depth=5), relative=True)
 # -- ground truth and metadata (recordings only) ------------------------------------------
 BALL = Topic('/vicon/ball', 'geometry_msgs/msg/PoseStamped', Qos(reliable=True))
 DRONE = Topic('/vicon/drone', 'geometry_msgs/msg/PoseStamped', Qos(reliable=True))
@@ -60,8 +80,19 @@ REPLAYER_NODE = 'replayer'
 
 
 def resolved(topic: Topic, node: str = PREDICTOR_NODE, namespace: str = '') -> str:
-    """The full name of ``topic`` for a node named ``node`` in ``namespace`` (no remaps)."""
+    """The full name of ``topic`` for a node named ``node`` in ``namespace`` (no remaps),
+    e.g. ``/drone1/predictor/collision_point``, ``/drone1/event_camera/events``."""
     ns = namespace.rstrip('/')
     if topic.name.startswith('~/'):
         return f'{ns}/{node}/{topic.name[2:]}'
+    if topic.relative:
+        return f'{ns}{topic.name}'
     return topic.name
+
+
+def in_namespace(recorded: str) -> str:
+    """The name the replayer plays a bag's topic ``recorded`` (a full name) on: relative,
+    so that the replayer's namespace applies as it does to the nodes' inputs (at the root
+    it is the recorded name; ``-r`` remaps work on either). ``/clock`` stays global: a
+    namespaced replay still drives the ``use_sim_time`` nodes."""
+    return recorded if recorded == CLOCK.name else recorded.lstrip('/')

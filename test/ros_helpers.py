@@ -250,6 +250,18 @@ def probe():
     p.close()
 
 
+def node_subscriptions(probe, node: str = 'predictor', namespace: str = '/') -> dict:
+    """The subscriptions (topic -> type names) of the remote ``node`` in ``namespace`` as
+    the probe's graph shows them; {} while that node is not discovered."""
+    from rclpy._rclpy_pybind11 import NodeNameNonExistentError
+
+    try:
+        subs = probe.node.get_subscriber_names_and_types_by_node(node, namespace)
+    except NodeNameNonExistentError:
+        return {}
+    return dict(subs)
+
+
 # -- synthetic sensor streams -----------------------------------------------------------
 def evt3_packets(seconds: float, events_per_s: float, t0_ns: int, seed: int = 0,
                  packet_us: int = 1000, width: int = 320, height: int = 320):

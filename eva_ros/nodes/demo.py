@@ -212,6 +212,21 @@ def _msg_class(topic: str):
     return Image
 
 
+def sensor_topics(model: str | None, backend: str = 'auto') -> list[str]:
+    """The sensor topics the predictor of ``model`` subscribes to (the events; the images
+    too when the model uses RGB), for the replayer's ``--wait-for``: a topic the predictor
+    does not read would never reach the subscriber count. None: no predictor, both."""
+    if model is None:
+        return [EVENTS.name, IMAGES.name]
+    from eva_ros.runtime.engine import PredictorConfig, load_model
+
+    loaded = load_model(PredictorConfig(model=model, backend=backend).validate())
+    try:
+        return [EVENTS.name, IMAGES.name] if loaded.config.uses_rgb else [EVENTS.name]
+    finally:
+        loaded.close()
+
+
 def _start(module: str, args: list[str], env: dict, log: Path) -> subprocess.Popen:
     out = log.open('w')
     return subprocess.Popen([sys.executable, '-m', module, *args], env=env, stdout=out,
@@ -298,7 +313,7 @@ def run(args) -> int:
         # this one, and the predictor would miss the start of the throw).
         replayer = _start('eva_ros.nodes.replayer',
                           [str(bag), '--rate', str(args.rate), '--start-paused',
-                           '--wait-for', EVENTS.name, IMAGES.name,
+                           '--wait-for', *sensor_topics(model, args.backend),
                            '--wait-count', '2' if model is not None else '1'],
                           env, logs / 'replayer.log')
         if not listener.resume_when_matched(replayer, deadline):

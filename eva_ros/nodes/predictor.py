@@ -1,8 +1,12 @@
 """The ``predictor`` node: collision point and time to collision at 50 Hz.
 
-Subscribes to ``/event_camera/events`` (event_camera_msgs/EventPacket) and
-``/camera/image_raw`` (sensor_msgs/Image) with sensor-data QoS (best_effort, matches
-metavision_driver; rename by remapping), and publishes, one per closed 20 ms window:
+Subscribes to ``event_camera/events`` (event_camera_msgs/EventPacket) and, for a model
+that uses RGB only, to ``camera/image_raw`` (sensor_msgs/Image) or, with
+``image_transport`` compressed, ``camera/image_raw/compressed``
+(sensor_msgs/CompressedImage, JPEG or PNG), with sensor-data QoS (best_effort, matches
+metavision_driver). The input names are relative: at the root namespace they are
+``/event_camera/events``..., under ``-r __ns:=/drone1`` ``/drone1/event_camera/events``...;
+rename them by remapping. It publishes, one per closed 20 ms window:
 
 - ``~/collision_point`` geometry_msgs/PointStamped: stamp = window end (ROS time),
   frame_id = ``drone_frame``, point = (0, y, z) m;
@@ -43,17 +47,17 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from eva_ros_msgs.msg import CollisionEstimate
 from event_camera_msgs.msg import EventPacket
 from geometry_msgs.msg import PointStamped
-from rclpy._rclpy_pybind11 import RCLError
+from rclpy._rclpy_pybind11 import RCLError, RCLInvalidROSArgsError
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.utilities import remove_ros_args
-from sensor_msgs.msg import Image, TimeReference
+from sensor_msgs.msg import CompressedImage, Image, TimeReference
 from visualization_msgs.msg import Marker
 
-from eva_ros.errors import EvaError, user_error
+from eva_ros.errors import ConfigError, EvaError, user_error
 from eva_ros.nodes.dds import use_large_shm_segments
 from eva_ros.nodes.declare import declare_parameters, overrides, qos_profile
 from eva_ros.nodes.intake import IntakeGroup, SensorIntake
@@ -73,7 +77,7 @@ from eva_ros.topics import (
     COLLISION_POINT,
     DIAGNOSTICS,
     EVENTS,
-    IMAGES,
+    IMAGE_TRANSPORTS,
     MARKER,
     PREDICTOR_NODE,
     TIME_TO_COLLISION,
@@ -89,8 +93,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog='predictor',
         description='Predict where and when a thrown ball hits the drone, from an event camera '
-        'and an RGB camera, one prediction per 20 ms window. Topics: in '
-        f'{EVENTS.name}, {IMAGES.name} (best_effort); out {COLLISION_POINT.name}, '
+        'and an RGB camera, one prediction per 20 ms window. Topics (relative to the '
+        f'namespace): in {EVENTS.node_name}, {IMAGE_TRANSPORTS["raw"].node_name} or '
+        f'{IMAGE_TRANSPORTS["compressed"].node_name} (RGB models; best_effort); out '
+        f'{COLLISION_POINT.name}, '
         f'{TIME_TO_COLLISION.name}, {COLLISION_ESTIMATE.name} (tracker models), '
         f'{MARKER.name}, {DIAGNOSTICS.name}. Options set the ROS '
         'parameters of the same names (--ros-args -p model:=evs works too; options given '
@@ -143,8 +149,13 @@ class PredictorNode(Node):
         super().__init__(PREDICTOR_NODE, parameter_overrides=overrides(given))
         self.config = PredictorConfig(**declare_parameters(self, PARAMS)).validate()
         self.model = load_model(self.config)
+        images = IMAGE_TRANSPORTS[self.config.image_transport]
+        # the names as subscribed (namespace and remaps applied), for logs and diagnostics
+        self._events_topic = self.resolve_topic_name(EVENTS.node_name)
+        self._images_topic = self.resolve_topic_name(images.node_name)
         self.engine = Engine(self.config, self.model, self._publish, self._now_ns,
-                             log=self._warn, events_topic=EVENTS.name, images_topic=IMAGES.name,
+                             log=self._warn, events_topic=self._events_topic,
+                             images_topic=self._images_topic,
                              publish_estimate=self._publish_estimate)
         warm = self.engine.warm_up()  # before subscribing: see Engine.warm_up
 
@@ -156,13 +167,15 @@ class PredictorNode(Node):
         sensor = qos_profile(EVENTS.qos, depth=self.config.event_queue)
         # served by the intake thread, not the executor (eva_ros.nodes.intake)
         group = IntakeGroup()
-        subs = [self.create_subscription(EventPacket, EVENTS.name, self._on_packet, sensor,
+        subs = [self.create_subscription(EventPacket, EVENTS.node_name, self._on_packet, sensor,
                                          raw=True, qos_overriding_options=overridable,
-                                         callback_group=group),
-                self.create_subscription(Image, IMAGES.name, self._on_image,
-                                         qos_profile(IMAGES.qos), raw=True,
-                                         qos_overriding_options=overridable,
                                          callback_group=group)]
+        if self.engine.uses_images:  # an events-only model does not subscribe to frames
+            cls = CompressedImage if self.config.image_transport == 'compressed' else Image
+            subs.append(self.create_subscription(cls, images.node_name, self._on_image,
+                                                 qos_profile(images.qos), raw=True,
+                                                 qos_overriding_options=overridable,
+                                                 callback_group=group))
         self._intake = SensorIntake(self, group, subs, self._warn)
         # predictions are few and matter: reliable, so a planner misses none
         self._point_pub = self.create_publisher(PointStamped, COLLISION_POINT.name,
@@ -185,7 +198,9 @@ class PredictorNode(Node):
         self._out = OutputWriter(self.config.drone_frame, self.engine.model_name)
         self._estimates = EstimateWriter(self.config.drone_frame)
         self._marker = self._marker_template()
-        self._diag_name = f'{self.get_name()}: collision prediction'
+        # one /diagnostics for all: the namespace tells two drones' predictors apart
+        # ('drone1/predictor: ...'; at the root 'predictor: ...')
+        self._diag_name = f'{self.get_fully_qualified_name().lstrip("/")}: collision prediction'
         self._prev: Snapshot | None = None
         # 1 Hz in wall time: diagnostics must go on when sim time stops
         self.create_timer(1.0, self._publish_diagnostics,
@@ -199,8 +214,8 @@ class PredictorNode(Node):
             outputs.append(self._estimate_pub.topic_name)
         self.get_logger().info(
             f'model {self.engine.model_name} ({self.model.backend}, {self.config.threads} '
-            f'thread(s)) from {self.model.source}; {EVENTS.name}'
-            + (f' + {IMAGES.name}' if self.engine.uses_images else '')
+            f'thread(s)) from {self.model.source}; {self._events_topic}'
+            + (f' + {self._images_topic}' if self.engine.uses_images else '')
             + f' -> {", ".join(outputs)} (warm-up {warm * 1e3:.0f} ms)')
 
     # -- callbacks (intake thread): hand the bytes over, nothing else ------------------
@@ -251,7 +266,8 @@ class PredictorNode(Node):
     # -- diagnostics (executor, 1 Hz wall time) --------------------------------------------
     def _publish_diagnostics(self) -> None:
         cur = self.engine.snapshot()
-        level, message, values = diagnostics(self._prev, cur, IMAGES.name, EVENTS.name)
+        level, message, values = diagnostics(self._prev, cur, self._images_topic,
+                                             self._events_topic)
         self._prev = cur
         status = DiagnosticStatus(level=bytes([level]), name=self._diag_name, message=message,
                                   hardware_id=self.engine.model_name,
@@ -274,7 +290,11 @@ class PredictorNode(Node):
 def main(argv: list[str] | None = None) -> int:
     """Console script ``predictor``; returns the exit code."""
     argv = sys.argv if argv is None else ['predictor', *argv]
-    ns = build_parser().parse_args(remove_ros_args(argv)[1:])
+    try:
+        ns = build_parser().parse_args(remove_ros_args(argv)[1:])
+    except RCLInvalidROSArgsError as exc:  # e.g. a --params-file missing or not YAML
+        # one line: rcl's message without the C source locations it appends
+        return user_error('predictor: error', ConfigError(str(exc).split(', at /')[0]))
     use_large_shm_segments()  # camera frames through shared memory, not UDP fragments
     # The worker waits for the GIL while the intake and executor threads run Python; by
     # default a waiting thread gets it only after 5 ms. 0.2 ms bounds that wait for the

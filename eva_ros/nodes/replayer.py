@@ -5,6 +5,13 @@ topic, with the recorded QoS (best_effort stays best_effort), at its recorded re
 time divided by ``rate``; ``/clock`` is ticked at ``clock_hz`` for ``use_sim_time``
 nodes. The schedule itself lives in :mod:`eva_ros.runtime.player` (no rclpy there).
 
+The recorded topics are played relative to the node's namespace
+(:func:`eva_ros.topics.in_namespace`): at the root they are the recorded names, and
+``--ros-args -r __ns:=/drone1`` plays ``/event_camera/events`` on
+``/drone1/event_camera/events``, so two replayers can feed two namespaced predictors;
+``-r /event_camera/events:=/x`` remaps one topic. ``/clock`` stays global. The
+``topics``, ``exclude`` and ``wait_for`` parameters name the recorded topics.
+
     replayer BAG [--rate R] [--loop] [--start-offset S] [--topics T ...] [--exclude T ...]
                  [--clock-hz HZ] [--start-paused] [--wait-for T ...] [--ros-args ...]
 
@@ -35,6 +42,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 import rclpy
+from rclpy._rclpy_pybind11 import RCLInvalidROSArgsError
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -50,7 +58,7 @@ from eva_ros.nodes.dds import use_large_shm_segments
 from eva_ros.nodes.declare import declare_parameters, overrides, qos_profile
 from eva_ros.runtime.params import Value, add_options, declarations, given_options
 from eva_ros.runtime.player import Player, ReplayConfig, wait_topics
-from eva_ros.topics import CLOCK, REPLAYER_NODE, Qos
+from eva_ros.topics import CLOCK, REPLAYER_NODE, Qos, in_namespace
 
 PARAMS = declarations(ReplayConfig)
 """Every parameter: descriptor, option and validation come from these."""
@@ -71,8 +79,10 @@ def build_parser() -> argparse.ArgumentParser:
         f'QoS, recorded timing scaled by --rate, {CLOCK.name} for use_sim_time. Before '
         'playing, it waits up to --wait-timeout for subscribers on the sensor topics it plays '
         '(or the --wait-for topics), so that a short bag is not lost to discovery; --no-wait '
-        'plays at once, as ros2 bag play does. ROS parameters of the same names work too '
-        '(--ros-args -p rate:=2.0); options given here win.',
+        'plays at once, as ros2 bag play does. The recorded topics are played relative to '
+        'the namespace (--ros-args -r __ns:=/drone1 plays /drone1/event_camera/events; '
+        f'{CLOCK.name} stays global; -r remaps work). ROS parameters of the same names work '
+        'too (--ros-args -p rate:=2.0); options given here win.',
         epilog='services: ~/pause, ~/resume (std_srvs/Trigger). Exit codes: 0 done or '
         'interrupted, 1 the bag could not be read to its end (one line naming the bag and the '
         'message index; the summary says how many messages were not played), 2 bad bag, '
@@ -131,7 +141,8 @@ class ReplayerNode(Node):
                 continue
             if info.qos.note:
                 self.get_logger().info(f'{name}: {info.qos.note}')
-            self._pubs[name] = self.create_publisher(cls, name, playback_profile(info.qos))
+            self._pubs[name] = self.create_publisher(cls, in_namespace(name),
+                                                     playback_profile(info.qos))
         if not self._pubs:
             raise ConfigError(f'nothing to play from {self.config.bag!r}: topics '
                               f'{wanted!r}, skipped {sorted(skipped)!r}')
@@ -144,8 +155,8 @@ class ReplayerNode(Node):
         self.player.stats.skipped.update(skipped)
         self.create_service(Trigger, '~/pause', self._on_pause)
         self.create_service(Trigger, '~/resume', self._on_resume)
-        listing = ', '.join(f'{n} ({self.bag.topics[n].qos.reliability})'
-                            for n in self._pubs)
+        listing = ', '.join(f'{pub.topic_name} ({self.bag.topics[n].qos.reliability})'
+                            for n, pub in self._pubs.items())
         self.get_logger().info(
             f'playing {self.config.bag} ({self.bag.storage}, '
             f'{(self.bag.end_ns - self.bag.start_ns) / 1e9:.3f} s) at rate '
@@ -216,7 +227,11 @@ def stop_on_signals() -> Iterator[threading.Event]:
 def main(argv: list[str] | None = None) -> int:
     """Console script ``replayer``; returns the exit code."""
     argv = sys.argv if argv is None else ['replayer', *argv]
-    ns = build_parser().parse_args(remove_ros_args(argv)[1:])
+    try:
+        ns = build_parser().parse_args(remove_ros_args(argv)[1:])
+    except RCLInvalidROSArgsError as exc:  # e.g. a --params-file missing or not YAML
+        # one line: rcl's message without the C source locations it appends
+        return user_error('replayer: error', ConfigError(str(exc).split(', at /')[0]))
 
     use_large_shm_segments()  # camera frames through shared memory, not UDP fragments
     with stop_on_signals() as stop:

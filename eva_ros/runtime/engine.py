@@ -16,8 +16,10 @@ Two kinds of model:
   :class:`Prediction` of the window;
 - a ball detector (``task='detect'``: ``track-evs``, ``track-fusion`` or a detector
   file) followed by a :class:`~eva_ros.track.tracker.BallTracker`. Each window's
-  detection (when its visibility probability is at least ``detect_threshold``, with
-  the detector's standard deviations times ``detect_sigma_scale``) is fed to the tracker
+  detection (when its visibility probability is at least ``detect_threshold``), measured
+  again on the window's own events at full resolution (``refine_events``, default on:
+  :func:`eva_ros.track.refine.refine`; none when the refinement finds no ball there),
+  its standard deviations times ``detect_sigma_scale``, is fed to the tracker
   in window order, at the window's middle in sensor time, TTC counted from its end (the
   stamp, as the labels). Every window gives an :class:`Estimate` (the tracker's state,
   ``publish_estimate``), and a :class:`Prediction` while a track exists (state
@@ -51,8 +53,9 @@ import numpy as np
 from eva_ros.errors import ConfigError, DecodeError, ModelLoadError, WindowError
 from eva_ros.models import backend as _backend
 from eva_ros.runtime.params import check_all, param
+from eva_ros.stream.image import MAX_PIXELS
 from eva_ros.stream.sync import MISSING_POLICIES
-from eva_ros.topics import EVENTS, IMAGES
+from eva_ros.topics import EVENTS, IMAGE_TRANSPORTS, IMAGES
 from eva_ros.track.camera import CameraModel
 
 if TYPE_CHECKING:
@@ -95,11 +98,27 @@ class PredictorConfig:
     max_image_age_ms: float = param(20.0, 'oldest RGB frame (before the window end) paired '
                                     'with a window that has none inside (as the dataset)',
                                     unit='ms', min=0.0, max=10_000.0)
+    # A camera clock far off, or one glitched stamp, must not fill the frame buffer with
+    # frames no window will use (eva_ros.stream.sync): 1 s is ~50 frames, far more than
+    # any pairing looks back (max_image_age_ms) or any latency between the two sensors.
+    max_image_skew_ms: float = param(1000.0, 'RGB frames stamped further than this from the '
+                                     'newest window end (ahead or behind) are dropped '
+                                     '(counted); at least max_image_age_ms', unit='ms',
+                                     min=20.0, max=3_600_000.0)
     image_wait_ms: float = param(30.0, 'how long past its end a window waits for its frame',
                                  unit='ms', min=0.0, max=10_000.0)
     missing_image_policy: str = param('zeros', 'no frame for a window: zeros = predict with a '
                                       'zero image, skip = no prediction',
                                       choices=MISSING_POLICIES)
+    image_transport: str = param('raw', 'RGB frames as sensor_msgs/Image on camera/image_raw '
+                                 '(raw) or as sensor_msgs/CompressedImage, JPEG or PNG, on '
+                                 'camera/image_raw/compressed (compressed, as image_transport '
+                                 'publishes them); image models only',
+                                 choices=tuple(IMAGE_TRANSPORTS))
+    max_image_pixels: int = param(MAX_PIXELS, 'larger RGB frames (width x height; compressed: '
+                                  'by their header) are dropped before any conversion '
+                                  '(counted); default 2^23, a little above the IMX219 '
+                                  '(3280 x 2464)', unit='px', min=1, max=2**31)
     max_window_wait_ms: float = param(10.0, 'a window with no later event closes this long '
                                       'after its end (ROS clock; a quiet scene)', unit='ms',
                                       min=0.0, max=10_000.0)
@@ -124,7 +143,12 @@ class PredictorConfig:
                                     '(tracker models)', min=0.0, max=1.0)
     detect_sigma_scale: float = param(1.0, "factor on the detector's standard deviations of "
                                       'the ball centre and radius (tracker models; > 1 '
-                                      'trusts it less)', min=0.01, max=100.0)
+                                      'trusts it less; with refine_events, on those of the '
+                                      'refinement)', min=0.01, max=100.0)
+    refine_events: bool = param(True, "measure each detection again on the window's events "
+                                'at full sensor resolution (eva_ros.track.refine; tracker '
+                                "models): the detector's 80 x 80 view gives a radius 15-19 % "
+                                'off, the refinement 4 %')
     # The tracker's own default (0.2 s) would end most tracks before the collision: with
     # no barrier, the ball leaves the camera's view a median 346 ms before it crosses the
     # drone's plane, so a track must coast for up to ~0.8 s.
@@ -161,6 +185,10 @@ class PredictorConfig:
             raise ConfigError(f'stream_timeout_ms {self.stream_timeout_ms:g} must be less than '
                               f'max_window_wait_ms + 100 = {self.max_window_wait_ms + 100:g} '
                               '(else packets after a stall would restart the stream)')
+        if self.max_image_skew_ms < self.max_image_age_ms:
+            raise ConfigError(f'max_image_skew_ms {self.max_image_skew_ms:g} must be at least '
+                              f'max_image_age_ms {self.max_image_age_ms:g} (else frames old '
+                              'enough to pair would be dropped)')
         if not self.drone_frame or self.drone_frame.startswith('/') or ' ' in self.drone_frame:
             raise ConfigError(f'drone_frame {self.drone_frame!r} is not a frame id (no leading '
                               "'/', no spaces)")
@@ -371,6 +399,7 @@ class EngineCounters:
     events: int = 0  # CD events in closed windows
     estimates: int = 0  # tracker models: collision estimates published (one per window)
     coasting_windows: int = 0  # tracker models: estimates in state coasting
+    unrefined: int = 0  # tracker models: detections the refinement found no ball for
 
 
 @dataclasses.dataclass(frozen=True)
@@ -391,6 +420,7 @@ class Snapshot:
     uses_images: bool
     windows_per_s: float  # the model's nominal rate (1000 / window_ms)
     tracker: TrackerStats | None = None  # tracker models: its counters
+    images_off_clock: int = 0  # frames dropped, stamped > max_image_skew_ms off the windows
 
 
 class Engine:
@@ -447,7 +477,15 @@ class Engine:
             use_images=self.uses_images,
             max_image_age_ns=round(config.max_image_age_ms * 1e6),
             image_wait_ns=round(config.image_wait_ms * 1e6),
-            missing_image=config.missing_image_policy)
+            missing_image=config.missing_image_policy,
+            max_image_skew_ns=round(config.max_image_skew_ms * 1e6),
+            max_image_pixels=config.max_image_pixels,
+            keep_events=self.tracker is not None and config.refine_events)
+        self.refine_config = None
+        if params.keep_events:
+            from eva_ros.track.refine import RefineConfig
+
+            self.refine_config = RefineConfig()
         self.input = EventInput(event_cfg, image_cfg, params, events_topic, images_topic,
                                 log=self._log)
         self._input_args = (event_cfg, image_cfg, params)
@@ -491,6 +529,11 @@ class Engine:
         scratch.push_packet(1000, 0, 320, 320, 'evt3', 0, False, payload[:half])
         if self.uses_images:
             scratch.push_image(1000, 'rgb8', 8, 6, 24, False, bytes(8 * 6 * 3))
+            if self.config.image_transport == 'compressed':  # the decoder's first call
+                import cv2
+
+                jpeg = cv2.imencode('.jpg', np.zeros((6, 8, 3), np.uint8))[1]
+                scratch.push_compressed_image(1000, 'jpeg', jpeg)
         scratch.push_packet(2000, 1, 320, 320, 'evt3', 0, False, payload[half:])
         scratch.tick(10**10)
         scratch.flush()
@@ -530,7 +573,8 @@ class Engine:
         self._wake.set()
 
     def offer_image(self, raw: bytes, recv_mono_ns: int | None = None) -> None:
-        """Queue one serialized sensor_msgs/Image (ignored by an events-only model)."""
+        """Queue one serialized sensor_msgs/Image (sensor_msgs/CompressedImage with
+        ``image_transport`` compressed); ignored by an events-only model."""
         now = time.monotonic_ns() if recv_mono_ns is None else recv_mono_ns
         with self._lock:
             self.counters.images_in += 1
@@ -639,7 +683,7 @@ class Engine:
             return 'image', i[1], i[2]
 
     def _push(self, kind: str, raw: bytes, recv: int) -> list[Window]:
-        from eva_ros.stream.cdr import read_event_packet, read_image
+        from eva_ros.stream.cdr import read_compressed_image, read_event_packet, read_image
 
         try:
             if kind == 'packet':
@@ -647,6 +691,9 @@ class Engine:
                 self._last_stamp = (p.stamp_ns, recv)
                 return self.input.push_packet(p.stamp_ns, p.seq, p.width, p.height, p.encoding,
                                               p.time_base, p.is_bigendian, p.events)
+            if self.config.image_transport == 'compressed':
+                c = read_compressed_image(raw)
+                return self.input.push_compressed_image(c.stamp_ns, c.format, c.data)
             f = read_image(raw)
             return self.input.push_image(f.stamp_ns, f.encoding, f.width, f.height, f.step,
                                          f.is_bigendian, f.data)
@@ -690,7 +737,10 @@ class Engine:
         if not all(math.isfinite(v) for v in out):
             with self._lock:
                 self.counters.inference_errors += 1
-            self._log(f'model gave a non-finite prediction {out}: not published')
+                n = self.counters.inference_errors
+            if n == 1 or n % 100 == 0:  # as above: a NaN model fails every window
+                self._log(f'model gave a non-finite prediction {out} ({n} so far): not '
+                          'published')
             return None
         return out
 
@@ -715,8 +765,21 @@ class Engine:
         p_visible, u, v, r, sigma_u, sigma_v, sigma_r = out[:7]
         det: BallDetection | None = None
         if p_visible >= self.config.detect_threshold:
+            det = BallDetection(u, v, r, sigma_u, sigma_v, sigma_r)
+            if self.refine_config is not None and window.events is not None \
+                    and math.isfinite(u + v + r):
+                from eva_ros.track.refine import refine
+
+                cam = tracker.camera
+                det = refine(window.events, det, cam.width, cam.height, self.refine_config)
+                if det is None:
+                    with self._lock:
+                        self.counters.unrefined += 1
             k = self.config.detect_sigma_scale
-            det = BallDetection(u, v, r, sigma_u * k, sigma_v * k, sigma_r * k)
+            if det is not None and k != 1.0:
+                det = dataclasses.replace(det, sigma_u=(det.sigma_u or 0) * k,
+                                          sigma_v=(det.sigma_v or 0) * k,
+                                          sigma_r=(det.sigma_r or 0) * k)
         try:
             track = tracker.step((window.t_start_us + window.t_end_us) * 5e-7, det,
                                  window.t_end_us * 1e-6)
@@ -809,9 +872,11 @@ class Engine:
         stats = dataclasses.asdict(self.input.stats)
         sync = self.input.sync
         missing = 0 if sync is None else sync.stats.zeros + sync.stats.skipped
+        off_clock = 0 if sync is None else sync.stats.frames_off_clock
         return Snapshot(time.monotonic_ns(), counters, stats, missing, lat, last_packet,
                         last_image, last_pred, self.model_name, self.model.backend,
-                        self.clock_source, self.uses_images, 1e6 / self.window_us, tracker)
+                        self.clock_source, self.uses_images, 1e6 / self.window_us, tracker,
+                        images_off_clock=off_clock)
 
 
 def diagnostics(prev: Snapshot | None, cur: Snapshot, images_topic: str = IMAGES.name,
@@ -853,8 +918,10 @@ def diagnostics(prev: Snapshot | None, cur: Snapshot, images_topic: str = IMAGES
         ('unreadable messages', str(c.garbage)),
         ('unknown encoding packets', str(inp.get('unknown_encoding', 0))),
         ('bad images', str(inp.get('bad_images', 0))),
+        ('oversized images', str(inp.get('oversized_images', 0))),
         ('dropped windows', str(c.dropped_windows)),
         ('missing images', str(cur.missing_images)),
+        ('images off the event clock', str(cur.images_off_clock)),
         ('stream restarts', str(inp.get('restarts', 0))),
         ('last restart', inp.get('last_restart_reason', '') or '-'),
         ('inference errors', str(c.inference_errors)),
@@ -872,6 +939,7 @@ def diagnostics(prev: Snapshot | None, cur: Snapshot, images_topic: str = IMAGES
             ('track updates', str(t.updates)), ('rejected detections', str(t.rejected)),
             ('coasting windows', str(c.coasting_windows)),
             ('track resets', str(t.resets + t.restarts)),
+            ('detections not refined', str(c.unrefined)),
         ]
     problems, level = [], 0
     now = cur.mono_ns
@@ -883,7 +951,8 @@ def diagnostics(prev: Snapshot | None, cur: Snapshot, images_topic: str = IMAGES
                             f'{cur.windows_per_s:.0f}')
         for key, label in (('lost_packets', 'lost packets'), ('restarts', 'stream restarted'),
                            ('unknown_encoding', 'unknown encodings'),
-                           ('bad_images', 'bad images')):
+                           ('bad_images', 'bad images'),
+                           ('oversized_images', 'oversized images')):
             if inp.get(key, 0) > pinp.get(key, 0):
                 problems.append(f'{label} (+{inp[key] - pinp.get(key, 0)})')
         if c.dropped_windows > pc.dropped_windows:
@@ -898,6 +967,9 @@ def diagnostics(prev: Snapshot | None, cur: Snapshot, images_topic: str = IMAGES
             problems.append(f'bad packets (+{_bad(inp) - _bad(pinp)})')
         if cur.missing_images > pmiss:
             problems.append(f'missing images (+{cur.missing_images - pmiss})')
+        poff = 0 if prev is None else prev.images_off_clock
+        if cur.images_off_clock > poff:
+            problems.append(f'images off the event clock (+{cur.images_off_clock - poff})')
     if cur.uses_images and (cur.last_image_mono_ns is None
                             or now - cur.last_image_mono_ns > 1e9):
         problems.append(f'no images on {images_topic}')

@@ -1,8 +1,9 @@
-"""The fields of the predictor's two input messages, read straight from their CDR bytes.
+"""The fields of the predictor's input messages, read straight from their CDR bytes.
 
 The predictor subscribes with ``raw=True`` and reads only what it needs: the event
 payload and the image data stay zero-copy ``memoryview`` slices of the received buffer,
-and no Python message object is built per packet (1 kHz of event packets). The layout
+and no Python message object is built per packet (1 kHz of event packets). Read here:
+EventPacket, sensor_msgs/Image and sensor_msgs/CompressedImage. The layout
 is plain CDR (XCDR1, as rmw_fastrtps and rosbags write it): a 4-byte encapsulation
 header (representation id 0x0000 big-endian, 0x0001 little-endian, then 2 option
 bytes), then the fields in order, each aligned to its size relative to the end of the
@@ -53,6 +54,16 @@ class ImageFields(NamedTuple):
     encoding: str
     is_bigendian: bool
     step: int
+    data: memoryview
+
+
+class CompressedImageFields(NamedTuple):
+    """``sensor_msgs/msg/CompressedImage``: stamp in ns, ``format`` (e.g. ``'rgb8; jpeg
+    compressed bgr8'``), ``data`` a memoryview of the JPEG / PNG bytes."""
+
+    stamp_ns: int
+    frame_id: str
+    format: str
     data: memoryview
 
 
@@ -164,6 +175,21 @@ def read_image(buf: Payload) -> ImageFields:
     step = r.u32()
     data = r.octets()
     return ImageFields(stamp, frame_id, height, width, encoding, is_bigendian, step, data)
+
+
+def read_compressed_image(buf: Payload) -> CompressedImageFields:
+    """The fields of a serialized sensor_msgs/CompressedImage; ``data`` is a view into
+    ``buf``.
+
+    Raises:
+        DecodeError: the bytes are not a whole CompressedImage (names the problem).
+    """
+    r = _Reader(buf, 'CompressedImage')
+    stamp = r.stamp_ns()
+    frame_id = r.string()
+    fmt = r.string(256)
+    data = r.octets()
+    return CompressedImageFields(stamp, frame_id, fmt, data)
 
 
 # ------------------------------------------------------------------------------ writing

@@ -98,6 +98,9 @@ class StreamDecoder:
     straight into a window builder's histogram (:meth:`bin_evt3`, which
     :meth:`eva_ros.stream.windows.WindowBuilder.push_evt3` calls). :meth:`resync`
     after lost packets, :meth:`reset` when the stream restarts.
+
+    A consumer that wants the events themselves (the tracker's refinement) decodes the
+    checked words with :meth:`decode_words` instead, and bins those events.
     """
 
     def __init__(self) -> None:
@@ -157,6 +160,18 @@ class StreamDecoder:
         if encoding == 'evt3':
             self.evt3 = Evt3Decoder(width, height)
         return words
+
+    def decode_words(self, words: np.ndarray) -> np.ndarray:
+        """The CD events (EVENT_DTYPE, t in us) of EVT3 ``words`` (from :meth:`check`)
+        with the stream's state: instead of :meth:`bin_evt3` for that packet, never both.
+
+        Raises:
+            DecodeError: the stream is not an EVT3 stream (no EVT3 packet checked).
+        """
+        if self.evt3 is None:
+            raise DecodeError(f'decode_words on a stream of encoding {self.encoding!r}, '
+                              'not evt3')
+        return self.evt3.decode(words)[0]
 
     def decode(
         self, encoding: str, width: int, height: int, time_base: int, payload: Payload

@@ -15,8 +15,9 @@ takes raw message fields (never messages), and for one event stream (one topic):
 3. estimates the sensor -> ROS clock offset from the packet stamps
    (:class:`eva_ros.stream.windows.OffsetEstimator`) and stamps each window's end in ROS time;
 4. scales and stacks the event tensor (:class:`eva_ros.stream.windows.EventTensorConfig`);
-5. when images are used, converts frames (:mod:`eva_ros.stream.image`) and pairs them with
-   windows (:class:`eva_ros.stream.sync.Synchronizer`).
+5. when images are used, converts frames (:mod:`eva_ros.stream.image`; raw or compressed,
+   none larger than ``max_image_pixels``, checked before converting) and pairs them
+   with windows (:class:`eva_ros.stream.sync.Synchronizer`).
 
 Bad input never raises out of ``push_*`` or ``tick``: the message is dropped, counted
 in :class:`InputStats` by reason, and reported through the ``log`` callback (one line
@@ -37,7 +38,7 @@ from collections.abc import Callable
 import numpy as np
 
 from eva_ros.errors import ConfigError, DecodeError, EvaError
-from eva_ros.events import EVENT_DTYPE
+from eva_ros.events import EVENT_DTYPE, empty_events
 from eva_ros.stream.cdr import Payload
 from eva_ros.stream.decode import (
     GeometryError,
@@ -48,7 +49,13 @@ from eva_ros.stream.decode import (
     decode_mono,
 )
 from eva_ros.stream.evt3 import Evt3Counters
-from eva_ros.stream.image import ImageConfig, image_to_tensor
+from eva_ros.stream.image import (
+    MAX_PIXELS,
+    ImageConfig,
+    ImageTooLargeError,
+    compressed_to_tensor,
+    image_to_tensor,
+)
 from eva_ros.stream.sync import Pair, Synchronizer
 from eva_ros.stream.windows import (
     EventTensorConfig,
@@ -71,8 +78,9 @@ class InputParams:
         max_wait_ns: a window also closes when the ROS clock passes its end plus this
             (ns), so a quiet scene still yields windows; later events are late.
         use_images: pair windows with RGB frames (fusion / RGB models).
-        max_image_age_ns, image_wait_ns, missing_image: see
-            :class:`eva_ros.stream.sync.Synchronizer` (age, wait, 'zeros' or 'skip').
+        max_image_age_ns, image_wait_ns, missing_image, max_image_skew_ns: see
+            :class:`eva_ros.stream.sync.Synchronizer` (age, wait, 'zeros' or 'skip',
+            farthest a frame's stamp may be from the newest window's end).
         max_backstep_us, max_gap_windows: see :class:`eva_ros.stream.windows.WindowBuilder`.
         reorder_window: a seq at most this much below the last one is a late packet
             (dropped); further below, the publisher restarted.
@@ -82,6 +90,13 @@ class InputParams:
             the stream's size (the camera was changed); before that they are dropped.
         offset_alpha, offset_jump_ns: see :class:`eva_ros.stream.windows.OffsetEstimator`.
         log_interval_s: at most one log line per reason per this many seconds.
+        max_image_pixels: frames larger than this (width x height, px; compressed ones
+            by their header) are dropped before any conversion (``oversized_images``).
+        keep_events: give each window its own CD events at full resolution
+            (``Window.events``; packets are then decoded to events, and binned from
+            them, instead of the fused decode-and-bin path): the tracker's
+            refinement wants them. At most ``max_kept_events`` are held (the oldest
+            beyond go, counted in ``InputStats.events_not_kept``).
     """
 
     max_wait_ns: int = 10_000_000
@@ -89,6 +104,7 @@ class InputParams:
     max_image_age_ns: int = 40_000_000
     image_wait_ns: int = 30_000_000
     missing_image: str = 'zeros'
+    max_image_skew_ns: int = 1_000_000_000
     max_backstep_us: int = 100_000
     max_gap_windows: int = 50
     reorder_window: int = 100
@@ -97,13 +113,17 @@ class InputParams:
     offset_alpha: float = 0.01
     offset_jump_ns: int = 100_000_000
     log_interval_s: float = 5.0
+    max_image_pixels: int = MAX_PIXELS
+    keep_events: bool = False
+    max_kept_events: int = 4_000_000
 
     def __post_init__(self) -> None:
         for name in ('max_wait_ns', 'max_image_age_ns', 'image_wait_ns', 'max_backstep_us',
                      'stamp_backstep_ns', 'offset_jump_ns'):  # fmt: skip
             if getattr(self, name) < 0:
                 raise ConfigError(f'{name} {getattr(self, name)} must be >= 0')
-        for name in ('max_gap_windows', 'reorder_window', 'geometry_confirm'):
+        for name in ('max_gap_windows', 'reorder_window', 'geometry_confirm', 'max_kept_events',
+                     'max_image_pixels'):
             if getattr(self, name) < 1:
                 raise ConfigError(f'{name} {getattr(self, name)} must be >= 1')
 
@@ -135,9 +155,14 @@ class InputStats:
     images: int = 0
     """Frames converted."""
     bad_images: int = 0
-    """Frames dropped (encoding, step or size)."""
+    """Frames dropped (encoding, step or size, undecodable compressed data)."""
+    oversized_images: int = 0
+    """Frames dropped unconverted: larger than ``max_image_pixels``."""
     windows: int = 0
     """Windows given out."""
+    events_not_kept: int = 0
+    """With ``keep_events``: events dropped from the held ones beyond
+    ``max_kept_events`` (their windows' ``events`` lack them)."""
     last_restart_reason: str = ''
 
     @property
@@ -217,7 +242,8 @@ class EventInput:
         p = self.params
         self.sync = (
             Synchronizer(p.max_image_age_ns, p.missing_image, p.image_wait_ns,
-                         (3, self.config.size, self.config.size))
+                         (3, self.config.size, self.config.size),
+                         max_skew_ns=p.max_image_skew_ns)
             if p.use_images else None
         )  # fmt: skip
         self._window_stats = WindowStats()
@@ -229,6 +255,8 @@ class EventInput:
     def _new_stream(self) -> None:
         s = self.config.size
         self.decoder = StreamDecoder()
+        self._kept: list[np.ndarray] = []  # keep_events: decoded, not yet in a window
+        self._kept_n = 0
         self.builder: WindowBuilder | None = None
         self._last_seq: int | None = None
         self._last_stamp: int | None = None
@@ -362,9 +390,17 @@ class EventInput:
         self.stats.packets += 1
         b = self.builder
         if encoding == 'evt3':
-            raws = b.push_evt3(self.decoder, words)
+            if p.keep_events:  # decoded once into events the windows keep, binned from them
+                events = self.decoder.decode_words(words)
+                self._keep(events)
+                raws = b.push_events(events)
+            else:
+                raws = b.push_evt3(self.decoder, words)
         else:
-            raws = b.push_events(decode_mono(words, width, height, time_base))
+            events = decode_mono(words, width, height, time_base)
+            if p.keep_events:
+                self._keep(events)
+            raws = b.push_events(events)
         return self._after_push(b, stamp_ns, raws)
 
     def _check(
@@ -423,6 +459,8 @@ class EventInput:
             if (width, height) != (b.grid.width, b.grid.height):
                 return self._drop('geometry_changes', f'sensor {width}x{height} changed')
             self.stats.packets += 1
+            if self.params.keep_events:
+                self._keep(events)
             return self._after_push(b, stamp_ns, b.push_events(events))
         except DecodeError as e:
             return self._drop('bad_geometry', str(e))
@@ -438,6 +476,7 @@ class EventInput:
             split = b.restart_split
             out += self._finish(raws[:split])
             raws = raws[split:]
+            self._kept, self._kept_n = [], 0  # its own events: this packet's after the reset
             self._stack.clear()
             self._rgb_stack.clear()
             self._last_index = self._last_rgb_index = None
@@ -465,13 +504,43 @@ class EventInput:
                 self._stack.clear()  # a skip or restart: older windows are not neighbours
             self._last_index = r.index
             frame = self._stack.push(scale_counts(r.counts, self.config))
-            w = Window(r.index, r.t_start_us, r.t_end_us, stamp, frame, r.n_events)
+            events = self._take(r.t_start_us, r.t_end_us) if self.params.keep_events else None
+            w = Window(r.index, r.t_start_us, r.t_end_us, stamp, frame, r.n_events,
+                       events=events)
             if self.sync is None:
                 out.append(w)
             else:
                 out += self._pairs_to_windows(self.sync.push_window(w))
         self.stats.windows += len(out)
         return out
+
+    def _keep(self, events: np.ndarray) -> None:
+        """Hold a packet's decoded events for the windows they fall in (keep_events)."""
+        if not len(events):
+            return
+        self._kept.append(events)
+        self._kept_n += len(events)
+        while self._kept_n > self.params.max_kept_events and len(self._kept) > 1:
+            gone = self._kept.pop(0)
+            self._kept_n -= len(gone)
+            self.stats.events_not_kept += len(gone)
+
+    def _take(self, t_start_us: int, t_end_us: int) -> np.ndarray:
+        """The held events of window [t_start_us, t_end_us); those before it are dropped
+        (late: the builder did not count them either), those after it kept."""
+        if len(self._kept) > 1:  # as bytes: a structured concatenate copies field by field
+            held = np.concatenate([np.ascontiguousarray(a).view(np.uint8)
+                                   for a in self._kept]).view(EVENT_DTYPE)
+        else:
+            held = self._kept[0] if self._kept else empty_events()
+        t = held['t']
+        if len(t) < 2 or bool((t[1:] >= t[:-1]).all()):  # in time order (no late events)
+            lo, hi = np.searchsorted(t, (t_start_us, t_end_us))
+            mine, later = held[lo:hi], held[hi:]
+        else:
+            mine, later = held[(t >= t_start_us) & (t < t_end_us)], held[t >= t_end_us]
+        self._kept, self._kept_n = ([later], len(later)) if len(later) else ([], 0)
+        return mine
 
     def _pairs_to_windows(self, pairs: list[Pair]) -> list[Window]:
         out: list[Window] = []
@@ -488,15 +557,30 @@ class EventInput:
                    is_bigendian: bool, data: Payload) -> list[Window]:  # fmt: skip
         """Add one sensor_msgs/Image (its fields; stamp in ns); return windows it paired.
 
-        Ignored (returns []) when images are not used. Never raises: a bad frame is
-        dropped, counted and logged.
+        Ignored (returns []) when images are not used. Never raises: a bad or oversized
+        frame is dropped, counted and logged.
         """
+        return self._push_frame(stamp_ns, lambda: image_to_tensor(
+            encoding, width, height, step, is_bigendian, data, self.image_config,
+            self.params.max_image_pixels))
+
+    def push_compressed_image(self, stamp_ns: int, fmt: str, data: Payload) -> list[Window]:
+        """Add one sensor_msgs/CompressedImage (stamp in ns, ``format``, JPEG / PNG bytes);
+        return windows it paired. As :meth:`push_image`."""
+        return self._push_frame(stamp_ns, lambda: compressed_to_tensor(
+            fmt, data, self.image_config, self.params.max_image_pixels))
+
+    def _push_frame(self, stamp_ns: int, convert: Callable[[], np.ndarray]) -> list[Window]:
+        """Convert a frame (``convert()``: its model input) and pair it with windows."""
         if self.sync is None:
             return []
         try:
-            tensor = image_to_tensor(
-                encoding, width, height, step, is_bigendian, data, self.image_config
-            )
+            tensor = convert()
+        except ImageTooLargeError as e:
+            self.stats.oversized_images += 1
+            self._log('oversized_image',
+                      f'{self.image_topic}: dropped image stamped {stamp_ns}: {e}')
+            return []
         except DecodeError as e:
             self.stats.bad_images += 1
             self._log('bad_image', f'{self.image_topic}: dropped image stamped {stamp_ns}: {e}')
@@ -506,7 +590,14 @@ class EventInput:
             self._log('internal', f'{self.image_topic}: dropped image: {type(e).__name__}: {e}')
             return []
         self.stats.images += 1
+        off_clock = self.sync.stats.frames_off_clock
+        clock = self.sync.clock_ns
         out = self._pairs_to_windows(self.sync.push_image(stamp_ns, tensor))
+        if self.sync.stats.frames_off_clock > off_clock and clock is not None:
+            self._log('image_off_clock',
+                      f'{self.image_topic}: dropped image stamped {stamp_ns}: '
+                      f'{(stamp_ns - clock) / 1e9:+.1f} s from the event clock (limit '
+                      f'{self.sync.max_skew_ns / 1e9:g} s)')
         self.stats.windows += len(out)
         return out
 

@@ -275,6 +275,8 @@ class Window:
             windows (R, G, B per window, oldest first), or None before pairing or
             when no frame was paired.
         rgb_stamp_ns: stamp of this window's paired frame (ns), or None.
+        events: the window's own CD events (EVENT_DTYPE, full sensor resolution) when
+            the input keeps them (``InputParams.keep_events``: tracker models), else None.
     """
 
     index: int
@@ -285,6 +287,7 @@ class Window:
     n_events: int
     rgb: np.ndarray | None = None
     rgb_stamp_ns: int | None = None
+    events: np.ndarray | None = None
 
     @property
     def duration_ns(self) -> int:

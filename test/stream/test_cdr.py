@@ -90,3 +90,30 @@ def test_output_writer_bytes_equal_the_serializer(frame_id, source):
         source=source)
     assert w.time_reference(ns, ns + 999_999_999) == bytes(
         ts.serialize_cdr(ref, 'sensor_msgs/msg/TimeReference'))
+
+
+@pytest.mark.parametrize('fmt', ['', 'png', 'rgb8; jpeg compressed bgr8'])
+def test_compressed_image_fields_match_rosbags_and_rclpy(fmt):
+    """sensor_msgs/CompressedImage: header, format, data, for formats of every length
+    mod 4 (the data's length aligned after them); each truncation raises DecodeError."""
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import CompressedImage
+
+    from eva_ros.stream.cdr import read_compressed_image
+
+    data = bytes(range(251))
+    store = typestore()
+    t = store.types
+    msg = t['sensor_msgs/msg/CompressedImage'](header=image_msg(STAMP).header, format=fmt,
+                                               data=np.frombuffer(data, np.uint8).copy())
+    raw = store.serialize_cdr(msg, 'sensor_msgs/msg/CompressedImage')
+    ros = CompressedImage(format=fmt, data=data)
+    ros.header.frame_id = 'rgb_camera'
+    ros.header.stamp.sec, ros.header.stamp.nanosec = divmod(STAMP, 10**9)
+    for wire in (raw, serialize_message(ros)):
+        f = read_compressed_image(wire)
+        assert (f.stamp_ns, f.frame_id, f.format) == (STAMP, 'rgb_camera', fmt)
+        assert bytes(f.data) == data
+    for n in range(len(raw)):
+        with pytest.raises(DecodeError):
+            read_compressed_image(raw[:n])

@@ -1,10 +1,23 @@
-"""Image message fields to the (3, 80, 80) model input."""
+"""Image and CompressedImage fields to the (3, 80, 80) model input: every encoding
+against a known image encoded here by hand, the size limit, and bad input."""
+
+import struct
+import time
 
 import numpy as np
 import pytest
 
 from eva_ros.errors import ConfigError, DecodeError
-from eva_ros.stream.image import ImageConfig, image_array, image_to_tensor
+from eva_ros.stream.image import (
+    MAX_PIXELS,
+    ImageConfig,
+    ImageTooLargeError,
+    compressed_array,
+    compressed_size,
+    compressed_to_tensor,
+    image_array,
+    image_to_tensor,
+)
 
 
 def uniform(h, w, rgb, dtype=np.uint8):
@@ -86,8 +99,8 @@ def test_gray_world():
 
 def test_errors_name_the_value():
     data = bytes(80 * 80 * 3)
-    with pytest.raises(DecodeError, match="unsupported image encoding 'yuv422'"):
-        image_to_tensor('yuv422', 80, 80, 160, False, bytes(80 * 160))
+    with pytest.raises(DecodeError, match="unsupported image encoding 'nv21'"):
+        image_to_tensor('nv21', 80, 80, 160, False, bytes(80 * 160))
     with pytest.raises(DecodeError, match='image step 200 is less than width \\* pixel size = 240'):
         image_to_tensor('rgb8', 80, 80, 200, False, data)
     with pytest.raises(DecodeError, match='image data size 19199 does not match step \\* height'):
@@ -103,3 +116,231 @@ def test_errors_name_the_value():
     with pytest.raises(ConfigError, match="image config keys .*'x'"):
         ImageConfig.from_dict({'x': 1})
     assert ImageConfig.from_dict(ImageConfig().to_dict()) == ImageConfig()
+
+
+# -- every encoding against a known image -----------------------------------------------
+def known_rgb(h=40, w=60, pairs=False):
+    """R, G, B linear in x and y (so bilinear demosaicing is exact inside the frame);
+    ``pairs``: each horizontal pixel pair one colour (so 4:2:2 chroma loses nothing)."""
+    y, x = np.mgrid[0:h, 0:w]
+    if pairs:
+        x = x // 2 * 2
+    return np.dstack([10 + 3 * x, 20 + 2 * y, 200 - x - y]).astype(np.uint8)
+
+
+@pytest.mark.parametrize('bits', [8, 16])
+@pytest.mark.parametrize('pattern', ['rggb', 'bggr', 'gbrg', 'grbg'])
+def test_bayer_patterns_give_the_known_image(pattern, bits):
+    """Each pixel keeps the channel its pattern letter names (top-left 2x2 block, row by
+    row); demosaiced, the frame is the known one inside the 2-px border (bilinear)."""
+    rgb = known_rgb()
+    img = rgb.astype(np.uint16) * 257 if bits == 16 else rgb  # 255 -> 65535
+    h, w = rgb.shape[:2]
+    raw = np.zeros((h, w), img.dtype)
+    for k, letter in enumerate(pattern):
+        dy, dx = divmod(k, 2)
+        raw[dy::2, dx::2] = img[dy::2, dx::2, 'rgb'.index(letter)]
+    out = image_array(f'bayer_{pattern}{bits}', w, h, w * raw.itemsize, False, raw.tobytes())
+    assert out.shape == (h, w, 3) and out.dtype == img.dtype
+    np.testing.assert_array_equal(out[2:-2, 2:-2], img[2:-2, 2:-2])
+    # the whole frame as the model sees it: the border pixels (up to 3 levels off, 0.024
+    # in [-1, 1]) included
+    x = image_to_tensor(f'bayer_{pattern}{bits}', w, h, w * raw.itemsize, False, raw.tobytes())
+    want = image_to_tensor('rgb8', w, h, w * 3, False, rgb.tobytes())
+    np.testing.assert_allclose(x, want, atol=0.025)
+
+
+@pytest.mark.parametrize('encoding', ['rgba8', 'bgra8', 'rgba16', 'bgra16'])
+def test_alpha_encodings_drop_alpha(encoding):
+    rgb = known_rgb()
+    h, w = rgb.shape[:2]
+    img = rgb.astype(np.uint16) * 257 if encoding.endswith('16') else rgb
+    alpha = np.full((h, w, 1), 7, img.dtype)  # anything: it must not show
+    ordered = img if encoding.startswith('rgb') else img[:, :, ::-1]
+    data = np.concatenate([ordered, alpha], axis=2)
+    out = image_array(encoding, w, h, w * 4 * img.itemsize, False, data.tobytes())
+    np.testing.assert_array_equal(out, img)
+
+
+def _bt601(rgb):
+    """Y, Cb, Cr of 8-bit RGB, BT.601 video range (Y 16-235, C 16-240), by the formulas."""
+    r, g, b = (rgb[..., i].astype(np.float64) / 255 for i in range(3))
+    y = 16 + 65.481 * r + 128.553 * g + 24.966 * b
+    cb = 128 - 37.797 * r - 74.203 * g + 112.0 * b
+    cr = 128 + 112.0 * r - 93.786 * g - 18.214 * b
+    return (np.clip(np.round(v), 0, 255).astype(np.uint8) for v in (y, cb, cr))
+
+
+@pytest.mark.parametrize('encoding', ['uyvy', 'yuv422', 'yuyv', 'yuv422_yuy2'])
+def test_yuv422_gives_the_known_image(encoding):
+    """4:2:2: one Cb and one Cr per pixel pair; UYVY bytes U Y0 V Y1, YUYV Y0 U Y1 V."""
+    rgb = known_rgb(pairs=True)
+    h, w = rgb.shape[:2]
+    y, cb, cr = _bt601(rgb)
+    packed = np.empty((h, w // 2, 4), np.uint8)
+    first = encoding in ('uyvy', 'yuv422')
+    packed[..., 0 if first else 1] = cb[:, 0::2]
+    packed[..., 1 if first else 0] = y[:, 0::2]
+    packed[..., 2 if first else 3] = cr[:, 0::2]
+    packed[..., 3 if first else 2] = y[:, 1::2]
+    out = image_array(encoding, w, h, w * 2, False, packed.tobytes())
+    # the rounding of Y, Cb, Cr to bytes, times the conversion's gains (<= 2.02)
+    np.testing.assert_allclose(out.astype(int), rgb.astype(int), atol=3)
+    with pytest.raises(DecodeError, match=f'{encoding} image width 59 is odd'):
+        image_array(encoding, 59, h, 118, False, bytes(118 * h))
+
+
+# -- compressed frames ------------------------------------------------------------------
+def _encode(ext, img_bgr, *args):
+    import cv2
+
+    ok, buf = cv2.imencode(ext, np.ascontiguousarray(img_bgr), list(args))
+    assert ok
+    return buf.tobytes()
+
+
+def test_png_and_jpeg_give_the_known_image():
+    """As compressed_image_transport writes them: OpenCV's encoder fed BGR ('rgb8; jpeg
+    compressed bgr8'); PNG is lossless, JPEG (quality 95, 4:2:0) close."""
+    import cv2
+
+    rgb = known_rgb()
+    h, w = rgb.shape[:2]
+    bgr = rgb[:, :, ::-1]
+    np.testing.assert_array_equal(
+        compressed_array('rgb8; png compressed bgr8', _encode('.png', bgr)), rgb)
+    jpeg = _encode('.jpg', bgr, cv2.IMWRITE_JPEG_QUALITY, 95)
+    for fmt in ('rgb8; jpeg compressed bgr8', 'bgr8; jpeg compressed bgr8', 'jpeg'):
+        out = compressed_array(fmt, jpeg)
+        err = np.abs(out.astype(int) - rgb.astype(int))
+        assert out.shape == (h, w, 3) and err.max() <= 8 and err.mean() < 1.5, (fmt, err.max())
+    # a publisher that compressed RGB-ordered pixels says so: no swap then
+    swapped = _encode('.png', rgb)
+    np.testing.assert_array_equal(compressed_array('rgb8; png compressed rgb8', swapped), rgb)
+    # mono, 16-bit, alpha
+    mono = rgb[:, :, 1]
+    np.testing.assert_array_equal(compressed_array('mono8; png compressed mono8',
+                                                   _encode('.png', mono)),
+                                  np.repeat(mono[:, :, None], 3, axis=2))
+    deep = rgb.astype(np.uint16) * 257
+    out = compressed_array('rgb16; png compressed bgr16', _encode('.png', deep[:, :, ::-1]))
+    assert out.dtype == np.uint16
+    np.testing.assert_array_equal(out, deep)
+    bgra = np.concatenate([bgr, np.full((h, w, 1), 9, np.uint8)], axis=2)
+    np.testing.assert_array_equal(compressed_array('bgra8; png compressed bgra8',
+                                                   _encode('.png', bgra)), rgb)
+    # the model input: as from the raw frame
+    want = image_to_tensor('rgb8', w, h, w * 3, False, rgb.tobytes())
+    np.testing.assert_allclose(compressed_to_tensor('png', _encode('.png', bgr)), want,
+                               atol=1e-6)
+    np.testing.assert_allclose(compressed_to_tensor('jpeg', jpeg), want, atol=2 * 8 / 255)
+
+
+def _jpeg_header(width, height, marker=0xC0):
+    """SOI, an APP0 (JFIF) segment, a frame header: what a JPEG starts with."""
+    app0 = b'\xff\xe0' + struct.pack('>H', 16) + b'JFIF\x00\x01\x01\x00\x00\x01\x00\x01\x00\x00'
+    sof = bytes((0xFF, marker)) + struct.pack('>HBHHB', 11, 8, height, width, 1) + b'\x01\x11\x00'
+    return b'\xff\xd8' + app0 + sof
+
+
+def test_compressed_size_from_the_header_alone():
+    rgb = known_rgb()
+    assert compressed_size(_encode('.png', rgb)) == ('png', 60, 40)
+    assert compressed_size(_encode('.jpg', rgb)) == ('jpeg', 60, 40)
+    # hand-made headers, nothing to decode after them: the sizes they state
+    png = b'\x89PNG\r\n\x1a\n' + struct.pack('>I', 13) + b'IHDR' + struct.pack('>II', 4000, 3000)
+    assert compressed_size(png + bytes(5)) == ('png', 4000, 3000)
+    assert compressed_size(_jpeg_header(4000, 3000)) == ('jpeg', 4000, 3000)
+    assert compressed_size(_jpeg_header(641, 479, marker=0xC2)) == ('jpeg', 641, 479)  # progressive
+    with pytest.raises(DecodeError, match="neither JPEG nor PNG \\(starts with '474946"):
+        compressed_size(b'GIF89a..')
+    with pytest.raises(DecodeError, match='PNG of 10 bytes has no IHDR header'):
+        compressed_size(png[:10])
+    with pytest.raises(DecodeError, match='JPEG frame header says 0x3000'):
+        compressed_size(_jpeg_header(0, 3000))
+    with pytest.raises(DecodeError, match='JPEG of 2 bytes has no frame header'):
+        compressed_size(b'\xff\xd8')
+    with pytest.raises(DecodeError, match='JPEG of 5002 bytes has no frame header in its '
+                                          'first 4096 markers'):
+        compressed_size(b'\xff\xd8' + b'\xff' * 5000)  # fill bytes: bounded work
+
+
+def test_bad_compressed_data_raises_decode_error_naming_it():
+    rgb = known_rgb()
+    png = bytearray(_encode('.png', rgb))
+    png[60] ^= 0xFF  # inside the image data: the PNG decoder refuses it
+    with pytest.raises(DecodeError, match='png image of 2016 bytes \\(60x40\\) does not decode'):
+        compressed_array('png', bytes(png))
+    jpeg = _encode('.jpg', rgb)
+    with pytest.raises(DecodeError, match='jpeg image of 300 bytes \\(60x40\\) does not decode'):
+        compressed_array('jpeg', jpeg[:300])
+    with pytest.raises(DecodeError, match='compressed image data is empty'):
+        compressed_array('jpeg', b'')
+    with pytest.raises(DecodeError, match="format '16UC1; compressedDepth png' is a depth"):
+        compressed_array('16UC1; compressedDepth png', _encode('.png', rgb))
+    with pytest.raises(DecodeError, match='neither JPEG nor PNG'):
+        compressed_array('jpeg', np.random.default_rng(0).integers(0, 256, 500, np.uint8))
+
+
+# -- the size limit ---------------------------------------------------------------------
+def test_oversized_frames_are_refused_from_the_header_before_any_conversion():
+    """A 4000x3000 frame (12 M pixels, over the default 2^23) is refused in well under a
+    millisecond (converting it took 366 ms), raw or compressed; so is a header that
+    states a size its data cannot hold."""
+    assert MAX_PIXELS == 2**23 > 3280 * 2464  # above the IMX219, below 4000x3000
+    big = bytes(4000 * 3000)
+    start = time.perf_counter()
+    with pytest.raises(ImageTooLargeError, match='image size 4000x3000 \\(12000000 pixels\\) '
+                                                 'is over the limit of 8388608 pixels'):
+        image_to_tensor('mono8', 4000, 3000, 4000, False, big)
+    assert time.perf_counter() - start < 0.05
+    with pytest.raises(ImageTooLargeError, match='4294967295x4294967295'):
+        image_array('rgb8', 2**32 - 1, 2**32 - 1, 0, False, b'')
+    # data more than any frame of the limit holds (a huge step): refused before reshaping
+    with pytest.raises(ImageTooLargeError, match='image data of 1000 bytes is over the 800 '
+                                                 'bytes of a frame of 100 pixels'):
+        image_array('mono8', 10, 10, 100, False, bytes(1000), max_pixels=100)
+    image_array('mono8', 10, 10, 10, False, bytes(100), max_pixels=100)  # at the limit: fine
+    # compressed: by the size in its header, decoding nothing
+    start = time.perf_counter()
+    with pytest.raises(ImageTooLargeError, match='jpeg image size 4000x3000'):
+        compressed_array('jpeg', _jpeg_header(4000, 3000))
+    png = _encode('.png', np.zeros((3000, 4000), np.uint8))  # a real one, 16 kB
+    with pytest.raises(ImageTooLargeError, match='png image size 4000x3000'):
+        compressed_to_tensor('png', png)
+    assert time.perf_counter() - start < 0.05
+    with pytest.raises(ImageTooLargeError, match='compressed image data of 801 bytes'):
+        compressed_array('png', bytes(801), max_pixels=100)
+    assert issubclass(ImageTooLargeError, DecodeError)
+
+
+def test_input_counts_oversized_and_bad_frames_apart_and_goes_on():
+    """EventInput: an oversized frame is counted in oversized_images (not bad_images),
+    logged once per interval naming its size; bad compressed bytes in bad_images; good
+    frames after them are converted."""
+    from eva_ros.stream.input import EventInput, InputParams
+
+    log, now = [], [0.0]
+    inp = EventInput(params=InputParams(use_images=True), log=log.append,
+                     clock=lambda: now[0])
+    big = bytes(4000 * 3000)
+    for k in range(3):
+        assert inp.push_image(k * 10**7, 'mono8', 4000, 3000, 4000, False, big) == []
+    assert (inp.stats.oversized_images, inp.stats.bad_images, inp.stats.images) == (3, 0, 0)
+    assert len(log) == 1 and '/camera/image_raw: dropped image stamped 0: image size ' \
+        '4000x3000 (12000000 pixels) is over the limit of 8388608 pixels' in log[0]
+    now[0] = 10.0  # the next interval: logged again, with the count suppressed
+    inp.push_image(4 * 10**7, 'mono8', 4000, 3000, 4000, False, big)
+    assert len(log) == 2 and log[1].endswith('(2 similar suppressed)')
+    inp.push_compressed_image(5 * 10**7, 'jpeg', b'\xff\xd8 not a marker')
+    assert inp.stats.bad_images == 1 and 'JPEG marker expected at byte 2' in log[-1]
+    rgb = known_rgb()
+    inp.push_image(6 * 10**7, 'rgb8', 60, 40, 180, False, rgb.tobytes())
+    inp.push_compressed_image(7 * 10**7, 'png', _encode('.png', rgb[:, :, ::-1]))
+    assert (inp.stats.images, inp.stats.oversized_images, inp.stats.bad_images) == (2, 4, 1)
+    # a smaller limit, from the parameters
+    small = EventInput(params=InputParams(use_images=True, max_image_pixels=1000))
+    small.push_image(0, 'rgb8', 60, 40, 180, False, rgb.tobytes())
+    assert small.stats.oversized_images == 1
+    with pytest.raises(ConfigError, match='max_image_pixels 0 must be >= 1'):
+        InputParams(max_image_pixels=0)

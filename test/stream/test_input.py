@@ -261,10 +261,10 @@ def test_images_paired_and_bad_images(rng, log):
     assert all(w.t_start_us * 1000 < w.rgb_stamp_ns - OFFSET_NS < w.t_end_us * 1000 for w in out)
     assert inp.push_image(1, 'rgb8', 160, 120, 470, False, img.tobytes()) == []
     clock.t = 10.0  # past the log rate limit
-    assert inp.push_image(1, 'yuv422', 160, 120, 480, False, img.tobytes()) == []
+    assert inp.push_image(1, 'nv21', 160, 120, 480, False, img.tobytes()) == []
     assert inp.stats.bad_images == 2
     assert '/cam/image' in log[0] and 'image step 470' in log[0]
-    assert "unsupported image encoding 'yuv422'" in log[1]
+    assert "unsupported image encoding 'nv21'" in log[1]
 
 
 def test_stacked_windows(rng, log):

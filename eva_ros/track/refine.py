@@ -1,0 +1,220 @@
+"""A ball detection refined on the window's own events, at full sensor resolution.
+
+The detectors see the window as an 80 x 80 histogram (4 sensor px a bin on the 320 x
+320 sensor): their ball centre is 4-5 px off and their radius 15-19 % (median, test1
+and val), and the tracker's depth comes from that radius. The events themselves are
+sharper. A ball that moves during a window leaves a cloud of events along its path:
+ON events where its (brighter) front edge arrives, OFF events where its back edge
+leaves. So, in a box around the detection:
+
+- **centre**: the mean of the ON events' centroid and the OFF events' centroid (each
+  edge's cloud is shifted half a sweep from the centre, the two the opposite way; the
+  median of each first, to place the box, the mean at the end); at the window's middle
+  when the ball moves steadily;
+- **radius**: ``radius_per_sd`` times the standard deviation of the cloud across its
+  long axis (the smaller eigenvalue of its 2 x 2 covariance): across the path, the
+  cloud is the ball's width, whatever the sweep.
+
+The box starts at ``roi_radii`` detector radii (plus a margin) around the detector's
+centre, then shrinks to ``box_sd`` standard deviations of the cloud around each new
+centre (``iterations`` times): noise events and hot pixels far from the ball drop out.
+
+**Uncertainty.** Measured on the val split's windows (the detector's box; the ball's
+true image from the Vicon poses): centre 1.1 px median, radius 3.6 % median (7 % SD)
+where the ball is clear of the image border, both several times worse within 1.5-3.5
+radii of it (the cloud is cut by the border). Hence ``sigma_uv_px`` 1.5 px and
+``sigma_r_rel`` 5 % of the radius, times ``border_sigma_factor`` within
+``border_soft_radii`` of the border, and no detection at all within
+``border_drop_radii`` of it (the cut cloud's centroid is pulled inwards). Those values
+were chosen on val by the tracker's errors (docs/tracker.md), ``radius_per_sd`` by the
+median ratio on the train split.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from eva_ros.errors import ConfigError
+from eva_ros.track.tracker import BallDetection
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    """Parameters of :func:`refine` (sensor px unless said); :meth:`validate` checks them."""
+
+    roi_radii: float = 3.0
+    """First box: half-size ``roi_radii`` times the detector's radius (at least
+    ``min_radius_px``) plus ``roi_margin_px``: room for a radius 2x too small and the sweep."""
+    roi_margin_px: float = 15.0
+    min_radius_px: float = 5.0
+    box_sd: float = 2.5
+    """Later boxes: half-size ``box_sd`` times the cloud's RMS spread (sqrt(var u + var v))."""
+    min_box_px: float = 6.0
+    iterations: int = 4
+    min_events: int = 8
+    """Fewer events in the box: no detection (a polarity with under 4: one centroid)."""
+    max_events: int = 3000
+    """More in the first box (a near ball: up to ~50,000 a window): every k-th of them,
+    in stream order (so spread evenly over the window), 3000 in all: the medians and
+    moments of 3000 events are as good for a centre and a width, at a tenth of the cost."""
+    radius_per_sd: float = 1.64
+    """Apparent radius per standard deviation of the cloud across its long axis: the
+    median ratio, 1.635, over the train split's 1309 windows clear of the border."""
+    sigma_uv_px: float = 1.5
+    sigma_r_rel: float = 0.05
+    min_sigma_r_px: float = 0.2
+    border_drop_radii: float = 1.5
+    border_soft_radii: float = 3.5
+    border_sigma_factor: float = 3.0
+
+    def validate(self) -> None:
+        """Raise ConfigError naming the first value out of range."""
+        for name in ('roi_radii', 'min_radius_px', 'box_sd', 'min_box_px', 'radius_per_sd',
+                     'sigma_uv_px', 'sigma_r_rel', 'min_sigma_r_px', 'border_sigma_factor'):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ConfigError(f'{name} {value!r} must be a positive number')
+        for name in ('roi_margin_px', 'border_drop_radii', 'border_soft_radii'):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise ConfigError(f'{name} {value!r} must be a non-negative number')
+        for name in ('iterations', 'min_events', 'max_events'):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ConfigError(f'{name} {value!r} must be an integer >= 1')
+
+
+_SENSOR_MAX = 2048
+"""Pixel coordinates are below this (EVT3 addresses are 11 bits): the medians count them."""
+
+
+@numba.njit(cache=True, nogil=True)
+def _median_of_counts(counts: np.ndarray, n: int) -> float:
+    """Median of ``n`` integers given as ``counts`` per value (the mean of the two middle
+    ones when n is even, as np.median)."""
+    lo_rank, hi_rank = (n - 1) // 2, n // 2
+    seen, lo = 0, -1
+    for value in range(counts.size):
+        seen += counts[value]
+        if lo < 0 and seen > lo_rank:
+            lo = value
+        if seen > hi_rank:
+            return 0.5 * (lo + value)
+    return float(lo)
+
+
+@numba.njit(cache=True, nogil=True)
+def _cloud(ex: np.ndarray, ey: np.ndarray, ep: np.ndarray, cx: float, cy: float, half: float,
+           iterations: int, box_sd: float, min_box: float, min_events: int,
+           max_events: int) -> tuple[float, float, float, int]:
+    """The loop of :func:`refine` over one window's events: (centre u, centre v, variance
+    across the cloud's long axis, events in the last box); n < min_events: none found."""
+    n_all = ex.size
+    sel = np.empty(n_all, np.int64)
+    m = 0
+    for i in range(n_all):
+        if ex[i] < _SENSOR_MAX and ey[i] < _SENSOR_MAX and abs(ex[i] - cx) < half \
+                and abs(ey[i] - cy) < half:
+            sel[m] = i
+            m += 1
+    step = max(1, -(-m // max_events))
+    sel = sel[:m:step].copy()
+    m = sel.size
+    counts = np.zeros((4, _SENSOR_MAX), np.int64)  # x ON, y ON, x OFF, y OFF
+    for _ in range(iterations):
+        if m < min_events:
+            return cx, cy, 0.0, m
+        counts[:] = 0
+        n_on = 0
+        sx = sy = sxx = syy = 0.0
+        for j in range(m):
+            i = sel[j]
+            xi, yi = np.int64(ex[i]), np.int64(ey[i])
+            x, y = float(xi), float(yi)
+            k = 0 if ep[i] > 0 else 2
+            n_on += 1 if ep[i] > 0 else 0
+            counts[k, xi] += 1
+            counts[k + 1, yi] += 1
+            sx += x
+            sy += y
+            sxx += x * x
+            syy += y * y
+        if n_on >= 4 and m - n_on >= 4:
+            cx = 0.5 * (_median_of_counts(counts[0], n_on)
+                        + _median_of_counts(counts[2], m - n_on))
+            cy = 0.5 * (_median_of_counts(counts[1], n_on)
+                        + _median_of_counts(counts[3], m - n_on))
+        else:
+            cx = _median_of_counts(counts[0] + counts[2], m)
+            cy = _median_of_counts(counts[1] + counts[3], m)
+        spread = (sxx - sx * sx / m + syy - sy * sy / m) / m
+        half = max(box_sd * np.sqrt(max(spread, 0.0)), min_box)
+        k = 0
+        for j in range(m):
+            i = sel[j]
+            if abs(ex[i] - cx) < half and abs(ey[i] - cy) < half:
+                sel[k] = i
+                k += 1
+        m = k
+    if m < max(min_events, 2):
+        return cx, cy, 0.0, m
+    on_n = 0
+    on_x = on_y = off_x = off_y = 0.0
+    sx = sy = sxx = syy = sxy = 0.0
+    for j in range(m):
+        i = sel[j]
+        x, y = float(ex[i]), float(ey[i])
+        if ep[i] > 0:
+            on_n += 1
+            on_x += x
+            on_y += y
+        else:
+            off_x += x
+            off_y += y
+        sx += x
+        sy += y
+        sxx += x * x
+        syy += y * y
+        sxy += x * y
+    if on_n >= 4 and m - on_n >= 4:
+        cx = 0.5 * (on_x / on_n + off_x / (m - on_n))
+        cy = 0.5 * (on_y / on_n + off_y / (m - on_n))
+    else:
+        cx, cy = sx / m, sy / m
+    # the sample covariance (ddof 1, as np.cov) and its smaller eigenvalue
+    a = (sxx - sx * sx / m) / (m - 1)
+    d = (syy - sy * sy / m) / (m - 1)
+    b = (sxy - sx * sy / m) / (m - 1)
+    minor = 0.5 * (a + d) - np.sqrt(0.25 * (a - d) ** 2 + b * b)
+    return cx, cy, minor, m
+
+
+def refine(events: np.ndarray, detection: BallDetection, width: int, height: int,
+           config: RefineConfig | None = None) -> BallDetection | None:
+    """The ball of ``detection`` measured on the window's ``events`` (EVENT_DTYPE: x, y
+    px, p 1 ON / 0 OFF), on a ``width`` x ``height`` sensor (module doc); its standard
+    deviations from ``config``'s rule, not the detector's. None: too few events in the
+    box, or the ball too close to the border to measure."""
+    cfg = config or RefineConfig()
+    half = cfg.roi_radii * max(float(detection.r), cfg.min_radius_px) + cfg.roi_margin_px
+    ev = events if events.flags.c_contiguous else np.ascontiguousarray(events)
+    cx, cy, minor_var, n = _cloud(ev['x'], ev['y'], ev['p'], float(detection.u),
+                                  float(detection.v), half, cfg.iterations, cfg.box_sd,
+                                  cfg.min_box_px, cfg.min_events, cfg.max_events)
+    if n < max(cfg.min_events, 2):
+        return None
+    c = (cx, cy)
+    r = cfg.radius_per_sd * math.sqrt(max(minor_var, 0.0))
+    if not r > 0:
+        return None
+    border = min(c[0] + 0.5, c[1] + 0.5, width - 0.5 - c[0], height - 0.5 - c[1]) / r
+    if border < cfg.border_drop_radii:
+        return None
+    k = 1.0 if border >= cfg.border_soft_radii else cfg.border_sigma_factor
+    s_uv = cfg.sigma_uv_px * k
+    return BallDetection(float(c[0]), float(c[1]), r, s_uv, s_uv,
+                         max(cfg.sigma_r_rel * r, cfg.min_sigma_r_px) * k)
