@@ -20,6 +20,8 @@ COMMANDS = {
     'export': ('eva_ros.models.export', 'export a checkpoint to ONNX'),
     'cost': ('eva_ros.models.cost', 'print memory, BOPs and OPs of (compressed) models'),
     'int8': ('eva_ros.learn.int8', 'export a checkpoint to an integer (int8) ONNX graph'),
+    'sequence': ('eva_ros.learn.sequence', 'train the learned sequence model (a GRU, for '
+                 'comparison with the tracker)'),
     'compress-report': ('eva_ros.learn.reports', 'errors vs OPs of compressed models'),
     'demo': ('eva_ros.nodes.demo', 'replay a bag into the predictor and score it live'),
 }

@@ -82,6 +82,12 @@ from pathlib import Path
 import numpy as np
 
 from eva_ros.errors import ConfigError, EvaError, user_error
+from eva_ros.learn.detections import (  # noqa: F401  (part of this module's interface)
+    DETECT_THRESHOLD,
+    detector_outputs,
+    recording_events,
+    refined_outputs,
+)
 
 RANGES: tuple[tuple[float, float], ...] = ((0.2, 0.5), (0.5, 1.0), (1.0, 1.5), (1.5, 2.0),
                                            (2.0, math.inf))
@@ -98,8 +104,6 @@ PAPER_MAX_TTC_S = 0.55
 """The real set's TTC normalisation range ends at 550.1 ms (abcd.md, section 6)."""
 DEFAULT_POSE_HZ = 200.0
 """Pose rate assumed for a recording whose bag says none: the simulator's Vicon rate."""
-DETECT_THRESHOLD = 0.5
-"""A detector's window is a detection for the tracker when its visible_p is at least this."""
 CLASSES = ('inside', 'outside', 'miss')
 CENTRAL_HALF_M = 0.30
 """Half side (m) of the central square: ``inside`` (LabelConfig.central_half)."""
@@ -518,29 +522,6 @@ def common_rows(cache, split: str, stacks: list[int]) -> np.ndarray:
     return np.sort(rows)
 
 
-def detector_outputs(pred, cache, rows: np.ndarray, batch: int = 256) -> np.ndarray:
-    """A loaded ball detector's decoded outputs (N, 7), :data:`DETECT_OUTPUTS` order
-    (probability; px), on cache rows ``rows``; NaN where a 25 Hz detector has no previous
-    window of the same recording to stack."""
-    from eva_ros.models.config import DETECT_OUTPUTS
-
-    rows = np.asarray(rows, np.int64)
-    k = pred.config.windows_stacked
-    rec, win = np.asarray(cache.recording), np.asarray(cache.window)
-    ok = np.ones(len(rows), bool)
-    for j in range(1, k):
-        prev = np.maximum(rows - j, 0)
-        ok &= (rows - j >= 0) & (rec[prev] == rec[rows]) & (win[prev] == win[rows] - j)
-    idx = np.stack([rows - (k - 1 - j) for j in range(k)], axis=1)[ok]
-    res = np.empty((len(idx), len(DETECT_OUTPUTS)))
-    for s in range(0, len(idx), batch):
-        d = cache.gather(idx[s:s + batch])
-        res[s:s + batch] = pred.predict_batch(events=d['events'], rgb=d['rgb'])
-    out = np.full((len(rows), len(DETECT_OUTPUTS)), np.nan)
-    out[ok] = res
-    return out
-
-
 @dataclass
 class TrackResult:
     """A detector + tracker run over cache rows (N,): ``pred`` (N, 3) y m, z m, TTC s;
@@ -595,6 +576,12 @@ def track_cache(cache, rows: np.ndarray, detect: DetectFn, prior: Sequence[float
         r = np.flatnonzero(rec_all == rec)
         runs.append((rec, r[np.argsort(np.asarray(cache.window[r]), kind='stable')]))
     all_rows = np.concatenate([r for _, r in runs]) if runs else np.zeros(0, np.int64)
+    cams = {rec: CameraModel.from_meta(cache.recordings[rec].get('meta', {})) for rec, _ in runs}
+    for rec, cam in cams.items():  # before any detection is made
+        if sensor is not None and (cam.width, cam.height) != tuple(sensor):
+            raise ConfigError(f'recording {cache.recordings[rec]["name"]!r} has a '
+                              f'{cam.width}x{cam.height} event camera, the detector was trained '
+                              f'on {sensor[0]}x{sensor[1]}')
     outputs = np.asarray(detect(all_rows), np.float64)
     if outputs.shape != (len(all_rows), 7):
         raise ConfigError(f'detections of {len(all_rows)} windows must have shape '
@@ -607,12 +594,7 @@ def track_cache(cache, rows: np.ndarray, detect: DetectFn, prior: Sequence[float
     half_s = 0.5e-6 * cache.params.window_us
     i = 0
     for rec, r in runs:
-        cam = CameraModel.from_meta(cache.recordings[rec].get('meta', {}))
-        if sensor is not None and (cam.width, cam.height) != tuple(sensor):
-            raise ConfigError(f'recording {cache.recordings[rec]["name"]!r} has a '
-                              f'{cam.width}x{cam.height} event camera, the detector was trained '
-                              f'on {sensor[0]}x{sensor[1]}')
-        tracker = BallTracker(config, cam)
+        tracker = BallTracker(config, cams[rec])
         # seconds from the recording's first window: ns since 1970 as float64 would round
         t_end = (np.asarray(cache.t_end_ns[r], np.int64) - int(cache.t_end_ns[r[0]])) * 1e-9
         for t in t_end:
@@ -872,7 +854,8 @@ def evaluate(cache_dir: str, split: str, models: list[tuple[str, str]], baseline
              out_dir: str, name: str, backend: str = 'auto', threads: int = 0,
              log=print, pose_hz: float | None = None,
              detect_threshold: float = DETECT_THRESHOLD,
-             detectors: Sequence[tuple[str, DetectFn]] = (), tracker_config=None) -> list[dict]:
+             detectors: Sequence[tuple[str, DetectFn]] = (), tracker_config=None,
+             refine: bool = True, sequences: Sequence[tuple[str, str]] = ()) -> list[dict]:
     """Score ``models`` [(label, path)] (collision predictors; ball detectors run with the
     tracker), the baseline and the floors, in both views, and write the outputs.
 
@@ -880,7 +863,11 @@ def evaluate(cache_dir: str, split: str, models: list[tuple[str, str]], baseline
     module doc); ``detect_threshold``: the visible_p from which a detector's window goes
     to the tracker; ``detectors``: more trackers [(label, function of cache rows (M,) to
     decoded detections (M, 7))], e.g. a perfect detector from the cache's ball targets;
-    ``tracker_config``: :class:`~eva_ros.track.tracker.TrackerConfig` (None: defaults).
+    ``tracker_config``: :class:`~eva_ros.track.tracker.TrackerConfig` (None: defaults);
+    ``refine``: a detector's detections are refined on the windows' events read back from
+    the bags (:func:`refined_outputs`), as the node does by default (``refine_events``);
+    ``sequences``: [(label, path)] of learned sequence models (:mod:`eva_ros.learn.sequence`),
+    each run recording by recording.
 
     Raises:
         ConfigError: no entries, an empty split, a pose rate or threshold out of range, a
@@ -892,7 +879,7 @@ def evaluate(cache_dir: str, split: str, models: list[tuple[str, str]], baseline
     from eva_ros.learn.dataset import Cache
     from eva_ros.models.backend import load_backend
 
-    if not models and not baseline and not detectors:
+    if not models and not baseline and not detectors and not sequences:
         raise ConfigError('nothing to evaluate: give --model NAME=PATH and/or --baseline')
     if pose_hz is not None and not (math.isfinite(pose_hz) and pose_hz > 0):
         raise ConfigError(f'pose rate {pose_hz!r} Hz must be a positive number')
@@ -905,14 +892,16 @@ def evaluate(cache_dir: str, split: str, models: list[tuple[str, str]], baseline
         for label, path in models:
             predictors.append((label, load_backend(path, backend=backend, threads=threads)))
         return _evaluate(cache, split, models, predictors, baseline, Path(out_dir), name, log,
-                         pose_hz, detect_threshold, detectors, tracker_config)
+                         pose_hz, detect_threshold, detectors, tracker_config, refine,
+                         sequences)
     finally:
         for _, p in predictors:
             p.close()
 
 
 def _evaluate(cache, split, models, predictors, baseline, out, name, log, pose_hz,
-              detect_threshold, detectors, tracker_config) -> list[dict]:
+              detect_threshold, detectors, tracker_config, refine=True,
+              sequences=()) -> list[dict]:
     stacks = [p.config.windows_stacked for _, p in predictors if p.config.task == 'regress']
     rows = common_rows(cache, split, stacks)
     if len(rows) == 0:
@@ -929,8 +918,11 @@ def _evaluate(cache, split, models, predictors, baseline, out, name, log, pose_h
             entries.append(Entry(label, pred.astype(np.float64), hz))
             log(f'{label}: {p.name} ({p.backend}) on {len(rows)} {split} windows')
             continue
-        res = track_cache(cache, rows, lambda r, p=p: detector_outputs(p, cache, r), prior,
-                          tracker_config, detect_threshold,
+        def detect(r, p=p):
+            out = detector_outputs(p, cache, r)
+            return refined_outputs(cache, r, out, detect_threshold) if refine else out
+
+        res = track_cache(cache, rows, detect, prior, tracker_config, detect_threshold,
                           (p.config.event_width, p.config.event_height))
         entries.append(Entry(label, res.pred, hz, 'tracker', res.cov_yz, res.ttc_std,
                              res.tracked))
@@ -940,6 +932,12 @@ def _evaluate(cache, split, models, predictors, baseline, out, name, log, pose_h
         entries.append(Entry(label, res.pred, kind='tracker', cov_yz=res.cov_yz,
                              ttc_std=res.ttc_std, tracked=res.tracked))
         log(f'{label}: given detections + tracker: {res}')
+    for label, path in sequences:
+        from eva_ros.learn import sequence
+
+        pred = sequence.predict(sequence.load(path), cache, rows, refine=refine)
+        entries.append(Entry(label, pred))
+        log(f'{label}: sequence model {path} on {len(rows)} {split} windows')
     if baseline:
         from eva_ros.learn.baseline import predict_cache
 
@@ -963,9 +961,14 @@ def _evaluate(cache, split, models, predictors, baseline, out, name, log, pose_h
         kind = p.config
         described.append(f'{label} = `{Path(path).name}`' + (
             f' ({kind.name} + eva_ros.track.BallTracker, detections from visible_p >= '
-            f'{detect_threshold:g})' if kind.task == 'detect' else ''))
+            f'{detect_threshold:g}, '
+            + ('refined on the events at full resolution)' if refine else 'not refined)')
+            if kind.task == 'detect' else ''))
     described += [f'{label} = given detections + eva_ros.track.BallTracker'
                   for label, _ in detectors]
+    described += [f'{label} = `{Path(path).name}` (eva_ros.learn.sequence: a GRU over the '
+                  'EVS embedding and the refined detection, run per recording)'
+                  for label, path in sequences]
     if baseline:
         described.append('Baseline = eva_ros.learn.baseline (ball detection, depth from size, '
                          'ballistic fit, intersection with x = 0)')
@@ -1061,11 +1064,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--detect-threshold', type=float, default=DETECT_THRESHOLD,
                         metavar='P', help='visible_p from which a detection goes to the tracker '
                         '(default %(default)s)')
+    parser.add_argument('--sequence', action='append', default=[], type=model_arg,
+                        metavar='NAME=PATH', help='a learned sequence model (eva_ros sequence; '
+                        'repeatable)')
+    parser.add_argument('--no-refine', action='store_true', help="a detector's detections go "
+                        "to the tracker as the detector gives them (default: refined on the "
+                        "window's events at full resolution, read back from the bags, as the "
+                        'node does)')
     args = parser.parse_args(argv)
     try:
         rows = evaluate(args.data, args.split, args.model, args.baseline, args.out_dir,
                         args.name or f'eval_{args.split}', args.backend, args.threads,
-                        pose_hz=args.pose_hz, detect_threshold=args.detect_threshold)
+                        pose_hz=args.pose_hz, detect_threshold=args.detect_threshold,
+                        refine=not args.no_refine, sequences=args.sequence)
         for r in rows:
             if r['range_m'] in ('all', '0.5+') and r['subset'] == 'all':
                 print(f'{r["view"]:>5} {r["model"]:>18} {r["range_m"]:>5}: n {r["n"]}, '

@@ -136,8 +136,20 @@ class TrackerConfig:
     """Flight time (s) per RK4 step of the crossing (1 to 8 steps: errors < 0.15 mm and
     0.03 ms on flights of up to 1 s, test/track/test_flight.py)."""
 
+    output_sigma_scale: tuple[float, float, float] = (0.50, 0.37, 0.41)
+    """Factors on the reported standard deviations of y, z and TTC (the collision
+    point's covariance scaled as diag(sy, sz) C diag(sy, sz)): a calibration, measured
+    on the val split (the shipped events-only detector, refined detections; windows
+    beyond 0.5 m with a track), where the unscaled 1-sigma intervals held 88 %, 88 % and
+    94 % of the true values: each factor is the 68.3 % quantile of |error| / SD there.
+    (1, 1, 1): the filter's own uncertainty. docs/tracker.md."""
+
     def validate(self) -> None:
         """Raise ConfigError naming the first value out of range."""
+        scale = self.output_sigma_scale
+        if not (isinstance(scale, tuple) and len(scale) == 3 and all(
+                isinstance(v, int | float) and math.isfinite(v) and v > 0 for v in scale)):
+            raise ConfigError(f'output_sigma_scale {scale!r} must be three positive numbers')
         positive = ('ball_radius_m', 'sigma_uv_px', 'sigma_r_px', 'init_speed_std_mps',
                     'gate_chi2', 'max_coast_s', 'max_position_std_m', 'horizon_s',
                     'min_approach_mps', 'crossing_step_s', 'gravity', 'drag_noise_s')
@@ -591,6 +603,10 @@ class BallTracker:
             cov.flags.writeable = False
             return TrackEstimate(NO_BALL, t_ref, nan, nan, nan, cov, nan, '', 0, 0)
         case, y, z, t_c, cov, t_std = self._collision()
+        sy, sz, st = self.config.output_sigma_scale
+        if (sy, sz, st) != (1.0, 1.0, 1.0):
+            cov = cov * np.array([[sy * sy, sy * sz], [sy * sz, sz * sz]])
+            t_std *= st
         cov.flags.writeable = False
         return TrackEstimate(self.state, t_ref, y, z, t_c - (t_ref - self._t), cov, t_std,
                              case, self._n_updates, self._since_update)

@@ -301,13 +301,19 @@ def test_a_detector_checkpoint_runs_as_detector_and_tracker(tmp_path, capsys):
     evs_path = str(save_checkpoint(tmp_path / 'evs.pt', build_model(evs), evs, TargetNorm()))
     det = _detector(tmp_path)
     out = tmp_path / 'docs'
-    assert main(['--data', str(cache), '--split', 'test1', '--model', f'EVS={evs_path}',
-                 '--model', f'Tracker={det}', '--out-dir', str(out), '--backend', 'torch',
-                 '--detect-threshold', '0.0']) == 0
+    args = ['--data', str(cache), '--split', 'test1', '--model', f'EVS={evs_path}',
+            '--model', f'Tracker={det}', '--out-dir', str(out), '--backend', 'torch',
+            '--detect-threshold', '0.0']
+    # refined detections need the recordings' events: these fake recordings have no bag
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert 'cannot refine the detections of throw_004' in err and '--no-refine' in err
+    assert main(args + ['--no-refine']) == 0
     printed = capsys.readouterr().out
     assert 'evs-detect-50Hz (torch) + tracker: 16 windows, detection passed in 100 %' in printed
     md = (out / 'eval_test1.md').read_text()
     assert 'Tracker = `det.pt` (evs-detect-50Hz + eva_ros.track.BallTracker' in md
+    assert 'not refined)' in md
     assert 'Tracker: predicted by its track in' in md
     rows = list(csv.DictReader((out / 'eval_test1.csv').open()))
     n_all = {r['model']: r['n'] for r in rows if r['range_m'] == 'all' and r['subset'] == 'all'

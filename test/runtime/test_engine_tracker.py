@@ -83,6 +83,7 @@ def throw_script(throw, start_window=0):
 
 def engine_for(model, **kw):
     kw.setdefault('max_window_wait_ms', 1000.0)  # windows close by data only
+    kw.setdefault('refine_events', False)  # the scripted detections as they are given
     cfg = PredictorConfig(model='scripted', **kw).validate()
     preds, estimates, logs = [], [], []
     engine = Engine(cfg, model, preds.append, lambda: 0, log=logs.append,
@@ -359,3 +360,77 @@ def test_shipped_tracker_names(detectors, tmp_path, monkeypatch):
     (shipped / 'fusion_det.onnx').write_bytes(detectors['fusion'].with_suffix('.onnx')
                                               .read_bytes())
     assert load_model(PredictorConfig(model='track-fusion').validate()).config.uses_rgb
+
+
+# -- the refinement on the window's own events ----------------------------------------
+def ball_packets(throw, windows, start_window=2, n_per_window=4000, packet_us=1000):
+    """EVT3 packets of a ball flying ``throw`` from the start of window ``start_window``:
+    per window, the events of its disc (track_helpers.ball_events) at the flight's image
+    at the window's middle; and the true (u, v, r) per window (None out of view)."""
+    from ball_helpers import ball_events
+
+    from eva_ros.events import EVENT_DTYPE
+    from eva_ros.stream.evt3 import Evt3Encoder
+
+    enc, truth, parts = Evt3Encoder(), [], []
+    for k in range(windows):
+        t = (k + 0.5 - start_window) * WINDOW_S
+        seen = None
+        if t >= 0:
+            u, v, r = project(fly(*throw, t))
+            u1, v1, _ = project(fly(*throw, t + 0.5 * WINDOW_S))
+            u0, v0, _ = project(fly(*throw, t - 0.5 * WINDOW_S))
+            if 3 * r < u < CAM.width - 3 * r and 3 * r < v < CAM.height - 3 * r:
+                seen = (u, v, r)
+                parts.append(ball_events((u, v), (u1 - u0, v1 - v0), r, k * 20_000,
+                                         (k + 1) * 20_000, n_per_window, seed=k))
+        truth.append(seen)
+        # a few events far away so that every window closes
+        far = np.zeros(2, EVENT_DTYPE)
+        far['t'] = (k * 20_000 + 10, k * 20_000 + 19_990)
+        far['x'], far['y'] = 2, 317
+        parts.append(far)
+    ev = np.concatenate(parts)
+    ev = ev[np.argsort(ev['t'], kind='stable')]
+    out, t = [], ev['t']
+    for seq, lo in enumerate(range(0, windows * 20_000, packet_us)):
+        part = ev[np.searchsorted(t, lo):np.searchsorted(t, lo + packet_us)]
+        out.append((T0 + lo * 1000, seq, enc.encode(part), len(part)))
+    return out, truth
+
+
+@pytest.mark.parametrize('refine', [True, False])
+def test_detections_are_refined_on_the_windows_events(refine):
+    packets, truth = ball_packets(THROW, 12)
+    first = next(k for k, s in enumerate(truth) if s is not None)
+
+    def script(call):  # the detector 6 px off and its radius a third small
+        s = truth[call] if call < len(truth) else None
+        if s is None:
+            return (0.1, 100.0, 100.0, 5.0, 1.0, 1.0, 1.0)
+        return (0.95, s[0] + 6.0, s[1] - 3.0, s[2] * 0.67, 4.0, 4.0, 2.0)
+
+    engine, _, estimates, _ = engine_for(ScriptedDetector(script), refine_events=refine)
+    feed(engine, packets[:(first + 1) * 20 + 1])  # up to the first window with the ball
+    assert estimates[first].state == 'tracking' and estimates[first].updates == 1
+    # the new track's position projects to the detection it started from
+    u, v, r = project(engine.tracker.mean[:3])
+    tu, tv, tr = truth[first]
+    if refine:  # the ball's own events: within a pixel, radius within 8 %
+        assert np.hypot(u - tu, v - tv) < 1.0 and abs(r - tr) / tr < 0.08
+    else:
+        assert np.hypot(u - tu - 6.0, v - tv + 3.0) < 0.1 and r == pytest.approx(0.67 * tr)
+    assert engine.input.params.keep_events is refine
+
+
+def test_a_detection_without_events_near_it_is_not_used():
+    packets, truth = ball_packets(THROW, 10)
+    engine, _, estimates, _ = engine_for(
+        ScriptedDetector(lambda call: (0.95, 250.0, 60.0, 8.0, 2.0, 2.0, 1.0)),
+        refine_events=True)
+    feed(engine, packets)
+    # nothing of the ball at (250, 60): every detection refused by the refinement
+    assert engine.counters.unrefined == engine.counters.windows > 0
+    assert all(e.state == 'no_ball' for e in estimates)
+    values = dict(diagnostics(None, engine.snapshot())[2])
+    assert values['detections not refined'] == str(engine.counters.windows)

@@ -69,7 +69,9 @@ def test_exact_detections_converge_to_the_true_crossing(cam, drag):
 def _coverage(seeds, vary_k):
     """Normalised errors of (y, z) and TTC over tracking windows with >= 5 updates of
     seeded noisy throws: Mahalanobis d^2 of (y, z), |e_y| / sd, |e_z| / sd, |e_t| / sd."""
-    cam, config = CameraModel(), TrackerConfig()
+    # the filter's own uncertainty (the shipped output_sigma_scale calibrates the
+    # refined detections of the simulator's recordings, test_output_sigma_scale)
+    cam, config = CameraModel(), TrackerConfig(output_sigma_scale=(1.0, 1.0, 1.0))
     rows, sizes = [], []
     for seed in seeds:
         rng = np.random.default_rng(seed)
@@ -339,3 +341,23 @@ def test_a_track_too_uncertain_ends():
     # sqrt(3) * 3 m/s * 20 ms = 10 cm > 5 cm in the first window without a detection
     assert tracker.step(0.02, None).state == 'no_ball'
     assert tracker.stats.ended_uncertain == 1
+
+
+def test_output_sigma_scale_scales_the_reported_uncertainty_only():
+    cam = CameraModel()
+    p0, v0 = (3.0, 0.2, 0.1), (-6.0, -0.3, 2.0)
+    times = np.arange(0.0, 0.3, WINDOW_S)
+    pos, _ = fly(p0, v0, TrackerConfig().drag_k, TrackerConfig().gravity, times)
+    out = {}
+    for scale in ((1.0, 1.0, 1.0), (0.5, 2.0, 3.0)):
+        tracker = BallTracker(TrackerConfig(output_sigma_scale=scale), cam)
+        for t, p in zip(times, pos, strict=True):
+            est = tracker.step(t, BallDetection(*project(cam, p)))
+        out[scale] = est
+    a, b = out[(1.0, 1.0, 1.0)], out[(0.5, 2.0, 3.0)]
+    assert (a.y_m, a.z_m, a.ttc_s) == (b.y_m, b.z_m, b.ttc_s)
+    np.testing.assert_allclose(b.cov_yz, a.cov_yz * np.array([[0.25, 1.0], [1.0, 4.0]]))
+    assert b.ttc_std_s == pytest.approx(3.0 * a.ttc_std_s)
+    for bad in ((1.0, 1.0), (1.0, 0.0, 1.0), (1.0, math.nan, 1.0)):
+        with pytest.raises(ConfigError, match='output_sigma_scale'):
+            TrackerConfig(output_sigma_scale=bad).validate()

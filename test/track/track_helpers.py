@@ -81,3 +81,4 @@ def visible(cam, uvr):
     """The ball is whole in the image and not too close (a detector would see it)."""
     u, v, r = uvr
     return 0 < r < 40 and r < u < cam.width - r and r < v < cam.height - r
+

@@ -1,0 +1,42 @@
+"""The CD events of a ball as an event camera sees it, for the refinement tests (a disc
+whose edge fires in proportion to its normal speed: a known answer for its centre and
+width)."""
+
+import math
+
+import numpy as np
+
+
+def ball_events(centre, velocity, radius, t_start_us, t_end_us, n, seed=0, blur_px=0.0):
+    """The CD events (EVENT_DTYPE, sorted by t) of a disc of ``radius`` px whose centre
+    is ``centre`` (u, v px) at the middle of [t_start_us, t_end_us) and moves at
+    ``velocity`` (px per window), brighter than the background: ``n`` events on its
+    edge, ON on the front half (the edge arrives), OFF on the back half (it leaves), at
+    each edge point in proportion to the speed along its normal (a pixel's log
+    intensity changes that fast). Across the motion such a cloud is uniform over the
+    disc's width: its SD there is radius / sqrt(3). ``blur_px``: Gaussian jitter of the
+    positions (px)."""
+    from eva_ros.events import EVENT_DTYPE
+
+    rng = np.random.default_rng(seed)
+    vel = np.asarray(velocity, float)
+    heading = math.atan2(vel[1], vel[0])
+    # edge angle from the heading, drawn with density |cos| (normal speed)
+    s = rng.uniform(-1.0, 1.0, n)
+    phi = np.arcsin(s)  # |cos|-weighted on (-90, 90) deg: the front half
+    back = rng.random(n) < 0.5
+    phi = np.where(back, np.pi - phi, phi)
+    frac = rng.random(n)
+    t = np.sort((t_start_us + frac * (t_end_us - t_start_us)).astype(np.int64))
+    frac = (t - t_start_us) / (t_end_us - t_start_us) - 0.5
+    cx = centre[0] + frac * vel[0] + radius * np.cos(heading + phi)
+    cy = centre[1] + frac * vel[1] + radius * np.sin(heading + phi)
+    if blur_px:
+        cx = cx + rng.normal(0, blur_px, n)
+        cy = cy + rng.normal(0, blur_px, n)
+    ev = np.empty(n, dtype=EVENT_DTYPE)
+    ev['x'] = np.clip(np.rint(cx), 0, 2047)
+    ev['y'] = np.clip(np.rint(cy), 0, 2047)
+    ev['p'] = np.where(back, 0, 1)
+    ev['t'] = t
+    return ev

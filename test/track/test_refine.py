@@ -1,0 +1,98 @@
+"""The refinement of a detection on the window's events (eva_ros.track.refine), on event
+clouds of a known disc (track_helpers.ball_events: across the motion the cloud's SD is
+radius / sqrt(3), so radius_per_sd = sqrt(3) gives the radius back)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from ball_helpers import ball_events
+
+from eva_ros.errors import ConfigError
+from eva_ros.events import EVENT_DTYPE
+from eva_ros.track.refine import RefineConfig, refine
+from eva_ros.track.tracker import BallDetection
+
+EXACT = RefineConfig(radius_per_sd=math.sqrt(3.0))
+
+
+def noise(n, seed=1, size=320):
+    rng = np.random.default_rng(seed)
+    ev = np.empty(n, dtype=EVENT_DTYPE)
+    ev['x'], ev['y'] = rng.integers(0, size, n), rng.integers(0, size, n)
+    ev['p'], ev['t'] = rng.integers(0, 2, n), np.sort(rng.integers(0, 20_000, n))
+    return ev
+
+
+@pytest.mark.parametrize('velocity', [(12.0, 0.0), (0.0, -9.0), (6.0, 6.0), (0.5, 0.0)])
+def test_centre_at_the_windows_middle_and_radius_from_the_width(velocity):
+    ev = ball_events((150.3, 170.6), velocity, 12.0, 0, 20_000, 6000)
+    coarse = BallDetection(155.0, 166.0, 8.0, 5.0, 5.0, 3.0)  # 6 px and a third off
+    found = refine(ev, coarse, 320, 320, EXACT)
+    assert found is not None
+    assert math.hypot(found.u - 150.3, found.v - 170.6) < 0.35
+    assert found.r == pytest.approx(12.0, rel=0.03)
+    # its own standard deviations, not the detector's: clear of the border
+    assert (found.sigma_u, found.sigma_v) == (1.5, 1.5)
+    assert found.sigma_r == pytest.approx(0.05 * found.r)
+
+
+def test_noise_far_from_the_ball_drops_out():
+    ball = ball_events((100.0, 200.0), (10.0, 2.0), 9.0, 0, 20_000, 3000)
+    ev = np.concatenate([ball, noise(3000)])  # as many noise events, over the sensor
+    ev = ev[np.argsort(ev['t'], kind='stable')]
+    found = refine(ev, BallDetection(96.0, 204.0, 7.0), 320, 320, EXACT)
+    assert found is not None
+    assert math.hypot(found.u - 100.0, found.v - 200.0) < 1.0
+    # the few noise events inside the last box (~1 %, spread over it) widen the cloud
+    assert found.r == pytest.approx(9.0, rel=0.12)
+
+
+def test_the_shipped_ratio_reads_a_blurred_cloud():
+    # the simulator's optics blur the edge 1-2 px: the cloud is wider than the sharp
+    # disc's, and the shipped ratio (fit on the simulator's train windows) is below sqrt(3)
+    ev = ball_events((160.0, 160.0), (10.0, 0.0), 10.0, 0, 20_000, 8000, blur_px=1.5)
+    found = refine(ev, BallDetection(162.0, 158.0, 9.0), 320, 320)
+    assert found is not None and found.r == pytest.approx(10.0, rel=0.06)
+    assert RefineConfig().radius_per_sd < math.sqrt(3.0)
+
+
+def test_near_the_border_less_trusted_then_refused():
+    # 2.5 radii from the left border: sigmas times border_sigma_factor
+    ev = ball_events((25.0, 160.0), (0.0, 8.0), 10.0, 0, 20_000, 5000)
+    found = refine(ev, BallDetection(27.0, 160.0, 10.0), 320, 320, EXACT)
+    assert found is not None
+    assert found.sigma_u == pytest.approx(1.5 * 3) and found.sigma_r == \
+        pytest.approx(0.05 * found.r * 3)
+    # 1 radius from the bottom border, cut: no detection
+    ev = ball_events((160.0, 309.0), (8.0, 0.0), 10.0, 0, 20_000, 5000)
+    ev = ev[ev['y'] <= 319]
+    assert refine(ev, BallDetection(160.0, 305.0, 10.0), 320, 320, EXACT) is None
+
+
+def test_too_few_events_no_detection():
+    ev = ball_events((160.0, 160.0), (5.0, 0.0), 10.0, 0, 20_000, 7)
+    assert refine(ev, BallDetection(160.0, 160.0, 10.0), 320, 320) is None
+    assert refine(np.empty(0, EVENT_DTYPE), BallDetection(160.0, 160.0, 10.0), 320, 320) \
+        is None
+    # events, but none near the detection
+    ev = ball_events((40.0, 40.0), (5.0, 0.0), 8.0, 0, 20_000, 2000)
+    assert refine(ev, BallDetection(250.0, 250.0, 8.0), 320, 320) is None
+
+
+def test_one_polarity_only_takes_one_centroid():
+    ev = ball_events((160.0, 160.0), (0.0, 0.0), 10.0, 0, 20_000, 4000)
+    ev['p'] = 1  # a ball that only brightens (e.g. its glow comes on)
+    found = refine(ev, BallDetection(158.0, 163.0, 10.0), 320, 320, EXACT)
+    assert found is not None and math.hypot(found.u - 160.0, found.v - 160.0) < 0.5
+
+
+@pytest.mark.parametrize('field, value', [('roi_radii', 0.0), ('sigma_uv_px', math.nan),
+                                          ('border_drop_radii', -1.0), ('iterations', 0),
+                                          ('min_events', 2.5), ('radius_per_sd', -1.0)])
+def test_config_errors_name_the_value(field, value):
+    with pytest.raises(ConfigError, match=field):
+        dataclasses.replace(RefineConfig(), **{field: value}).validate()
