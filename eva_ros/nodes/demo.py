@@ -123,6 +123,7 @@ class Listener:
                 qos_profile_sensor_data, raw=True))
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
+        self._closing = False
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
 
@@ -130,7 +131,7 @@ class Listener:
         from rclpy.executors import ExternalShutdownException
 
         try:
-            while self.context.ok():
+            while self.context.ok() and not self._closing:
                 self.executor.spin_once(timeout_sec=0.05)
         except ExternalShutdownException:
             pass
@@ -197,9 +198,13 @@ class Listener:
     def close(self):
         import rclpy
 
+        # the spin thread first, then the executor (its guard conditions need the
+        # context: destroyed after it, they raise from __del__ at exit), node, context
+        self._closing = True
+        self._thread.join(timeout=5)
+        self.executor.shutdown(timeout_sec=1.0)
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
-        self._thread.join(timeout=5)
 
 
 def _msg_class(topic: str):
