@@ -24,6 +24,7 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>event_camera_msgs</exec_depend>
   <exec_depend>eva_ros_msgs</exec_depend>
   <!-- Python libraries, one rosdep key each (test/test_declarations.py checks that every
@@ -43,6 +44,8 @@
   <exec_depend>python3-tqdm</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-pytest-timeout</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
   <test_depend>ament_copyright</test_depend>
 
   <export>

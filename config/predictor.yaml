@@ -37,6 +37,8 @@
     drone_frame: "base_link"
     # publish ~/marker for RViz
     publish_marker: false
+    # publish ~/debug_image (sensor_msgs/Image, rgb8, at most 10 Hz) for rqt_image_view: the event frame, the RGB frame (image models), the detected ball and the prediction of the latest window
+    publish_debug_image: false
     # event packets buffered (DDS queue and worker queue, each; ~1 s); oldest dropped when full; in [1, 100000]
     event_queue: 1000
     # frames buffered for the worker; oldest dropped when full; in [1, 1000]
@@ -69,3 +71,5 @@
     camera_y: 0.025
     # event camera position in drone_frame, z (up; tracker models); in [-10, 10] m
     camera_z: 0.02
+    # where the tracker's event camera comes from: auto = the intrinsics of event_camera/camera_info (sensor_msgs/CameraInfo) and the mounting of tf_static (drone_frame to its optical frame) once published, the camera_* parameters until then and for what is not; parameters = the camera_* parameters only (tracker models); one of auto, parameters
+    camera_geometry: "auto"

@@ -55,11 +55,22 @@ IMAGE_TRANSPORTS = {'raw': IMAGES, 'compressed': COMPRESSED_IMAGES}
 """The image input's topic for each transport (the predictor's ``image_transport``)."""
 CAMERA_INFO = Topic('/camera/camera_info', 'sensor_msgs/msg/CameraInfo',
                     Qos(reliable=False, depth=5), relative=True)
+# the event camera's intrinsics (the tracker's camera_geometry auto): a driver publishes
+# them now and then (the simulator: with the first packet, then once a second), never
+# with each of its ~1000 packets a second
+EVENT_CAMERA_INFO = Topic('/event_camera/camera_info', 'sensor_msgs/msg/CameraInfo',
+                          Qos(reliable=False, depth=5), relative=True)
 # -- ground truth and metadata (recordings only) ------------------------------------------
 BALL = Topic('/vicon/ball', 'geometry_msgs/msg/PoseStamped', Qos(reliable=True))
 DRONE = Topic('/vicon/drone', 'geometry_msgs/msg/PoseStamped', Qos(reliable=True))
+# the cameras' mounting (static_transform_broadcaster's QoS: reliable, transient_local,
+# depth 1). Relative, as the sensor inputs and as multi-robot set-ups remap it
+# (tf_static:=tf_static), so that two drones' trees in two namespaces never mix
 TF_STATIC = Topic('/tf_static', 'tf2_msgs/msg/TFMessage',
-                  Qos(reliable=True, transient_local=True, depth=1))
+                  Qos(reliable=True, transient_local=True, depth=1), relative=True)
+TF_STATIC_DEPTH = 100
+"""The depth a /tf_static subscriber keeps: each broadcaster latches its own message,
+all of them are wanted (tf2's static listener keeps 100)."""
 SCENARIO = Topic('/eva/scenario', 'std_msgs/msg/String',
                  Qos(reliable=True, transient_local=True, depth=1))
 # -- the predictor's outputs ---------------------------------------------------------------
@@ -68,6 +79,9 @@ COLLISION_POINT = Topic('~/collision_point', 'geometry_msgs/msg/PointStamped',
 TIME_TO_COLLISION = Topic('~/time_to_collision', 'sensor_msgs/msg/TimeReference',
                           Qos(reliable=True))
 MARKER = Topic('~/marker', 'visualization_msgs/msg/Marker', Qos(reliable=True))
+# what the predictor saw (publish_debug_image): a picture for rqt_image_view, at most
+# 10 Hz; depth 1, as a viewer wants the newest only
+DEBUG_IMAGE = Topic('~/debug_image', 'sensor_msgs/msg/Image', Qos(reliable=True, depth=1))
 # the tracker's state and uncertainty (msg_docs/CollisionEstimate.msg)
 COLLISION_ESTIMATE = Topic('~/collision_estimate', 'eva_ros_msgs/msg/CollisionEstimate',
                            Qos(reliable=True))

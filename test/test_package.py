@@ -223,3 +223,55 @@ def test_colcon_build_installs_the_ros2_run_executables(tmp_path):
                              timeout=60, cwd=tmp_path)
         assert out.returncode == 0, out.stderr
         assert 'usage' in out.stdout.lower()
+
+
+# -- tf2_msgs/msg/TFMessage (/tf_static), built by tools/build_msgs.sh: no PyPI wheel -----
+TF_MESSAGE = 'tf2_msgs/msg/TFMessage'
+TF_MESSAGE_RIHS01 = 'RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087'
+"""What ROS 2 Jazzy's tf2_msgs advertises (a tf2 static broadcaster, a real recording)."""
+
+
+def test_tf_message_doc_is_jazzys_definition():
+    """msg_docs/TFMessage.msg, the text built into the venv, has Jazzy's fields, and
+    rosbags (its Jazzy typestore, independent of the build) gives it the Jazzy hash."""
+    store = bag.typestore()
+    text = (ROOT / 'msg_docs' / 'TFMessage.msg').read_text()
+    jazzy = store.generate_msgdef(TF_MESSAGE)[0].split('\n====')[0]
+    assert _fields(text) == _fields(jazzy) == [('geometry_msgs/TransformStamped[]',
+                                                'transforms')]
+    assert store.hash_rihs01(TF_MESSAGE) == TF_MESSAGE_RIHS01
+
+
+def test_installed_tf2_msgs_has_the_hash_rosbags_computes():
+    assert _installed_hash('tf2_msgs', 'TFMessage') == bag.typestore().hash_rihs01(TF_MESSAGE)
+
+
+def test_dds_advertises_the_tf_message_hash():
+    from tf2_msgs.msg import TFMessage
+
+    assert _advertised_hash(TFMessage, '/hash_probe/tf_static') == TF_MESSAGE_RIHS01
+
+
+def test_tf_message_cdr_is_the_same_with_and_without_rclpy():
+    """A simulated bag's /tf_static bytes (rosbags) read by rclpy, and rclpy's back."""
+    from rclpy.serialization import deserialize_message, serialize_message
+    from tf2_msgs.msg import TFMessage
+
+    store = bag.typestore()
+    types = store.types
+    tf = types['geometry_msgs/msg/TransformStamped'](
+        header=types['std_msgs/msg/Header'](
+            stamp=types['builtin_interfaces/msg/Time'](sec=3, nanosec=5), frame_id='base_link'),
+        child_frame_id='event_camera_link',
+        transform=types['geometry_msgs/msg/Transform'](
+            translation=types['geometry_msgs/msg/Vector3'](0.06, 0.025, 0.12),
+            rotation=types['geometry_msgs/msg/Quaternion'](-0.5, 0.5, -0.5, 0.5)))
+    raw = bytes(store.serialize_cdr(types[TF_MESSAGE](transforms=[tf, tf]), TF_MESSAGE))
+    theirs = deserialize_message(raw, TFMessage)
+    assert len(theirs.transforms) == 2
+    t = theirs.transforms[1]
+    assert (t.header.frame_id, t.child_frame_id, t.header.stamp.nanosec) == (
+        'base_link', 'event_camera_link', 5)
+    assert (t.transform.translation.z, t.transform.rotation.w) == (0.12, 0.5)
+    back = store.deserialize_cdr(serialize_message(theirs), TF_MESSAGE)
+    assert back.transforms[0].transform.translation.y == 0.025

@@ -5,29 +5,43 @@
 #                      ROS from apt, install ros-jazzy-event-camera-msgs instead)
 #   eva_ros_msgs       CollisionEstimate (the predictor's tracker state; no apt package:
 #                      on such a machine, put the sources from --source into the workspace)
+#   tf2_msgs           TFMessage only (/tf_static: the cameras' mounting), the text of ROS 2
+#                      Jazzy's tf2_msgs/msg/TFMessage.msg, hence its type hash; tf2_msgs has
+#                      no PyPI wheel (on a machine with ROS from apt: ros-jazzy-tf2-msgs,
+#                      the whole package; its TF2Error, FrameGraph and LookupTransform are
+#                      not built here, eva_ros uses none of them)
 # Usage: tools/build_msgs.sh VENV [PACKAGE...]
 #          with no PACKAGE, builds each package that is missing or out of date (does not
 #          import, or its installed .msg differs from msg_docs/); named packages are
 #          rebuilt unconditionally. A second run with nothing changed is a no-op.
 #        tools/build_msgs.sh --source DIR [PACKAGE...]
 #          only writes the packages' sources (package.xml, CMakeLists.txt, msg/) under DIR,
-#          for a colcon workspace.
+#          for a colcon workspace; with no PACKAGE, those that apt has no package of
+#          (a partial tf2_msgs in a workspace would hide apt's whole one).
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 
 # -- the packages (messages, dependencies, description), written once; in build order ---
-all=(event_camera_msgs eva_ros_msgs)
+all=(event_camera_msgs eva_ros_msgs tf2_msgs)
 declare -A msgs=(
   [event_camera_msgs]='EventPacket'
   [eva_ros_msgs]='CollisionEstimate'
+  [tf2_msgs]='TFMessage'
 )
 declare -A deps=(
   [event_camera_msgs]='std_msgs'
   [eva_ros_msgs]='std_msgs geometry_msgs'
+  [tf2_msgs]='geometry_msgs'
 )
 declare -A about=(
   [event_camera_msgs]='EventPacket, field for field as published by ROS 2 event camera drivers'
   [eva_ros_msgs]='Messages of the eva_ros collision predictor: the tracker state and uncertainty'
+  [tf2_msgs]='TFMessage of ROS 2 Jazzy tf2_msgs (only it), for a venv without that package'
+)
+# the apt package of each that has one (ROS 2 Jazzy from apt): --source leaves them out
+declare -A apt=(
+  [event_camera_msgs]='ros-jazzy-event-camera-msgs'
+  [tf2_msgs]='ros-jazzy-tf2-msgs'
 )
 
 usage() { echo "usage: $0 VENV [PACKAGE...] | $0 --source DIR [PACKAGE...]" >&2; exit 2; }
@@ -107,7 +121,11 @@ if [ "$1" = --source ]; then
   [ $# -ge 2 ] || usage
   out=$(mkdir -p "$2" && cd "$2" && pwd)
   shift 2
-  [ $# -gt 0 ] || set -- "${all[@]}"
+  if [ $# -eq 0 ]; then
+    for pkg in "${all[@]}"; do
+      [ -n "${apt[$pkg]:-}" ] || set -- "$@" "$pkg"
+    done
+  fi
   for pkg in "$@"; do
     [ -n "${msgs[$pkg]:-}" ] || { echo "unknown package '$pkg' (known: ${all[*]})" >&2; exit 2; }
     write_sources "$pkg" "$out"

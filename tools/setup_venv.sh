@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Create or update the project venv (.venv) with ROS 2 Jazzy from PyPI wheels, torch
-# (CPU), the interface packages event_camera_msgs and eva_ros_msgs (tools/build_msgs.sh,
-# from msg_docs/*.msg) and eva_ros itself (editable).
+# (CPU), the interface packages event_camera_msgs, eva_ros_msgs and tf2_msgs (its TFMessage:
+# no PyPI wheel) (tools/build_msgs.sh, from msg_docs/*.msg) and eva_ros itself (editable).
 # Idempotent: a stamp of the inputs' hash makes a second run a no-op.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)

@@ -6,7 +6,11 @@ that uses RGB only, to ``camera/image_raw`` (sensor_msgs/Image) or, with
 (sensor_msgs/CompressedImage, JPEG or PNG), with sensor-data QoS (best_effort, matches
 metavision_driver). The input names are relative: at the root namespace they are
 ``/event_camera/events``..., under ``-r __ns:=/drone1`` ``/drone1/event_camera/events``...;
-rename them by remapping. It publishes, one per closed 20 ms window:
+rename them by remapping. A tracker model with ``camera_geometry`` auto (the default) also
+reads its event camera's geometry where the drone publishes it: ``event_camera/camera_info``
+(sensor_msgs/CameraInfo: the intrinsics; sensor-data QoS) and ``tf_static``
+(tf2_msgs/TFMessage: the mounting; reliable, transient_local), both relative as well
+(:mod:`eva_ros.runtime.geometry`). It publishes, one per closed 20 ms window:
 
 - ``~/collision_point`` geometry_msgs/PointStamped: stamp = window end (ROS time),
   frame_id = ``drone_frame``, point = (0, y, z) m;
@@ -20,6 +24,10 @@ rename them by remapping. It publishes, one per closed 20 ms window:
   predictor (the paper's models) has no ``collision_estimate`` publisher at all (the
   topic does not exist rather than stays silent);
 - ``~/marker`` visualization_msgs/Marker (``publish_marker``, off by default);
+- ``~/debug_image`` sensor_msgs/Image rgb8 (``publish_debug_image``, off by default): the
+  latest window's event frame, RGB frame (image models), ball and prediction, drawn by
+  :mod:`eva_ros.runtime.debug_image` on a 10 Hz wall timer (never in the worker), at
+  most one per window, stamped as the window, frame_id the event camera's;
 - ``/diagnostics`` diagnostic_msgs/DiagnosticArray at 1 Hz (wall time).
 
 All the work is in :mod:`eva_ros.runtime.engine` (queues, worker, statistics); callbacks here
@@ -54,7 +62,8 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.utilities import remove_ros_args
-from sensor_msgs.msg import CompressedImage, Image, TimeReference
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image, TimeReference
+from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import Marker
 
 from eva_ros.errors import ConfigError, EvaError, user_error
@@ -70,21 +79,29 @@ from eva_ros.runtime.engine import (
     diagnostics,
     load_model,
 )
+from eva_ros.runtime.geometry import CameraInfoFields
 from eva_ros.runtime.params import Value, add_options, declarations, given_options
 from eva_ros.stream.cdr import OutputWriter
 from eva_ros.topics import (
     COLLISION_ESTIMATE,
     COLLISION_POINT,
+    DEBUG_IMAGE,
     DIAGNOSTICS,
+    EVENT_CAMERA_INFO,
     EVENTS,
     IMAGE_TRANSPORTS,
     MARKER,
     PREDICTOR_NODE,
+    TF_STATIC,
+    TF_STATIC_DEPTH,
     TIME_TO_COLLISION,
 )
+from eva_ros.track.frames import StaticTransform
 from eva_ros.track.tracker import COASTING, NO_BALL, TRACKING
 
 PARAMS = declarations(PredictorConfig)
+DEBUG_IMAGE_PERIOD_S = 0.1
+"""``~/debug_image`` at most 10 Hz: drawing costs the executor, never the 50 Hz worker."""
 """Every parameter: descriptor, option and validation come from these."""
 
 
@@ -95,10 +112,12 @@ def build_parser() -> argparse.ArgumentParser:
         description='Predict where and when a thrown ball hits the drone, from an event camera '
         'and an RGB camera, one prediction per 20 ms window. Topics (relative to the '
         f'namespace): in {EVENTS.node_name}, {IMAGE_TRANSPORTS["raw"].node_name} or '
-        f'{IMAGE_TRANSPORTS["compressed"].node_name} (RGB models; best_effort); out '
+        f'{IMAGE_TRANSPORTS["compressed"].node_name} (RGB models; best_effort), '
+        f'{EVENT_CAMERA_INFO.node_name} and {TF_STATIC.node_name} (tracker models, '
+        'camera_geometry auto); out '
         f'{COLLISION_POINT.name}, '
         f'{TIME_TO_COLLISION.name}, {COLLISION_ESTIMATE.name} (tracker models), '
-        f'{MARKER.name}, {DIAGNOSTICS.name}. Options set the ROS '
+        f'{MARKER.name}, {DEBUG_IMAGE.name}, {DIAGNOSTICS.name}. Options set the ROS '
         'parameters of the same names (--ros-args -p model:=evs works too; options given '
         'here win).',
         epilog='Exit codes: 0 stopped, 2 bad parameter, model or usage.')
@@ -153,11 +172,25 @@ class PredictorNode(Node):
         # the names as subscribed (namespace and remaps applied), for logs and diagnostics
         self._events_topic = self.resolve_topic_name(EVENTS.node_name)
         self._images_topic = self.resolve_topic_name(images.node_name)
+        info_topic = self.resolve_topic_name(EVENT_CAMERA_INFO.node_name)
+        tf_topic = self.resolve_topic_name(TF_STATIC.node_name)
         self.engine = Engine(self.config, self.model, self._publish, self._now_ns,
                              log=self._warn, events_topic=self._events_topic,
                              images_topic=self._images_topic,
-                             publish_estimate=self._publish_estimate)
+                             publish_estimate=self._publish_estimate,
+                             camera_info_topic=info_topic, tf_topic=tf_topic)
         warm = self.engine.warm_up()  # before subscribing: see Engine.warm_up
+        geometry = self.engine.geometry
+        self._geometry_topics = []
+        if geometry is not None and geometry.use_topics:
+            # Few messages (a latched /tf_static, a CameraInfo now and then): the
+            # executor serves them. Subscribed before the sensor topics, so that they are
+            # matched by the time a replayer sees its events subscriber.
+            self.create_subscription(CameraInfo, EVENT_CAMERA_INFO.node_name,
+                                     self._on_camera_info, qos_profile(EVENT_CAMERA_INFO.qos))
+            self.create_subscription(TFMessage, TF_STATIC.node_name, self._on_tf_static,
+                                     qos_profile(TF_STATIC.qos, depth=TF_STATIC_DEPTH))
+            self._geometry_topics = [info_topic, tf_topic]
 
         overridable = QoSOverridingOptions.with_default_policies()
         # best_effort like the drivers (a reliable subscriber would not match them). The
@@ -191,6 +224,12 @@ class PredictorNode(Node):
                               if self.engine.tracker is not None else None)
         self._marker_pub = (self.create_publisher(Marker, MARKER.name, qos_profile(MARKER.qos))
                             if self.config.publish_marker else None)
+        self._debug_pub = None
+        if self.config.publish_debug_image:  # off: no publisher, no timer, no drawing
+            self._debug_pub = self.create_publisher(Image, DEBUG_IMAGE.name,
+                                                    qos_profile(DEBUG_IMAGE.qos))
+            self.create_timer(DEBUG_IMAGE_PERIOD_S, self._publish_debug_image,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS.name,
                                                qos_profile(DIAGNOSTICS.qos))
         # the outputs go out as CDR bytes written directly: building and converting two
@@ -216,6 +255,7 @@ class PredictorNode(Node):
             f'model {self.engine.model_name} ({self.model.backend}, {self.config.threads} '
             f'thread(s)) from {self.model.source}; {self._events_topic}'
             + (f' + {self._images_topic}' if self.engine.uses_images else '')
+            + ''.join(f' + {name}' for name in self._geometry_topics)
             + f' -> {", ".join(outputs)} (warm-up {warm * 1e3:.0f} ms)')
 
     # -- callbacks (intake thread): hand the bytes over, nothing else ------------------
@@ -224,6 +264,24 @@ class PredictorNode(Node):
 
     def _on_image(self, raw: bytes) -> None:
         self.engine.offer_image(raw)
+
+    # -- callbacks (executor thread): the camera's geometry, unpacked ----------------------
+    def _on_camera_info(self, msg: CameraInfo) -> None:
+        roi = msg.roi
+        self.engine.offer_camera_info(CameraInfoFields(
+            msg.header.frame_id, int(msg.width), int(msg.height),
+            tuple(float(v) for v in msg.k), tuple(float(v) for v in msg.d),
+            msg.distortion_model, int(msg.binning_x), int(msg.binning_y),
+            (int(roi.x_offset), int(roi.y_offset), int(roi.height), int(roi.width))))
+
+    def _on_tf_static(self, msg: TFMessage) -> None:
+        self.engine.offer_transforms([
+            StaticTransform(t.header.frame_id, t.child_frame_id,
+                            (t.transform.translation.x, t.transform.translation.y,
+                             t.transform.translation.z),
+                            (t.transform.rotation.x, t.transform.rotation.y,
+                             t.transform.rotation.z, t.transform.rotation.w))
+            for t in msg.transforms])
 
     # -- worker thread -------------------------------------------------------------------
     def _now_ns(self) -> int:
@@ -262,6 +320,19 @@ class PredictorNode(Node):
         m.color.r, m.color.g, m.color.b, m.color.a = 1.0, 0.3, 0.1, 0.8
         m.lifetime = DurationMsg(sec=0, nanosec=100_000_000)  # gone 0.1 s after the last
         return m
+
+    # -- debug image (executor, 10 Hz wall time) ------------------------------------------
+    def _publish_debug_image(self) -> None:
+        view = self.engine.take_debug_view()
+        if view is None or self._debug_pub is None or not self.context.ok():
+            return
+        picture = view.render()
+        msg = Image(height=picture.shape[0], width=picture.shape[1], encoding='rgb8',
+                    is_bigendian=0, step=picture.shape[1] * 3)
+        msg.header.stamp = _time_msg(view.stamp_ns)
+        msg.header.frame_id = view.frame_id
+        msg.data = picture.tobytes()
+        self._debug_pub.publish(msg)
 
     # -- diagnostics (executor, 1 Hz wall time) --------------------------------------------
     def _publish_diagnostics(self) -> None:

@@ -26,8 +26,10 @@ Two kinds of model:
   tracking or coasting). The tracker is reset when the input side reports a stream
   restart (:attr:`EventInput.stats.restarts <eva_ros.stream.input.InputStats.restarts>`:
   seq or stamps went back, the sensor changed) and when sensor time goes back (a
-  loop: the window grid starts again). The camera (intrinsics, position in the drone
-  frame) comes from the ``camera_*`` parameters, by default the simulator's.
+  loop: the window grid starts again). The camera (intrinsics, mounting in the drone
+  frame) comes from the ``camera_*`` parameters, by default the simulator's, replaced by
+  the published CameraInfo and /tf_static where there are some (``camera_geometry``
+  auto: :mod:`eva_ros.runtime.geometry`; a change starts the track again).
 
 :func:`diagnostics` turns two :meth:`Engine.snapshot` calls into the key/value list
 and level of the ``/diagnostics`` status.
@@ -52,17 +54,21 @@ import numpy as np
 
 from eva_ros.errors import ConfigError, DecodeError, ModelLoadError, WindowError
 from eva_ros.models import backend as _backend
+from eva_ros.runtime.geometry import GEOMETRY_SOURCES, CameraGeometry
 from eva_ros.runtime.params import check_all, param
 from eva_ros.stream.image import MAX_PIXELS
 from eva_ros.stream.sync import MISSING_POLICIES
-from eva_ros.topics import EVENTS, IMAGE_TRANSPORTS, IMAGES
+from eva_ros.topics import EVENT_CAMERA_INFO, EVENTS, IMAGE_TRANSPORTS, IMAGES, TF_STATIC
 from eva_ros.track.camera import CameraModel
 
 if TYPE_CHECKING:
     from eva_ros.models.backend import Predictor
     from eva_ros.models.config import ModelConfig
+    from eva_ros.runtime.debug_image import DebugView
+    from eva_ros.runtime.geometry import CameraInfoFields, GeometryStatus
     from eva_ros.stream.image import ImageConfig
     from eva_ros.stream.windows import EventTensorConfig, Window
+    from eva_ros.track.frames import StaticTransform
     from eva_ros.track.tracker import BallDetection, BallTracker, TrackerStats
 
 TRACKERS = ('track-evs', 'track-fusion')
@@ -131,6 +137,10 @@ class PredictorConfig:
     drone_frame: str = param('base_link', 'frame_id of the outputs (REP 103: x forward, y '
                              'left, z up)')
     publish_marker: bool = param(False, 'publish ~/marker for RViz')
+    publish_debug_image: bool = param(False, 'publish ~/debug_image (sensor_msgs/Image, rgb8, '
+                                      'at most 10 Hz) for rqt_image_view: the event frame, '
+                                      'the RGB frame (image models), the detected ball and '
+                                      'the prediction of the latest window')
     event_queue: int = param(1000, 'event packets buffered (DDS queue and worker queue, each; '
                              '~1 s); oldest dropped when full', min=1, max=100_000)
     image_queue: int = param(4, 'frames buffered for the worker; oldest dropped when full',
@@ -174,6 +184,13 @@ class PredictorConfig:
                             '(left; tracker models)', unit='m', min=-10.0, max=10.0)
     camera_z: float = param(_CAMERA.position[2], 'event camera position in drone_frame, z '
                             '(up; tracker models)', unit='m', min=-10.0, max=10.0)
+    camera_geometry: str = param('auto', "where the tracker's event camera comes from: auto = "
+                                 'the intrinsics of event_camera/camera_info '
+                                 '(sensor_msgs/CameraInfo) and the mounting of tf_static '
+                                 '(drone_frame to its optical frame) once published, the '
+                                 'camera_* parameters until then and for what is not; '
+                                 'parameters = the camera_* parameters only (tracker models)',
+                                 choices=GEOMETRY_SOURCES)
 
     def validate(self) -> PredictorConfig:
         """Return self, or raise ConfigError naming the first bad value: a value outside
@@ -421,6 +438,7 @@ class Snapshot:
     windows_per_s: float  # the model's nominal rate (1000 / window_ms)
     tracker: TrackerStats | None = None  # tracker models: its counters
     images_off_clock: int = 0  # frames dropped, stamped > max_image_skew_ms off the windows
+    geometry: GeometryStatus | None = None  # tracker models: the camera and its sources
 
 
 class Engine:
@@ -435,9 +453,12 @@ class Engine:
         log: called with one warning line (already rate limited by the input side).
         publish_estimate: tracker models: called with the :class:`Estimate` of every
             window, after ``publish`` of its prediction (if any), from the worker thread.
+        camera_info_topic, tf_topic: the geometry topics as subscribed (for messages).
 
     Attributes:
         tracker: the :class:`~eva_ros.track.tracker.BallTracker` of a detector, else None.
+        geometry: its camera's :class:`~eva_ros.runtime.geometry.CameraGeometry` (None
+            without a tracker).
         model_name: the model's name, ``+tracker`` for a detector (:data:`TRACKER_SUFFIX`).
 
     Raises:
@@ -452,7 +473,9 @@ class Engine:
                  publish: Callable[[Prediction], None], now_ros_ns: Callable[[], int],
                  log: Callable[[str], None] | None = None, events_topic: str = EVENTS.name,
                  images_topic: str = IMAGES.name,
-                 publish_estimate: Callable[[Estimate], None] | None = None):
+                 publish_estimate: Callable[[Estimate], None] | None = None,
+                 camera_info_topic: str = EVENT_CAMERA_INFO.name,
+                 tf_topic: str = TF_STATIC.name):
         from eva_ros.stream.input import EventInput, InputParams
 
         self.config = config
@@ -463,6 +486,10 @@ class Engine:
         self._log = log or (lambda _line: None)
         mcfg = model.config
         self.tracker = make_tracker(config, mcfg) if mcfg.task == 'detect' else None
+        # the tracker's camera: the parameters', replaced by a published one (auto)
+        self.geometry = None if self.tracker is None else CameraGeometry(
+            self.tracker.camera, config.drone_frame, config.camera_geometry == 'auto',
+            camera_info_topic, tf_topic, log=self._log)
         self.model_name = mcfg.name + (TRACKER_SUFFIX if self.tracker is not None else '')
         self._tracker_stats = None if self.tracker is None else self.tracker.stats
         self._restarts_seen = 0  # EventInput.stats.restarts already acted on
@@ -503,6 +530,8 @@ class Engine:
         self._last_image_mono: int | None = None
         self._last_prediction: Prediction | None = None
         self._last_stamp: tuple[int, int] | None = None  # (header stamp ns, receipt mono ns)
+        self._debug_view: DebugView | None = None  # publish_debug_image: the latest window's
+        self._event_frame_id = ''  # publish_debug_image: the packets' frame_id
         self.clock_source = 'ROS clock'
         self._tick_s = min(0.005, self.window_us / 4e6)
 
@@ -587,6 +616,20 @@ class Engine:
             self._arrivals += 1
             self._images.append((self._arrivals, now, raw))
         self._wake.set()
+
+    def offer_camera_info(self, info: CameraInfoFields) -> None:
+        """The event camera's CameraInfo (tracker models with ``camera_geometry`` auto;
+        ignored otherwise): its intrinsics replace the parameters' before the next
+        window (:class:`~eva_ros.runtime.geometry.CameraGeometry`; any thread)."""
+        if self.geometry is not None:
+            self.geometry.offer_camera_info(info)
+
+    def offer_transforms(self, transforms: list[StaticTransform]) -> None:
+        """The transforms of one /tf_static message (tracker models, ``camera_geometry``
+        auto; ignored otherwise): the camera's mounting when they join ``drone_frame`` to
+        its optical frame (any thread)."""
+        if self.geometry is not None:
+            self.geometry.offer_transforms(transforms)
 
     # -- the worker ----------------------------------------------------------------
     def stop(self) -> None:
@@ -688,7 +731,11 @@ class Engine:
         try:
             if kind == 'packet':
                 p = read_event_packet(raw)
+                if self.config.publish_debug_image:
+                    self._event_frame_id = p.frame_id
                 self._last_stamp = (p.stamp_ns, recv)
+                if self.geometry is not None:  # the optical frame, until a CameraInfo names it
+                    self.geometry.note_packet_frame(p.frame_id)
                 return self.input.push_packet(p.stamp_ns, p.seq, p.width, p.height, p.encoding,
                                               p.time_base, p.is_bigendian, p.events)
             if self.config.image_transport == 'compressed':
@@ -701,7 +748,9 @@ class Engine:
             with self._lock:
                 self.counters.garbage += 1
                 first = self.counters.garbage == 1
-            if first or self.counters.garbage % 1000 == 0:
+            if kind == 'packet':  # a bad packet (one of 'bad packets'), not also a lost one
+                self.input.drop_unreadable(str(exc))
+            elif first or self.counters.garbage % 1000 == 0:
                 self._log(f'dropped unreadable {kind} ({self.counters.garbage} so far): {exc}')
             return []
 
@@ -720,6 +769,8 @@ class Engine:
         if not self._emit(pred, None):
             return None
         self._count(window, pred, pred.latency_ns)
+        if self.config.publish_debug_image:
+            self._keep_view(window, pred, None)
         return pred
 
     def _infer(self, window: Window) -> tuple[float, ...] | None:
@@ -753,7 +804,10 @@ class Engine:
         from eva_ros.track.tracker import NO_BALL, TRACKING, BallDetection
 
         tracker = self.tracker
-        assert tracker is not None
+        assert tracker is not None and self.geometry is not None
+        camera = self.geometry.take_change()
+        if camera is not None:  # a published geometry (counted and logged by it)
+            tracker.set_camera(camera)
         last = self._last_track_index
         if restart or (last is not None and window.index <= last):
             tracker.reset()
@@ -803,7 +857,37 @@ class Engine:
         if not self._emit(pred, est):
             return None
         self._count(window, pred, latency, coasting=track.state not in (NO_BALL, TRACKING))
+        if self.config.publish_debug_image:
+            self._keep_view(window, pred, det)
         return pred
+
+    def _keep_view(self, window: Window, pred: Prediction | None,
+                   det: BallDetection | None) -> None:
+        """Keep what the debug picture of ``window`` needs (publish_debug_image): copies
+        of its event frame and RGB input (zeros when none was paired), the detection
+        given to the tracker, the prediction. Drawing is left to :meth:`take_debug_view`'s
+        caller, at its own rate."""
+        from eva_ros.runtime.debug_image import DebugView
+
+        rgb = None
+        if self.uses_images:
+            rgb = (window.rgb[-3:].copy() if window.rgb is not None
+                   else np.zeros((3, *window.frame.shape[-2:]), np.float32))
+        ball = sensor = None
+        if det is not None and self.tracker is not None:
+            ball = (det.u, det.v, det.r)
+            sensor = (self.tracker.camera.width, self.tracker.camera.height)
+        view = DebugView(window.stamp_ns, self._event_frame_id, window.frame[-1].copy(), rgb,
+                         ball, sensor, None if pred is None else (pred.y, pred.z, pred.ttc))
+        with self._lock:
+            self._debug_view = view
+
+    def take_debug_view(self) -> DebugView | None:
+        """The view of the latest window not taken yet (publish_debug_image), or None:
+        at most one per window (any thread)."""
+        with self._lock:
+            view, self._debug_view = self._debug_view, None
+        return view
 
     def _check_sensor(self) -> None:
         """Warn once per sensor size that differs from the tracker's camera: the
@@ -876,7 +960,8 @@ class Engine:
         return Snapshot(time.monotonic_ns(), counters, stats, missing, lat, last_packet,
                         last_image, last_pred, self.model_name, self.model.backend,
                         self.clock_source, self.uses_images, 1e6 / self.window_us, tracker,
-                        images_off_clock=off_clock)
+                        images_off_clock=off_clock,
+                        geometry=None if self.geometry is None else self.geometry.status())
 
 
 def diagnostics(prev: Snapshot | None, cur: Snapshot, images_topic: str = IMAGES.name,
@@ -888,7 +973,9 @@ def diagnostics(prev: Snapshot | None, cur: Snapshot, images_topic: str = IMAGES
     Rates are per second over the period; totals since start. A tracker model publishes
     predictions only while it has a track: its rate is that of its estimates (one per
     window), and its counters are added (detections, tracks, track updates, rejected
-    detections, coasting windows, track resets).
+    detections, coasting windows, track resets), and its camera: where the intrinsics and
+    the mounting come from with their values, changes, refused CameraInfos and transforms
+    (a WARN while those rise).
     """
     c, inp = cur.counters, cur.input
     if prev is None:
@@ -941,6 +1028,12 @@ def diagnostics(prev: Snapshot | None, cur: Snapshot, images_topic: str = IMAGES
             ('track resets', str(t.resets + t.restarts)),
             ('detections not refined', str(c.unrefined)),
         ]
+    g = cur.geometry
+    if g is not None:
+        values += [('camera intrinsics', g.intrinsics), ('camera mounting', g.mounting),
+                   ('camera geometry changes', str(g.changes)),
+                   ('refused camera infos', str(g.refused_camera_infos)),
+                   ('refused transforms', str(g.refused_transforms))]
     problems, level = [], 0
     now = cur.mono_ns
     if cur.last_packet_mono_ns is None or now - cur.last_packet_mono_ns > 1e9:
@@ -970,6 +1063,15 @@ def diagnostics(prev: Snapshot | None, cur: Snapshot, images_topic: str = IMAGES
         poff = 0 if prev is None else prev.images_off_clock
         if cur.images_off_clock > poff:
             problems.append(f'images off the event clock (+{cur.images_off_clock - poff})')
+        pg = None if prev is None else prev.geometry
+        if g is not None:
+            for now_n, before_n, label in (
+                    (g.refused_camera_infos, 0 if pg is None else pg.refused_camera_infos,
+                     'refused camera infos'),
+                    (g.refused_transforms, 0 if pg is None else pg.refused_transforms,
+                     'refused transforms')):
+                if now_n > before_n:
+                    problems.append(f'{label} (+{now_n - before_n})')
     if cur.uses_images and (cur.last_image_mono_ns is None
                             or now - cur.last_image_mono_ns > 1e9):
         problems.append(f'no images on {images_topic}')
@@ -985,5 +1087,5 @@ def diagnostics(prev: Snapshot | None, cur: Snapshot, images_topic: str = IMAGES
 
 def _bad(inp: dict) -> int:
     keys = ('out_of_order', 'truncated', 'unknown_encoding', 'bad_geometry', 'geometry_changes',
-            'stamp_backwards', 'internal_errors')
+            'stamp_backwards', 'internal_errors', 'unreadable')
     return sum(int(inp.get(k, 0)) for k in keys)

@@ -7,10 +7,15 @@ offered QoS of :mod:`eva_ros.topics` (events ``/event_camera/events`` and images
 
 Event packets: one per ``packet_us`` (1 ms) of sensor time holding events, EVT 3.0
 (one stateful encoder per stream), ``seq`` from 0, ``time_base`` 0, ``frame_id``
-``event_camera``, 320 x 320; ``header.stamp`` = host time of the packet's first event
-(sensor time + clock offset + USB latency and jitter); received (bag time) when the
-packet closes plus a little transport delay. Every time stamp derives from the seed: no
-wall clock, so the same scenario gives the same bytes.
+``event_camera_optical_frame``, 320 x 320; ``header.stamp`` = host time of the packet's
+first event (sensor time + clock offset + USB latency and jitter); received (bag time)
+when the packet closes plus a little transport delay. The event camera's CameraInfo
+(``/event_camera/camera_info``) comes with the first packet and then with the first
+packet at least 1 s after the last one (a driver publishing its calibration once a
+second: a packet rate's worth would be 1000 a second), with that packet's header and
+receive time. ``/tf_static``: ``base_link`` -> ``<camera>_link`` -> ``<camera>_optical_frame``
+for both cameras (REP 103 / 105). Every time stamp derives from the seed: no wall clock,
+so the same scenario gives the same bytes.
 """
 
 from __future__ import annotations
@@ -28,17 +33,20 @@ from eva_ros.bag import poses
 from eva_ros.bag.reader import Bag
 from eva_ros.bag.types import typestore
 from eva_ros.errors import BagError, ConfigError
-from eva_ros.sim.geometry import quaternion_from_matrix
+from eva_ros.sim.geometry import BODY_FROM_OPTICAL, Camera, quaternion_from_matrix
 from eva_ros.sim.recording import Recording
 from eva_ros.sim.scenario import to_dict
 
-RECORDED = (topics.EVENTS, topics.IMAGES, topics.CAMERA_INFO, topics.BALL, topics.DRONE,
-            topics.TF_STATIC, topics.SCENARIO)
+RECORDED = (topics.EVENTS, topics.EVENT_CAMERA_INFO, topics.IMAGES, topics.CAMERA_INFO,
+            topics.BALL, topics.DRONE, topics.TF_STATIC, topics.SCENARIO)
 """The topics of a simulated bag, in the order their connections are written."""
 
 WORLD_FRAME = 'world'
 DRONE_FRAME = 'base_link'
 STORAGES = ('mcap', 'sqlite3')
+CAMERA_INFO_PERIOD_NS = 1_000_000_000
+"""The event camera's CameraInfo comes with the first packet at least this long after the
+last one (and with the first packet)."""
 CUSTOM_KEY = 'eva_ros.scenario'
 """Key of the scenario JSON in the bag's metadata.yaml ``custom_data``."""
 
@@ -98,6 +106,30 @@ def _header(types, ns: int, frame: str):
     return types['std_msgs/msg/Header'](stamp=_stamp(types, ns), frame_id=frame)
 
 
+def _transform(types, ns: int, parent: str, child: str, position, rotation):
+    """A geometry_msgs/TransformStamped placing ``child`` in ``parent``."""
+    return types['geometry_msgs/msg/TransformStamped'](
+        header=_header(types, ns, parent),
+        child_frame_id=child,
+        transform=types['geometry_msgs/msg/Transform'](
+            translation=types['geometry_msgs/msg/Vector3'](*map(float, position)),
+            rotation=types['geometry_msgs/msg/Quaternion'](*quaternion_from_matrix(rotation)),
+        ),
+    )
+
+
+def _camera_info(types, header, cam: Camera):
+    """The sensor_msgs/CameraInfo of ``cam``: a rectified pinhole (plumb_bob, zero
+    distortion), K and P = [K | 0] from the scenario."""
+    k = cam.intrinsics()
+    return types['sensor_msgs/msg/CameraInfo'](
+        header=header, height=cam.height, width=cam.width, distortion_model='plumb_bob',
+        d=np.zeros(5), k=k.reshape(-1), r=np.eye(3).reshape(-1),
+        p=np.hstack([k, np.zeros((3, 1))]).reshape(-1), binning_x=0, binning_y=0,
+        roi=types['sensor_msgs/msg/RegionOfInterest'](0, 0, 0, 0, False),
+    )
+
+
 def event_packets(rec: Recording):
     """(receive ns, stamp ns, seq, payload bytes) of the EventPackets, in order."""
     from eva_ros.stream.evt3 import Evt3Encoder
@@ -139,26 +171,26 @@ def _messages(rec: Recording):
     msgs.append((t0_ns, topics.SCENARIO.name, types['std_msgs/msg/String'](data=text),
                  'std_msgs/msg/String'))  # fmt: skip
     transforms = []
-    for cam in (ev_cam, rgb_cam):
-        q = quaternion_from_matrix(cam.rotation)
-        transforms.append(
-            types['geometry_msgs/msg/TransformStamped'](
-                header=_header(types, t0_ns, DRONE_FRAME),
-                child_frame_id=cam.frame_id,
-                transform=types['geometry_msgs/msg/Transform'](
-                    translation=types['geometry_msgs/msg/Vector3'](*cam.position),
-                    rotation=types['geometry_msgs/msg/Quaternion'](*q),
-                ),
-            )
-        )
+    for cam in (ev_cam, rgb_cam):  # the body frame on the drone, the optical frame in it
+        transforms.append(_transform(types, t0_ns, DRONE_FRAME, cam.body_frame, cam.position,
+                                     cam.body_rotation))
+        transforms.append(_transform(types, t0_ns, cam.body_frame, cam.frame_id, (0, 0, 0),
+                                     BODY_FROM_OPTICAL))
     msgs.append((t0_ns, topics.TF_STATIC.name,
                  types['tf2_msgs/msg/TFMessage'](transforms=transforms),
                  'tf2_msgs/msg/TFMessage'))  # fmt: skip
 
     packet = types['event_camera_msgs/msg/EventPacket']
+    info = types['sensor_msgs/msg/CameraInfo']
+    next_info = None
     for recv, stamp, seq, payload in event_packets(rec):
+        header = _header(types, stamp, ev_cam.frame_id)
+        if next_info is None or stamp >= next_info:  # before its packet at the same time
+            next_info = stamp + CAMERA_INFO_PERIOD_NS
+            msgs.append((recv, topics.EVENT_CAMERA_INFO.name, _camera_info(types, header, ev_cam),
+                         info.__msgtype__))
         msg = packet(
-            header=_header(types, stamp, ev_cam.frame_id),
+            header=header,
             height=ev_cam.height,
             width=ev_cam.width,
             seq=seq,
@@ -170,9 +202,6 @@ def _messages(rec: Recording):
         msgs.append((recv, topics.EVENTS.name, msg, packet.__msgtype__))
 
     image = types['sensor_msgs/msg/Image']
-    info = types['sensor_msgs/msg/CameraInfo']
-    k = rgb_cam.intrinsics()
-    p = np.hstack([k, np.zeros((3, 1))])
     for frame in rec.frames:
         stamp = int(rec.host_ns(frame.t_stamp))
         # Delivered after exposure, read-out (~8 ms) and the driver.
@@ -186,12 +215,8 @@ def _messages(rec: Recording):
             encoding=frame.encoding, is_bigendian=0, step=rgb_cam.width * channels,
             data=np.ascontiguousarray(frame.data).reshape(-1),
         ), image.__msgtype__))  # fmt: skip
-        msgs.append((recv, topics.CAMERA_INFO.name, info(
-            header=header, height=rgb_cam.height, width=rgb_cam.width,
-            distortion_model='plumb_bob', d=np.zeros(5), k=k.reshape(-1),
-            r=np.eye(3).reshape(-1), p=p.reshape(-1), binning_x=0, binning_y=0,
-            roi=types['sensor_msgs/msg/RegionOfInterest'](0, 0, 0, 0, False),
-        ), info.__msgtype__))  # fmt: skip
+        msgs.append((recv, topics.CAMERA_INFO.name, _camera_info(types, header, rgb_cam),
+                     info.__msgtype__))
 
     pose_t = types['geometry_msgs/msg/PoseStamped']
     pose = types['geometry_msgs/msg/Pose']

@@ -24,7 +24,10 @@ import dataclasses
 import json
 import multiprocessing
 import os
+import signal
 import sys
+import threading
+import time
 from pathlib import Path
 
 from eva_ros.errors import ConfigError, EvaError, user_error
@@ -222,7 +225,8 @@ def _run(args) -> int:
         iterator = map(_guarded, jobs)
         pool = None
     else:
-        pool = multiprocessing.get_context('fork').Pool(n_proc)
+        pool = multiprocessing.get_context('fork').Pool(
+            n_proc, initializer=_die_with_parent, initargs=(os.getpid(),))
         iterator = pool.imap_unordered(_guarded, jobs)
     try:
         for ok, value in iterator:
@@ -255,6 +259,33 @@ def _run(args) -> int:
     n_in = sum(e['inside'] for e in entries)
     print(f'wrote {len(entries)} recordings to {out} ({n_in} inside the central square)')
     return 1 if failures else 0
+
+
+def _die_with_parent(parent: int) -> None:
+    """Pool initializer: end this worker when the process that started it dies.
+
+    A parent killed with SIGKILL runs no clean-up, and its workers, blocked on the task
+    queue that they themselves hold open, would otherwise live on (and finish their
+    bags for a manifest nobody writes). On Linux the kernel sends SIGTERM when the
+    parent goes (``prctl(PR_SET_PDEATHSIG)``); elsewhere a daemon thread polls the
+    parent pid twice a second.
+    """
+    if sys.platform.startswith('linux'):
+        import ctypes
+
+        pr_set_pdeathsig = 1
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(pr_set_pdeathsig, int(signal.SIGTERM), 0, 0, 0) == 0:
+            if os.getppid() != parent:  # it died before prctl: no signal will come
+                os._exit(1)
+            return
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, name='parent-watch', daemon=True).start()
 
 
 def _guarded(job):

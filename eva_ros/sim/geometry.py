@@ -7,10 +7,13 @@ Frames (REP 103 / REP 105):
 - ``base_link``: the drone. Origin at the drone's centre, x forward (towards the
   thrower), y left, z up; axes parallel to ``world``. The plane x = 0 faces the
   thrower: collision points are given as (y, z) in it.
-- camera body frames (x along the optical axis, y left, z up) sit on the drone looking
-  along +x, with a per-recording mounting jitter (roll, pitch, yaw, then offset); their
-  *optical* frames (``*_optical_frame``: z forward, x right, y down) are the ones images
-  and events are expressed in. Pixel (u, v) = (column, row), pixel centres at integers,
+- camera body frames (``<camera>_link``: x along the optical axis, y left, z up) sit on
+  the drone looking along +x, with a per-recording mounting jitter (roll, pitch, yaw, then
+  offset); their *optical* frames (``<camera>_optical_frame``, REP 103's suffix: z
+  forward, x right, y down; ``event_camera_optical_frame``, ``camera_optical_frame``)
+  are the ones images and events are expressed in, at the body frame's origin. /tf_static
+  has the chain ``base_link`` -> ``<camera>_link`` -> ``<camera>_optical_frame`` of each,
+  as a URDF's fixed joints give it. Pixel (u, v) = (column, row), pixel centres at integers,
   ``u = fx X/Z + cx``, ``v = fy Y/Z + cy`` (no lens distortion: a rectified pinhole).
 """
 
@@ -23,7 +26,8 @@ import numpy as np
 
 # Columns: the optical axes (x right, y down, z forward) in the camera body frame
 # (x forward, y left, z up).
-_BODY_FROM_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+BODY_FROM_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+"""The optical frame's rotation in the camera body frame (the same for every camera)."""
 
 
 def rotation_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
@@ -95,12 +99,17 @@ class Camera:
     @property
     def rotation(self) -> np.ndarray:
         """R such that p_base = R p_optical + position (optical frame -> base_link)."""
-        return rotation_rpy(*self.rpy) @ _BODY_FROM_OPTICAL
+        return rotation_rpy(*self.rpy) @ BODY_FROM_OPTICAL
 
     @property
     def body_rotation(self) -> np.ndarray:
         """Rotation of the camera body frame in base_link (for tf)."""
         return rotation_rpy(*self.rpy)
+
+    @property
+    def body_frame(self) -> str:
+        """The camera body frame's id (REP 103 / 105): ``<name>_link``."""
+        return f'{self.name}_link'
 
     def to_optical(self, p_base: np.ndarray) -> np.ndarray:
         """Points (..., 3) from base_link to the optical frame (m)."""

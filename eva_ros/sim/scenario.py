@@ -525,7 +525,8 @@ def sample_scenario(
     ev_pos, ev_rpy = mount(0.025)
     rgb_pos, rgb_rpy = mount(-0.025)
     event_camera = Camera.from_fov(
-        'event_camera', 'event_camera', 320, 320, config.event_hfov_deg, ev_pos, ev_rpy
+        'event_camera', 'event_camera_optical_frame', 320, 320, config.event_hfov_deg, ev_pos,
+        ev_rpy
     )
     rgb_camera = Camera.from_fov(
         'camera', 'camera_optical_frame', 640, 480, config.rgb_hfov_deg, rgb_pos, rgb_rpy

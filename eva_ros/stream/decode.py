@@ -48,6 +48,21 @@ def check_geometry(width: int, height: int) -> None:
         raise GeometryError(f'sensor size {width}x{height} is out of 1..2048')
 
 
+def check_fields(encoding: str, width: int, height: int) -> None:
+    """Check the fields no stream may have whatever its state: the encoding and the
+    sensor size (px).
+
+    Raises:
+        UnknownEncodingError: an encoding not in ENCODINGS (named).
+        GeometryError: width or height out of 1..2048 (named).
+    """
+    if encoding not in ENCODINGS:
+        raise UnknownEncodingError(
+            f'unknown encoding {encoding!r} (known: {", ".join(ENCODINGS)})'
+        )
+    check_geometry(width, height)
+
+
 def mono_words(payload: Payload) -> np.ndarray:
     """View a ``mono`` payload as its little-endian uint64 words (one per event).
 
@@ -142,11 +157,7 @@ class StreamDecoder:
         if encoding == self.encoding and width == self.width and height == self.height:
             # Every packet but a stream's first: nothing else to check.
             return payload_words(payload) if encoding == 'evt3' else mono_words(payload)
-        if encoding not in ENCODINGS:
-            raise UnknownEncodingError(
-                f'unknown encoding {encoding!r} (known: {", ".join(ENCODINGS)})'
-            )
-        check_geometry(width, height)
+        check_fields(encoding, width, height)
         if self.encoding is not None:
             if encoding != self.encoding:
                 raise StreamChangedError(

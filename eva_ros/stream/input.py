@@ -3,9 +3,12 @@
 :class:`EventInput` is what the predictor node and the dataset builder both use. It
 takes raw message fields (never messages), and for one event stream (one topic):
 
-1. checks each packet: sequence number (gaps = lost packets, older = out of order,
-   dropped; far older = the stream restarted) and header stamp going backwards here;
-   encoding, sensor size (0, or changed) and payload size in one call of
+1. checks each packet: fields no sensor has (an unknown encoding, a size out of
+   1..2048: the packet is bad, and its seq is not trusted either); sequence number
+   (gaps = lost packets, older = out of order, dropped; far older, older with a later
+   stamp, or further ahead than any plausible gap = the stream restarted) and header
+   stamp going backwards here; encoding, sensor size (0, or changed) and payload size
+   in one call of
    :meth:`eva_ros.stream.decode.StreamDecoder.check` (the stream decoder owns the
    per-stream decoding state);
 2. decodes it into windows on the sensor-time grid
@@ -45,6 +48,7 @@ from eva_ros.stream.decode import (
     StreamChangedError,
     StreamDecoder,
     UnknownEncodingError,
+    check_fields,
     check_geometry,
     decode_mono,
 )
@@ -69,6 +73,12 @@ from eva_ros.stream.windows import (
 )
 from eva_ros.topics import EVENTS, IMAGES
 
+MAX_SEQ_GAP = 10_000
+"""The most packets a seq gap may hold and still be lost packets (10 s of 1 ms
+packets); a seq further ahead is not a gap but a new numbering: the stream restarted
+(a restarted driver, another publisher, a corrupt field). Counting it as lost would
+report billions of packets for one bad number."""
+
 
 @dataclasses.dataclass(frozen=True)
 class InputParams:
@@ -82,8 +92,12 @@ class InputParams:
             :class:`eva_ros.stream.sync.Synchronizer` (age, wait, 'zeros' or 'skip',
             farthest a frame's stamp may be from the newest window's end).
         max_backstep_us, max_gap_windows: see :class:`eva_ros.stream.windows.WindowBuilder`.
-        reorder_window: a seq at most this much below the last one is a late packet
-            (dropped); further below, the publisher restarted.
+        reorder_window: a seq at most this much below the last one, with a stamp not
+            later than the last one's nor more than ``stamp_backstep_ns`` before it, is
+            a late or duplicate packet (dropped); further below, or with a stamp that
+            says otherwise, the publisher restarted.
+        max_seq_gap: a seq gap of at most this many missing packets is lost packets;
+            a seq further ahead means the stream restarted (:data:`MAX_SEQ_GAP`).
         stamp_backstep_ns: a header stamp going back by less than this is one bad
             packet (dropped); by more, the stream restarted (a looping bag).
         geometry_confirm: this many packets in a row with a new sensor size make it
@@ -108,6 +122,7 @@ class InputParams:
     max_backstep_us: int = 100_000
     max_gap_windows: int = 50
     reorder_window: int = 100
+    max_seq_gap: int = MAX_SEQ_GAP
     stamp_backstep_ns: int = 1_000_000_000
     geometry_confirm: int = 20
     offset_alpha: float = 0.01
@@ -122,34 +137,43 @@ class InputParams:
                      'stamp_backstep_ns', 'offset_jump_ns'):  # fmt: skip
             if getattr(self, name) < 0:
                 raise ConfigError(f'{name} {getattr(self, name)} must be >= 0')
-        for name in ('max_gap_windows', 'reorder_window', 'geometry_confirm', 'max_kept_events',
-                     'max_image_pixels'):
+        for name in ('max_gap_windows', 'reorder_window', 'max_seq_gap', 'geometry_confirm',
+                     'max_kept_events', 'max_image_pixels'):
             if getattr(self, name) < 1:
                 raise ConfigError(f'{name} {getattr(self, name)} must be >= 1')
 
 
 @dataclasses.dataclass
 class InputStats:
-    """Counts since construction (restarts included)."""
+    """Counts since construction (restarts included). Each packet is counted once: as
+    decoded (``packets``), or in one of the counters of :attr:`bad_packets`; a packet
+    that never came is counted in ``lost_packets`` (a bad one is not also lost)."""
 
     packets: int = 0
     """Packets decoded."""
     lost_packets: int = 0
-    """Packets missing from seq gaps."""
+    """Packets missing from seq gaps of at most ``max_seq_gap``; bad packets (the
+    unreadable ones and those with impossible fields, whose seq is not known or not
+    trusted) are taken out of the next gap."""
     out_of_order: int = 0
-    """Packets with a seq at or below the last one (late or duplicate), dropped."""
+    """Packets with a seq at or below the last one (late or duplicate: within
+    ``reorder_window``, stamped no later), dropped."""
     truncated: int = 0
     """Packets whose payload size does not fit the encoding, dropped."""
     unknown_encoding: int = 0
     """Packets of an encoding not decoded here, dropped."""
     bad_geometry: int = 0
-    """Packets with width or height 0 (or above 2048), dropped."""
+    """Packets with width or height 0 or above 2048 (e.g. 4294967295), dropped
+    undecoded."""
     geometry_changes: int = 0
     """Packets whose sensor size differs from the stream's, dropped."""
     stamp_backwards: int = 0
     """Packets whose header stamp went back a little, dropped."""
     restarts: int = 0
-    """Stream restarts (seq, stamp or sensor time went far back; size confirmed changed)."""
+    """Stream restarts (seq, stamp or sensor time went far back; seq went back with a
+    later stamp or jumped more than ``max_seq_gap`` ahead; size confirmed changed)."""
+    unreadable: int = 0
+    """Packets whose bytes could not be read at all (:meth:`EventInput.drop_unreadable`)."""
     internal_errors: int = 0
     """Packets or frames that raised an unexpected error (a bug), dropped."""
     images: int = 0
@@ -170,7 +194,7 @@ class InputStats:
         """Packets dropped for any reason."""
         return (self.out_of_order + self.truncated + self.unknown_encoding
                 + self.bad_geometry + self.geometry_changes + self.stamp_backwards
-                + self.internal_errors)  # fmt: skip
+                + self.unreadable + self.internal_errors)  # fmt: skip
 
 
 class RateLimitedLog:
@@ -260,6 +284,7 @@ class EventInput:
         self.builder: WindowBuilder | None = None
         self._last_seq: int | None = None
         self._last_stamp: int | None = None
+        self._unsequenced = 0  # bad packets of unknown seq since the last seq seen
         self._pending_geometry: tuple[int, int, str] | None = None
         self._pending_count = 0
         self._stack = FrameStack(self.config.stack, s)
@@ -316,6 +341,22 @@ class EventInput:
         self.decoder.resync()  # the decoder lost words: its y / x are stale
         return []
 
+    def _drop_unsequenced(self, counter: str, message: str) -> list[Window]:
+        """Drop a packet whose seq is unknown or not trusted: counted in ``counter``,
+        and taken out of the next seq gap (it is bad, not also lost)."""
+        self._unsequenced += 1
+        return self._drop(counter, message)
+
+    def drop_unreadable(self, reason: str) -> None:
+        """Count one event packet whose bytes could not be read (e.g. the
+        :class:`~eva_ros.errors.DecodeError` of :func:`eva_ros.stream.cdr.read_event_packet`,
+        ``reason`` its message): a bad packet (``unreadable``), not also a lost one when
+        the next packet's seq skips it. Logged (rate limited)."""
+        self.stats.unreadable += 1
+        self._unsequenced += 1
+        self._log('unreadable', f'{self.topic}: dropped unreadable packet: {reason}')
+        self.decoder.resync()
+
     def push_packet(
         self,
         stamp_ns: int,
@@ -349,22 +390,19 @@ class EventInput:
         # words through the decoder's state (push_evt3 -> StreamDecoder.bin_evt3); the
         # windows it closes are stamped, scaled and stacked here (_after_push).
         p = self.params
-        if self._last_seq is not None:
-            if seq <= self._last_seq:
-                if self._last_seq - seq <= p.reorder_window:
-                    self.stats.out_of_order += 1
-                    self._log(
-                        'out_of_order',
-                        f'{self.topic}: dropped packet: seq {seq} after seq {self._last_seq} '
-                        '(late or duplicate)',
-                    )
-                    return []
-                self._restart(f'seq went back from {self._last_seq} to {seq}')
-            elif seq > self._last_seq + 1:
-                lost = seq - self._last_seq - 1
-                self.stats.lost_packets += lost
-                self.decoder.resync()
-                self._log('lost', f'{self.topic}: {lost} packets lost before seq {seq}')
+        d = self.decoder
+        if encoding != d.encoding or width != d.width or height != d.height:
+            # Not the stream's fields (or its first packet): fields no stream may have
+            # make the packet bad, and its seq is not trusted either (a corrupt packet
+            # must not restart the stream, nor count the packets up to its seq lost).
+            try:
+                check_fields(encoding, width, height)
+            except UnknownEncodingError as e:
+                return self._drop_unsequenced('unknown_encoding', f'seq {seq}: {e}')
+            except GeometryError as e:
+                return self._drop_unsequenced('bad_geometry', f'seq {seq}: {e}')
+        if self._next_seq(seq, stamp_ns):
+            return []
         if self._last_stamp is not None and stamp_ns < self._last_stamp:
             back = self._last_stamp - stamp_ns
             if back <= p.stamp_backstep_ns:
@@ -387,7 +425,6 @@ class EventInput:
             self.builder = WindowBuilder(
                 self.config, width, height, p.max_backstep_us, p.max_gap_windows
             )
-        self.stats.packets += 1
         b = self.builder
         if encoding == 'evt3':
             if p.keep_events:  # decoded once into events the windows keep, binned from them
@@ -401,7 +438,45 @@ class EventInput:
             if p.keep_events:
                 self._keep(events)
             raws = b.push_events(events)
-        return self._after_push(b, stamp_ns, raws)
+        out = self._after_push(b, stamp_ns, raws)
+        self.stats.packets += 1  # only now: a packet that raised is an internal error only
+        return out
+
+    def _next_seq(self, seq: int, stamp_ns: int) -> bool:
+        """Check a packet's seq against the last one (and its stamp, to tell a late
+        packet from a restarted publisher): count the packets lost before it, or restart
+        the stream when the numbering started again; True when the packet is late or a
+        duplicate (counted, logged: drop it)."""
+        p = self.params
+        last, unsequenced = self._last_seq, self._unsequenced
+        if last is None:
+            self._unsequenced = 0
+            return False
+        if seq <= last:
+            back = None if self._last_stamp is None else self._last_stamp - stamp_ns
+            if last - seq > p.reorder_window:
+                self._restart(f'seq went back from {last} to {seq}')
+            elif back is not None and back < 0:  # a late packet is stamped earlier
+                self._restart(f'seq went back from {last} to {seq} with a later stamp')
+            elif back is not None and back > p.stamp_backstep_ns:
+                self._restart(f'seq went back from {last} to {seq} and the stamp by '
+                              f'{back / 1e9:.3f} s')
+            else:
+                self.stats.out_of_order += 1
+                self._log('out_of_order', f'{self.topic}: dropped packet: seq {seq} after '
+                          f'seq {last} (late or duplicate)')
+                return True  # the bad packets since the last seq may still be in its gap
+        elif seq - last - 1 > p.max_seq_gap:
+            self._restart(f'seq jumped from {last} to {seq} (more than max_seq_gap '
+                          f'{p.max_seq_gap} packets ahead)')
+        elif seq > last + 1:
+            lost = seq - last - 1 - min(unsequenced, seq - last - 1)
+            self.decoder.resync()
+            if lost:
+                self.stats.lost_packets += lost
+                self._log('lost', f'{self.topic}: {lost} packets lost before seq {seq}')
+        self._unsequenced = 0
+        return False
 
     def _check(
         self, seq: int, encoding: str, width: int, height: int, payload: Payload

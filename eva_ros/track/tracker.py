@@ -286,12 +286,7 @@ class BallTracker:
                  camera: CameraModel | None = None) -> None:
         self.config = config or TrackerConfig()
         self.config.validate()
-        self.camera = camera or CameraModel()
-        cam = self.camera
-        self._rot = cam.rotation()  # p_base = R p_opt + c
-        self._rot_t = np.ascontiguousarray(self._rot.T)
-        self._origin = np.asarray(cam.position, dtype=np.float64)
-        self._f = 0.5 * (cam.fx + cam.fy)  # of the apparent radius
+        self._use_camera(camera or CameraModel())
         self._stats = TrackerStats()
         self._last_t: float | None = None
         # k of the 15 sigma points (6 state dimensions and k): moved in the last two
@@ -311,6 +306,20 @@ class BallTracker:
         self._since_update = 0
         self._t_update = math.nan
         self._rejects = 0
+
+    def _use_camera(self, camera: CameraModel) -> None:
+        self.camera = camera
+        self._rot = camera.rotation()  # p_base = R p_opt + c
+        self._rot_t = np.ascontiguousarray(self._rot.T)
+        self._origin = np.asarray(camera.position, dtype=np.float64)
+        self._f = 0.5 * (camera.fx + camera.fy)  # of the apparent radius
+
+    def set_camera(self, camera: CameraModel) -> None:
+        """Project through ``camera`` from now on (a published geometry replacing the
+        parameters'); the track is dropped (:meth:`reset`): its state was estimated
+        through the old camera."""
+        self.reset()
+        self._use_camera(camera)
 
     def reset(self) -> None:
         """Drop the track (a stream restart); the next detection starts a new one."""

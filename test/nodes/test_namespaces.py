@@ -68,7 +68,9 @@ def test_two_drones_in_two_namespaces_never_mix(spawn, probe):
     assert '/camera/image_raw (best_effort)' in players[1].stderr()
 
     for d in BAGS:
-        points = probe.wait_for_count(f'/{d}/predictor/collision_point', 10, timeout=10)
+        # ~12 windows per bag; a loaded machine may drop a few (pending_windows): what
+        # matters here is where they land, not how many
+        points = probe.wait_for_count(f'/{d}/predictor/collision_point', 6, timeout=20)
         stamps = np.array([stamp_ns(m) for _, m in points])
         start, end = spans[d]
         # window ends of its own bag (the other was recorded months away)

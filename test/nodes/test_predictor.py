@@ -221,3 +221,38 @@ def test_intake_thread_serves_its_subscriptions_and_the_executor_does_not(probe)
     assert not intake._thread.is_alive() and not logs
     assert all(isinstance(b, bytes) for b in got)
     assert [b[8:-1].decode() for b in got] == [f'm{i}' for i in range(20)]  # CDR strings
+
+
+# -- the debug image ------------------------------------------------------------------
+def test_debug_image_only_when_asked(spawn, probe):
+    """publish_debug_image: the bundled bag gives pictures of the event and RGB frames
+    side by side (a fusion model: 2 x 320 x 320, rgb8), stamped as windows, at most one
+    per window, frame_id the event camera's; off (the default), no publisher at all."""
+    from sensor_msgs.msg import Image
+
+    from eva_ros.runtime.engine import resolve_model
+
+    topic = '/predictor/debug_image'
+    probe.subscribe(topic, Image, output_qos())
+    subscribe_outputs(probe)
+    node = spawn('eva_ros.nodes.predictor', '--model', str(resolve_model('fusion')),
+                 '--publish-debug-image', name='predictor')
+    probe.wait_for_publisher(topic, timeout=30)
+    player = spawn('eva_ros.nodes.replayer', str(ROOT / 'bags' / 'throw_000'), '--wait-for',
+                   '/event_camera/events', name='replayer')
+    assert player.wait(timeout=30) == 0
+    images = [m for _, m in probe.wait_for_count(topic, 1, timeout=10)]
+    points = {(m.header.stamp.sec, m.header.stamp.nanosec)
+              for _, m in probe.wait_for_count('/predictor/collision_point', 5, timeout=10)}
+    for m in images:
+        assert (m.width, m.height, m.encoding, m.step) == (640, 320, 'rgb8', 640 * 3)
+        assert len(m.data) == 640 * 320 * 3 and m.header.frame_id == 'event_camera_optical_frame'
+        assert (m.header.stamp.sec, m.header.stamp.nanosec) in points  # a window's stamp
+    stamps = [(m.header.stamp.sec, m.header.stamp.nanosec) for m in images]
+    assert len(set(stamps)) == len(stamps)
+    node.stop()
+
+    spawn('eva_ros.nodes.predictor', '--model', str(resolve_model('fusion')), name='predictor')
+    n = len(probe.messages('/diagnostics'))
+    probe.wait_for_count('/diagnostics', n + 1, timeout=30)  # the new node is up
+    assert probe.node.get_publishers_info_by_topic(topic) == []

@@ -434,3 +434,27 @@ def test_a_detection_without_events_near_it_is_not_used():
     assert all(e.state == 'no_ball' for e in estimates)
     values = dict(diagnostics(None, engine.snapshot())[2])
     assert values['detections not refined'] == str(engine.counters.windows)
+
+
+def test_the_debug_view_is_the_latest_window_and_only_when_asked():
+    """publish_debug_image: the engine keeps the latest window's frame, the detection
+    given to the tracker and the prediction, taken once; off, it keeps nothing."""
+    detector = ScriptedDetector(throw_script(THROW, start_window=5))
+    engine, preds, estimates, _ = engine_for(detector, publish_debug_image=True)
+    feed(engine, evt3_packets(0.3, 1e5, T0))
+    view = engine.take_debug_view()
+    assert view is not None and engine.take_debug_view() is None  # at most one per window
+    last = estimates[-1]
+    assert view.stamp_ns == last.stamp_ns and view.frame.shape == (80, 80)
+    assert view.rgb is None  # an events-only detector
+    assert view.frame_id == 'event_camera'  # the packets' (ros_helpers.event_packet)
+    u, v, r = project(fly(*THROW, (last.window_index + 0.5) * WINDOW_S - 5 * WINDOW_S))
+    assert view.ball == pytest.approx((u, v, r)) and view.sensor_size == (CAM.width,
+                                                                          CAM.height)
+    assert preds[-1].stamp_ns == last.stamp_ns
+    assert view.collision == (preds[-1].y, preds[-1].z, preds[-1].ttc)
+    assert view.render().shape == (320, 320, 3)
+
+    engine, *_ = engine_for(ScriptedDetector(throw_script(THROW, 5)))
+    feed(engine, evt3_packets(0.3, 1e5, T0))
+    assert engine.counters.windows > 10 and engine.take_debug_view() is None

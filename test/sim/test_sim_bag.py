@@ -77,7 +77,7 @@ def test_event_packets_like_metavision_driver(bag, recording):
     assert [p.seq for p in packets] == list(range(len(packets)))
     fields = {(p.width, p.height, p.encoding, p.time_base) for p in packets}
     assert fields == {(320, 320, 'evt3', 0)}
-    assert {p.header.frame_id for p in packets} == {'event_camera'}
+    assert {p.header.frame_id for p in packets} == {'event_camera_optical_frame'}
     decoder = Evt3Decoder(320, 320)
     decoded = []
     offsets = []
