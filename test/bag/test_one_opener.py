@@ -63,7 +63,7 @@ def bag_error(path: Path) -> str:
 def test_replayer_bag_reads(inputs, kind):
     with Bag(inputs[kind]) as bag:
         assert bag.storage == 'mcap'
-        assert len(list(bag.records())) == bag.message_count == 361
+        assert len(list(bag.records())) == bag.message_count == 362  # 361 + the event CameraInfo
 
 
 def test_unreadable_errors_name_the_path(inputs):
@@ -79,7 +79,7 @@ def test_inspect_reads(inputs, kind, capsys):
 
     assert main([str(inputs[kind])]) == 0
     out = capsys.readouterr().out
-    assert 'messages: 361' in out and 'packets: 241, lost: 0, bad: 0' in out
+    assert 'messages: 362' in out and 'packets: 241, lost: 0, bad: 0' in out
 
 
 @pytest.mark.parametrize('kind', UNREADABLE)
