@@ -24,7 +24,8 @@ from eva_ros.bag.reader import Bag
 from eva_ros.bag.types import EVENT_PACKET, LEGACY_ARRAYS, stamp_ns
 from eva_ros.errors import BagError, DecodeError, EvaError, user_error
 from eva_ros.stream.cdr import EventPacketFields
-from eva_ros.stream.decode import StreamDecoder, decode_legacy_array
+from eva_ros.stream.decode import StreamDecoder, check_fields, decode_legacy_array
+from eva_ros.stream.input import MAX_SEQ_GAP
 
 IMAGE_TYPES = ('sensor_msgs/msg/Image',)
 POSE_TYPES = (
@@ -46,6 +47,9 @@ class EventTopic:
     packets: int = 0
     lost_packets: int = 0
     bad_packets: int = 0
+    seq_restarts: int = 0
+    """Seq numbering started again: it went back, or jumped further ahead than a gap
+    can be (``MAX_SEQ_GAP``, as the node counts it): not counted as lost."""
     on_events: int = 0
     off_events: int = 0
     rising_triggers: int = 0
@@ -110,6 +114,7 @@ class _EventAccumulator:
         self.s = EventTopic(topic, msgtype)
         self.decoder = StreamDecoder()
         self.last_seq: int | None = None
+        self.unsequenced = 0  # bad packets since the last good seq: not also lost
         self.t_min: int | None = None
         self.t_max: int | None = None
 
@@ -128,14 +133,26 @@ class _EventAccumulator:
             s.falling_triggers += triggers.size - rising
 
     def packet(self, f: EventPacketFields) -> None:
+        # Counted as the node's input side counts them (eva_ros.stream.input): a packet
+        # with impossible fields is bad and its seq not trusted; each packet once.
         s = self.s
+        try:
+            check_fields(f.encoding, f.width, f.height)
+        except DecodeError as e:
+            self.bad(e)
+            return
         if f.encoding not in s.encodings:
             s.encodings.append(f.encoding)
         if s.sensor is None:
             s.sensor = [f.width, f.height]
-        if self.last_seq is not None and f.seq > self.last_seq + 1:
-            s.lost_packets += f.seq - self.last_seq - 1
+        if self.last_seq is not None:
+            gap = f.seq - self.last_seq - 1
+            if gap > MAX_SEQ_GAP or f.seq < self.last_seq:
+                s.seq_restarts += 1
+            elif gap > 0:
+                s.lost_packets += max(gap - self.unsequenced, 0)
         self.last_seq = f.seq
+        self.unsequenced = 0
         try:
             events, triggers = self.decoder.decode(
                 f.encoding, f.width, f.height, f.time_base, f.events
@@ -161,7 +178,9 @@ class _EventAccumulator:
         self._events(events)
 
     def bad(self, error: EvaError) -> None:
-        """Count a packet that cannot be read or decoded (the first error kept)."""
+        """Count a packet that cannot be read or decoded (the first error kept); a packet
+        whose seq is unknown is not also one of the next gap's lost packets."""
+        self.unsequenced += 1
         self.s.bad_packets += 1
         self.s.first_error = self.s.first_error or str(error)
 
@@ -261,7 +280,8 @@ def format_text(s: BagSummary) -> str:
         lines += [
             f'event topic {e.topic} ({e.type})',
             f'  encoding: {", ".join(e.encodings) or "-"}, sensor: {size}',
-            f'  packets: {e.packets}, lost: {e.lost_packets}, bad: {e.bad_packets}',
+            f'  packets: {e.packets}, lost: {e.lost_packets}, bad: {e.bad_packets}'
+            + (f', seq restarts: {e.seq_restarts}' if e.seq_restarts else ''),
             f'  CD events: {n} (ON {e.on_events}, OFF {e.off_events}), '
             f'dropped by decoder: {e.dropped_events}',
             f'  triggers: rising {e.rising_triggers}, falling {e.falling_triggers}',

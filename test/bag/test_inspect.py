@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from eva_ros.bag.inspect import main, summarise
+from eva_ros.bag.inspect import format_text, main, summarise
 from eva_ros.bag.types import EVENT_PACKET, typestore
 from eva_ros.events import EVENT_DTYPE, TRIGGER_DTYPE
 from eva_ros.stream.evt3 import Evt3Encoder
@@ -170,3 +170,38 @@ def test_an_unreadable_pose_is_counted_bad_and_the_report_goes_on(tmp_path, caps
     text = capsys.readouterr().out
     assert 'samples: 3, rate: 66.67 Hz, bad: 1' in text
     assert 'other topic /eva/scenario (std_msgs/msg/String): 1 messages' in text
+
+
+def test_seq_counts_as_the_node_counts_them(tmp_path):
+    """Defect 8 in inspect: a wild seq is a restart, not billions lost; a packet of
+    impossible size is bad (its size not the sensor's); an unreadable packet inside a gap
+    is bad, not also lost; seq going back is reported."""
+    from rosbags.rosbag2 import Writer
+
+    store = typestore()
+    packet_cls = store.types[EVENT_PACKET]
+    enc = Evt3Encoder()
+    path = tmp_path / 'seqs'
+
+    def packet(k, seq, height=320):
+        events = np.zeros(10, EVENT_DTYPE)
+        events['t'] = 1_000_000 + k * 1000 + np.arange(10)
+        return store.serialize_cdr(packet_cls(
+            header=header(store, 10**9 + k * 10**6), height=height, width=320, seq=seq,
+            time_base=0, encoding='evt3', is_bigendian=False,
+            events=np.frombuffer(enc.encode(events), np.uint8)), EVENT_PACKET)
+
+    with Writer(path, version=9) as writer:
+        conn = writer.add_connection('/event_camera/events', EVENT_PACKET, typestore=store)
+        plan = [packet(0, 0), packet(1, 1, height=4294967295),  # impossible size: bad
+                packet(2, 2),
+                b'\0\1\0\0' + b'\xff' * 8,  # unreadable (seq 3): bad, not lost
+                packet(4, 5),  # seq 4 lost
+                packet(5, 5 + 2**31),  # a wild seq: a restart
+                packet(6, 6 + 2**31), packet(7, 3)]  # back: a restart
+        for k, data in enumerate(plan):
+            writer.write(conn, 10**9 + k * 10**6, data)
+    (e,) = summarise(str(path)).events
+    assert e.sensor == [320, 320]
+    assert (e.packets, e.bad_packets, e.lost_packets, e.seq_restarts) == (6, 2, 1, 2)
+    assert 'seq restarts: 2' in format_text(summarise(str(path)))
