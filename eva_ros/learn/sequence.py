@@ -164,8 +164,7 @@ def train(cache, features: np.ndarray, rows: np.ndarray, epochs: int = 300,
     def normed(t):
         return ((t - lo) / (hi - lo) * 2 - 1).astype(np.float32)
 
-    all_t = np.zeros((len(rows), 3))
-    all_t[:] = targets[rows]
+    all_t = targets[rows]
     xt, yt, mt = (torch.from_numpy(a) for a in _padded(features, normed(all_t), train_seqs,
                                                         where))
     xv, yv, mv = _padded(features, all_t.astype(np.float32), val_seqs, where)

@@ -779,21 +779,22 @@ class Engine:
         try:
             out = self.model.predict(events=window.frame, rgb=window.rgb)
         except Exception as exc:  # a model failure must not kill the node; counted
-            with self._lock:
-                self.counters.inference_errors += 1
-                n = self.counters.inference_errors
-            if n == 1 or n % 100 == 0:
-                self._log(f'inference failed ({n} so far): {type(exc).__name__}: {exc}')
+            self._inference_error('inference failed', f': {type(exc).__name__}: {exc}')
             return None
         if not all(math.isfinite(v) for v in out):
-            with self._lock:
-                self.counters.inference_errors += 1
-                n = self.counters.inference_errors
-            if n == 1 or n % 100 == 0:  # as above: a NaN model fails every window
-                self._log(f'model gave a non-finite prediction {out} ({n} so far): not '
-                          'published')
+            self._inference_error(f'model gave a non-finite prediction {out}',
+                                  ': not published')
             return None
         return out
+
+    def _inference_error(self, what: str, detail: str) -> None:
+        """Count one window the model could not serve; log ``what (N so far)detail`` for
+        the first and every 100th (a broken model fails every window: 50 lines a second)."""
+        with self._lock:
+            self.counters.inference_errors += 1
+            n = self.counters.inference_errors
+        if n == 1 or n % 100 == 0:
+            self._log(f'{what} ({n} so far){detail}')
 
     def _track(self, window: Window, recv_mono: int | None,
                restart: bool) -> Prediction | None:
@@ -838,11 +839,7 @@ class Engine:
             track = tracker.step((window.t_start_us + window.t_end_us) * 5e-7, det,
                                  window.t_end_us * 1e-6)
         except WindowError as exc:  # e.g. a radius or sigma of 0 out of an int8 graph
-            with self._lock:
-                self.counters.inference_errors += 1
-                n = self.counters.inference_errors
-            if n == 1 or n % 100 == 0:
-                self._log(f'detection not usable ({n} so far): {exc}')
+            self._inference_error('detection not usable', f': {exc}')
             return None
         latency = self._latency_of(recv_mono)
         cov = track.cov_yz
