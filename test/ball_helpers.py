@@ -1,10 +1,45 @@
-"""The CD events of a ball as an event camera sees it, for the refinement tests (a disc
-whose edge fires in proportion to its normal speed: a known answer for its centre and
-width)."""
+"""A ball for the tracker and refinement tests: its flight by the tracker's physics, where
+that flight crosses the drone's plane (found here by small steps, not by the code under
+test), event packets as bytes, and the CD events of the ball as an event camera sees it
+(a disc whose edge fires in proportion to its normal speed: a known answer for its centre
+and width)."""
 
 import math
 
 import numpy as np
+
+PACKET = 'event_camera_msgs/msg/EventPacket'
+
+
+def packet_bytes(stamp, seq, payload):
+    """An EventPacket (ros_helpers.event_packet) serialized as the node receives it."""
+    from ros_helpers import event_packet
+
+    from eva_ros.bag.types import typestore
+
+    return bytes(typestore().serialize_cdr(event_packet(stamp, seq, payload), PACKET))
+
+
+def fly(p0, v0, t):
+    """The ball's position (3,) t s after p0, v0 (the tracker's gravity and drag)."""
+    from eva_ros.track import DRAG_K, GRAVITY, flight
+
+    state = np.array([*p0, *v0], float)[:, None]
+    return flight.propagate(state, t, DRAG_K, GRAVITY, max_step=1e-3)[:3, 0]
+
+
+def true_crossing(p0, v0, h=1e-4):
+    """(t s, y m, z m) where the flight meets x = 0 (steps of h, then linear)."""
+    from eva_ros.track import DRAG_K, GRAVITY, flight
+
+    s, t = np.array([*p0, *v0], float)[:, None], 0.0
+    while True:
+        nxt = flight.propagate(s, h, DRAG_K, GRAVITY, max_step=h)
+        if nxt[0, 0] <= 0.0:
+            a = s[0, 0] / (s[0, 0] - nxt[0, 0])
+            q = s + a * (nxt - s)
+            return t + a * h, float(q[1, 0]), float(q[2, 0])
+        s, t = nxt, t + h
 
 
 def ball_events(centre, velocity, radius, t_start_us, t_end_us, n, seed=0, blur_px=0.0):

@@ -1,29 +1,18 @@
 """bench/bench_planner.py without ROS: bad options end in one line and exit 2, and the
 scoring of received windows against the truth (hand-worked answers)."""
 
-import importlib.util
 import math
 import re
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
-
-ROOT = Path(__file__).resolve().parents[2]
+from script_helpers import loaded_script
 
 
 @pytest.fixture(scope='module')
 def bench():
-    spec = importlib.util.spec_from_file_location('bench_planner',
-                                                  ROOT / 'bench' / 'bench_planner.py')
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # its dataclasses look their module up there
-    try:
-        spec.loader.exec_module(module)
+    with loaded_script('bench/bench_planner.py') as module:
         yield module
-    finally:
-        del sys.modules[spec.name]
 
 
 @pytest.mark.parametrize('argv, message', [

@@ -5,11 +5,11 @@ is one line on stderr and exit code 2 for both nodes."""
 
 from __future__ import annotations
 
-import importlib.util
 import subprocess
 
 import pytest
 from ros_helpers import PY, ROOT, probe, spawn
+from script_helpers import loaded_script
 
 from eva_ros.runtime.engine import PredictorConfig
 from eva_ros.runtime.params import declarations
@@ -20,11 +20,8 @@ SHIPPED = ROOT / 'config' / 'predictor.yaml'
 
 
 def _tool():
-    spec = importlib.util.spec_from_file_location('write_params_yaml',
-                                                  ROOT / 'tools' / 'write_params_yaml.py')
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    with loaded_script('tools/write_params_yaml.py') as module:
+        return module
 
 
 def test_the_shipped_file_is_what_the_declarations_give():

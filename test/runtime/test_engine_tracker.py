@@ -3,8 +3,9 @@ per window, predictions only while there is a track, resets on stream restarts, 
 camera parameters, the tracker's diagnostics.
 
 The flights are the tracker's physics (gravity and drag of the simulator's ball),
-integrated here in time with small RK4 steps, and projected with the camera model; the
-crossing of the drone's plane is found on that flight, not by the code under test.
+integrated in time with small RK4 steps (ball_helpers), and projected with the camera
+model; the crossing of the drone's plane is found on that flight, not by the code under
+test.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import math
 
 import numpy as np
 import pytest
+from ball_helpers import fly, packet_bytes, true_crossing
 from detector_helpers import ScriptedDetector, raw_outputs, tiny_detector
 from ros_helpers import event_packet, evt3_packets
 
@@ -27,7 +29,7 @@ from eva_ros.runtime.engine import (
     load_model,
     resolve_model,
 )
-from eva_ros.track import DRAG_K, GRAVITY, CameraModel, flight
+from eva_ros.track import CameraModel
 
 T0 = 1_700_000_000 * 10**9
 PACKET = 'event_camera_msgs/msg/EventPacket'
@@ -37,27 +39,10 @@ THROW = ((3.0, 0.2, 0.1), (-6.0, -0.3, 2.0))  # 0.5 s to the drone's plane
 SLOW = ((4.0, 0.1, 0.0), (-4.0, 0.0, 2.0))  # ~1.1 s, in view for the first 0.6 s
 
 
-def packet_bytes(stamp, seq, payload):
-    return bytes(typestore().serialize_cdr(event_packet(stamp, seq, payload), PACKET))
 
 
-def fly(p0, v0, t):
-    """The ball's position (3,) t s after p0, v0 (the tracker's gravity and drag)."""
-    state = np.array([*p0, *v0], float)[:, None]
-    return flight.propagate(state, t, DRAG_K, GRAVITY, max_step=1e-3)[:3, 0]
 
 
-def true_crossing(p0, v0, h=1e-4):
-    """(t s, y m, z m) where the flight meets x = 0 (steps of h, then linear)."""
-    s = np.array([*p0, *v0], float)[:, None]
-    t = 0.0
-    while True:
-        nxt = flight.propagate(s, h, DRAG_K, GRAVITY, max_step=h)
-        if nxt[0, 0] <= 0.0:
-            a = s[0, 0] / (s[0, 0] - nxt[0, 0])
-            q = s + a * (nxt - s)
-            return t + a * h, float(q[1, 0]), float(q[2, 0])
-        s, t = nxt, t + h
 
 
 def project(p):

@@ -15,13 +15,13 @@ import re
 
 import numpy as np
 import pytest
+from ball_helpers import fly, packet_bytes, true_crossing
 from detector_helpers import ScriptedDetector
-from ros_helpers import event_packet, evt3_packets
+from ros_helpers import evt3_packets
 
-from eva_ros.bag.types import typestore
 from eva_ros.runtime.engine import Engine, PredictorConfig, diagnostics
 from eva_ros.runtime.geometry import CameraGeometry, CameraInfoFields
-from eva_ros.track import DRAG_K, GRAVITY, CameraModel, flight
+from eva_ros.track import CameraModel
 from eva_ros.track.frames import StaticTransform
 
 T0 = 1_700_000_000 * 10**9
@@ -173,25 +173,10 @@ WINDOW_S = 0.02
 THROW = ((3.0, 0.2, 0.4), (-6.0, -0.3, 2.0))  # 0.5 s to the drone's plane
 
 
-def packet_bytes(stamp, seq, payload):
-    return bytes(typestore().serialize_cdr(event_packet(stamp, seq, payload), PACKET))
 
 
-def fly(p0, v0, t):
-    state = np.array([*p0, *v0], float)[:, None]
-    return flight.propagate(state, t, DRAG_K, GRAVITY, max_step=1e-3)[:3, 0]
 
 
-def true_crossing(p0, v0, h=1e-4):
-    """(t s, y m, z m) where the flight meets x = 0 (steps of h, then linear)."""
-    s, t = np.array([*p0, *v0], float)[:, None], 0.0
-    while True:
-        nxt = flight.propagate(s, h, DRAG_K, GRAVITY, max_step=h)
-        if nxt[0, 0] <= 0.0:
-            a = s[0, 0] / (s[0, 0] - nxt[0, 0])
-            q = s + a * (nxt - s)
-            return t + a * h, float(q[1, 0]), float(q[2, 0])
-        s, t = nxt, t + h
 
 
 def throw_seen_by(cam: CameraModel):

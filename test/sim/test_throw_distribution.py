@@ -1,27 +1,16 @@
 """tools/throw_distribution.py: its statistics on hand-made inputs with worked answers."""
 
-import importlib.util
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
-
-ROOT = Path(__file__).resolve().parents[2]
+from script_helpers import loaded_script
 
 
 @pytest.fixture(scope='module')
 def tool():
-    spec = importlib.util.spec_from_file_location('throw_distribution',
-                                                  ROOT / 'tools' / 'throw_distribution.py')
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # its dataclasses look their module up
-    try:
-        spec.loader.exec_module(module)
+    with loaded_script('tools/throw_distribution.py') as module:
         yield module
-    finally:
-        del sys.modules[spec.name]
 
 
 def test_summary_interpolates_between_order_statistics(tool):
