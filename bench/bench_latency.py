@@ -268,9 +268,11 @@ class Bench:
         self.received.append((sec * 10**9 + nanosec, now))
 
     def _on_diag(self, msg):
-        for status in msg.status:
-            if status.name.startswith('predictor'):
-                self.diag = {kv.key: kv.value for kv in status.values}
+        from eva_ros.nodes.demo import merged_status
+
+        merged = merged_status(msg)
+        if merged is not None:
+            self.diag = merged
 
     def wait_matched(self, pid_proc, timeout=60.0, images=False):
         end = time.monotonic() + timeout

@@ -362,12 +362,26 @@ def fresh_diag_values(probe) -> dict:
     return diag_values(probe)
 
 
-def diag_values(probe) -> dict:
+def diag_values(probe, node='predictor') -> dict:
+    """The last /diagnostics of ``node``, its statuses in one dict (level, message,
+    every key: :func:`eva_ros.nodes.demo.merged_status`)."""
+    from eva_ros.nodes.demo import merged_status
+
     msgs = probe.messages('/diagnostics')
     assert msgs, 'no diagnostics'
-    status = msgs[-1][1].status[0]
-    return {'level': status.level[0], 'message': status.message,
-            **{kv.key: kv.value for kv in status.values}}
+    for _, array in reversed(msgs):
+        merged = merged_status(array, node)
+        if merged is not None:
+            return merged
+    raise AssertionError(f'no status of {node} in {len(msgs)} /diagnostics')
+
+
+def diag_messages(probe, node='predictor') -> list[str]:
+    """The merged message of every /diagnostics of ``node`` received so far."""
+    from eva_ros.nodes.demo import merged_status
+
+    merged = (merged_status(m, node) for _, m in probe.messages('/diagnostics'))
+    return [m['message'] for m in merged if m is not None]
 
 
 # -- a small sensor bag (events ~1 kHz, images 50 Hz, one String) for the replayer ------

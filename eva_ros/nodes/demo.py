@@ -86,10 +86,28 @@ class Truth:
         return float(y), float(z), float(ttc), dist
 
 
+def merged_status(array, node: str = PREDICTOR_NODE) -> dict | None:
+    """The statuses of ``node`` (its name as published, namespace included without the
+    leading '/') in one diagnostic_msgs/DiagnosticArray, as one dict: ``level`` the
+    worst, ``message`` those not OK joined worst first (else the output rate's), and
+    every key's value; None when the array has none of them."""
+    mine = [s for s in array.status if s.name.startswith(f'{node}: ')]
+    if not mine:
+        return None
+    bad = sorted((s for s in mine if s.level[0] != 0), key=lambda s: -s.level[0])
+    rate = [s.message for s in mine if s.name.endswith(': output rate')]
+    out = {'level': max(s.level[0] for s in mine),
+           'message': '; '.join(s.message for s in bad) if bad else (rate or [''])[0]}
+    for s in mine:
+        out.update((kv.key, kv.value) for kv in s.values)
+    return out
+
+
 class Listener:
     """The demo's own node: predictions (paired by stamp), diagnostics, topic counts."""
 
     def __init__(self, node_name: str = PREDICTOR_NODE):
+        self.node_name = node_name.lstrip('/')
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PointStamped
@@ -157,11 +175,10 @@ class Listener:
             self.ready.append(s)
 
     def _on_diag(self, msg):
-        for status in msg.status:
-            if status.name.startswith('predictor'):
-                with self.lock:
-                    self.diag = {'level': status.level[0], 'message': status.message,
-                                 **{kv.key: kv.value for kv in status.values}}
+        merged = merged_status(msg, self.node_name)
+        if merged is not None:
+            with self.lock:
+                self.diag = merged
 
     def _count(self, topic):
         with self.lock:

@@ -28,7 +28,9 @@ reads its event camera's geometry where the drone publishes it: ``event_camera/c
   latest window's event frame, RGB frame (image models), ball and prediction, drawn by
   :mod:`eva_ros.runtime.debug_image` on a 10 Hz wall timer (never in the worker), at
   most one per window, stamped as the window, frame_id the event camera's;
-- ``/diagnostics`` diagnostic_msgs/DiagnosticArray at 1 Hz (wall time).
+- ``/diagnostics`` diagnostic_msgs/DiagnosticArray at 1 Hz (wall time): one status per
+  concern (``<node>: event input``, ``image input``, ``model``, ``output rate``,
+  ``camera geometry``), hardware_id the sensor (:mod:`eva_ros.runtime.diagnostics`).
 
 All the work is in :mod:`eva_ros.runtime.engine` (queues, worker, statistics); callbacks here
 only hand the serialized bytes over. Contract: msg_docs/README.md.
@@ -70,13 +72,13 @@ from eva_ros.errors import ConfigError, EvaError, user_error
 from eva_ros.nodes.dds import use_large_shm_segments
 from eva_ros.nodes.declare import declare_parameters, overrides, qos_profile
 from eva_ros.nodes.intake import IntakeGroup, SensorIntake
+from eva_ros.runtime.diagnostics import statuses
 from eva_ros.runtime.engine import (
     Engine,
     Estimate,
     Prediction,
     PredictorConfig,
     Snapshot,
-    diagnostics,
     load_model,
 )
 from eva_ros.runtime.geometry import CameraInfoFields
@@ -238,8 +240,8 @@ class PredictorNode(Node):
         self._estimates = EstimateWriter(self.config.drone_frame)
         self._marker = self._marker_template()
         # one /diagnostics for all: the namespace tells two drones' predictors apart
-        # ('drone1/predictor: ...'; at the root 'predictor: ...')
-        self._diag_name = f'{self.get_fully_qualified_name().lstrip("/")}: collision prediction'
+        # ('drone1/predictor: model'; at the root 'predictor: model')
+        self._diag_name = self.get_fully_qualified_name().lstrip('/')
         self._prev: Snapshot | None = None
         # 1 Hz in wall time: diagnostics must go on when sim time stops
         self.create_timer(1.0, self._publish_diagnostics,
@@ -336,14 +338,16 @@ class PredictorNode(Node):
 
     # -- diagnostics (executor, 1 Hz wall time) --------------------------------------------
     def _publish_diagnostics(self) -> None:
+        """One DiagnosticStatus per concern, named '<node>: <concern>' as diagnostic_updater
+        names its tasks (:mod:`eva_ros.runtime.diagnostics`)."""
         cur = self.engine.snapshot()
-        level, message, values = diagnostics(self._prev, cur, self._images_topic,
-                                             self._events_topic)
+        parts = statuses(self._prev, cur, self._images_topic, self._events_topic)
         self._prev = cur
-        status = DiagnosticStatus(level=bytes([level]), name=self._diag_name, message=message,
-                                  hardware_id=self.engine.model_name,
-                                  values=[KeyValue(key=k, value=v) for k, v in values])
-        array = DiagnosticArray(status=[status])
+        array = DiagnosticArray(status=[
+            DiagnosticStatus(level=bytes([s.level]), name=f'{self._diag_name}: {s.concern}',
+                             message=s.message, hardware_id=s.hardware_id,
+                             values=[KeyValue(key=k, value=v) for k, v in s.values])
+            for s in parts])
         array.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(array)
 

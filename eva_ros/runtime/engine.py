@@ -31,8 +31,8 @@ Two kinds of model:
   the published CameraInfo and /tf_static where there are some (``camera_geometry``
   auto: :mod:`eva_ros.runtime.geometry`; a change starts the track again).
 
-:func:`diagnostics` turns two :meth:`Engine.snapshot` calls into the key/value list
-and level of the ``/diagnostics`` status.
+:meth:`Engine.snapshot` is what :mod:`eva_ros.runtime.diagnostics` turns into the
+``/diagnostics`` statuses.
 
 Units: times in ns (ROS time unless named ``mono``: monotonic), collision point in
 metres in the drone frame (REP 103: y left, z up), time to collision in seconds.
@@ -421,7 +421,7 @@ class EngineCounters:
 
 @dataclasses.dataclass(frozen=True)
 class Snapshot:
-    """The engine's state at one monotonic time, for :func:`diagnostics`."""
+    """The engine's state at one monotonic time, for :mod:`eva_ros.runtime.diagnostics`."""
 
     mono_ns: int
     counters: EngineCounters
@@ -438,6 +438,8 @@ class Snapshot:
     windows_per_s: float  # the model's nominal rate (1000 / window_ms)
     tracker: TrackerStats | None = None  # tracker models: its counters
     images_off_clock: int = 0  # frames dropped, stamped > max_image_skew_ms off the windows
+    event_sensor: str = ''  # the event camera: packets' frame_id and sensor size ('' before)
+    image_sensor: str = ''  # the RGB camera: the frames' frame_id ('' before)
     geometry: GeometryStatus | None = None  # tracker models: the camera and its sources
 
 
@@ -531,7 +533,8 @@ class Engine:
         self._last_prediction: Prediction | None = None
         self._last_stamp: tuple[int, int] | None = None  # (header stamp ns, receipt mono ns)
         self._debug_view: DebugView | None = None  # publish_debug_image: the latest window's
-        self._event_frame_id = ''  # publish_debug_image: the packets' frame_id
+        self._event_frame_id = ''  # the packets' frame_id (diagnostics, debug image)
+        self._image_frame_id = ''  # the frames' frame_id (diagnostics)
         self.clock_source = 'ROS clock'
         self._tick_s = min(0.005, self.window_us / 4e6)
 
@@ -731,8 +734,7 @@ class Engine:
         try:
             if kind == 'packet':
                 p = read_event_packet(raw)
-                if self.config.publish_debug_image:
-                    self._event_frame_id = p.frame_id
+                self._event_frame_id = p.frame_id
                 self._last_stamp = (p.stamp_ns, recv)
                 if self.geometry is not None:  # the optical frame, until a CameraInfo names it
                     self.geometry.note_packet_frame(p.frame_id)
@@ -740,8 +742,10 @@ class Engine:
                                               p.time_base, p.is_bigendian, p.events)
             if self.config.image_transport == 'compressed':
                 c = read_compressed_image(raw)
+                self._image_frame_id = c.frame_id
                 return self.input.push_compressed_image(c.stamp_ns, c.format, c.data)
             f = read_image(raw)
+            self._image_frame_id = f.frame_id
             return self.input.push_image(f.stamp_ns, f.encoding, f.width, f.height, f.step,
                                          f.is_bigendian, f.data)
         except DecodeError as exc:
@@ -958,131 +962,14 @@ class Engine:
                         last_image, last_pred, self.model_name, self.model.backend,
                         self.clock_source, self.uses_images, 1e6 / self.window_us, tracker,
                         images_off_clock=off_clock,
-                        geometry=None if self.geometry is None else self.geometry.status())
+                        geometry=None if self.geometry is None else self.geometry.status(),
+                        event_sensor=self._event_sensor(), image_sensor=self._image_frame_id)
 
+    def _event_sensor(self) -> str:
+        """'frame_id (WxH encoding)' of the event stream, '' before its first packet."""
+        d = self.input.decoder
+        if not self._event_frame_id and d.encoding is None:
+            return ''
+        size = f' ({d.width}x{d.height} {d.encoding})' if d.encoding is not None else ''
+        return f'{self._event_frame_id or "event camera"}{size}'
 
-def diagnostics(prev: Snapshot | None, cur: Snapshot, images_topic: str = IMAGES.name,
-                events_topic: str = EVENTS.name) -> tuple[int, str, list[tuple[str, str]]]:
-    """(level, message, [(key, value str)]) for the status of the period prev -> cur.
-
-    level: 0 OK, 1 WARN (input missing or lost, windows dropped, predictions below the
-    nominal rate, missing images for an image model), 2 ERROR (inference failing).
-    Rates are per second over the period; totals since start. A tracker model publishes
-    predictions only while it has a track: its rate is that of its estimates (one per
-    window), and its counters are added (detections, tracks, track updates, rejected
-    detections, coasting windows, track resets), and its camera: where the intrinsics and
-    the mounting come from with their values, changes, refused CameraInfos and transforms
-    (a WARN while those rise).
-    """
-    c, inp = cur.counters, cur.input
-    if prev is None:
-        dt, pc, pinp, pmiss = 0.0, EngineCounters(), {}, 0
-    else:
-        dt = (cur.mono_ns - prev.mono_ns) / 1e9
-        pc, pinp, pmiss = prev.counters, prev.input, prev.missing_images
-
-    def rate(now: int, before: int) -> float:
-        return (now - before) / dt if dt > 0 else 0.0
-
-    lat = cur.latency_ms
-    p50 = float(np.percentile(lat, 50)) if lat.size else float('nan')
-    p99 = float(np.percentile(lat, 99)) if lat.size else float('nan')
-    values = [
-        ('model', cur.model), ('backend', cur.backend), ('window clock', cur.clock_source),
-        ('event packets/s', f'{rate(c.packets_in, pc.packets_in):.1f}'),
-        ('events/s', f'{rate(c.events, pc.events):.0f}'),
-        ('images/s', f'{rate(c.images_in, pc.images_in):.1f}'),
-        ('windows/s', f'{rate(c.windows, pc.windows):.1f}'),
-        ('predictions/s', f'{rate(c.predictions, pc.predictions):.1f}'),
-        ('latency p50 ms', f'{p50:.3f}'), ('latency p99 ms', f'{p99:.3f}'),
-        ('lost packets', str(inp.get('lost_packets', 0))),
-        ('dropped packets (queue)', str(c.dropped_packets)),
-        ('dropped images (queue)', str(c.dropped_images)),
-        ('bad packets', str(inp.get('bad_packets', _bad(inp)))),
-        ('unreadable messages', str(c.garbage)),
-        ('unknown encoding packets', str(inp.get('unknown_encoding', 0))),
-        ('bad images', str(inp.get('bad_images', 0))),
-        ('oversized images', str(inp.get('oversized_images', 0))),
-        ('dropped windows', str(c.dropped_windows)),
-        ('missing images', str(cur.missing_images)),
-        ('images off the event clock', str(cur.images_off_clock)),
-        ('stream restarts', str(inp.get('restarts', 0))),
-        ('last restart', inp.get('last_restart_reason', '') or '-'),
-        ('inference errors', str(c.inference_errors)),
-        ('predictions', str(c.predictions)),
-    ]
-    t = cur.tracker
-    # what is published once per window: a tracker's estimates, else the predictions
-    per_window, per_window_before, what = (
-        (c.estimates, pc.estimates, 'estimates') if t is not None
-        else (c.predictions, pc.predictions, 'predictions'))
-    if t is not None:
-        values += [
-            ('estimates/s', f'{rate(c.estimates, pc.estimates):.1f}'),
-            ('detections', str(t.detections)), ('tracks', str(t.tracks)),
-            ('track updates', str(t.updates)), ('rejected detections', str(t.rejected)),
-            ('coasting windows', str(c.coasting_windows)),
-            ('track resets', str(t.resets + t.restarts)),
-            ('detections not refined', str(c.unrefined)),
-        ]
-    g = cur.geometry
-    if g is not None:
-        values += [('camera intrinsics', g.intrinsics), ('camera mounting', g.mounting),
-                   ('camera geometry changes', str(g.changes)),
-                   ('refused camera infos', str(g.refused_camera_infos)),
-                   ('refused transforms', str(g.refused_transforms))]
-    problems, level = [], 0
-    now = cur.mono_ns
-    if cur.last_packet_mono_ns is None or now - cur.last_packet_mono_ns > 1e9:
-        problems.append(f'no event packets on {events_topic}')
-    if dt > 0:
-        if rate(per_window, per_window_before) < 0.9 * cur.windows_per_s and not problems:
-            problems.append(f'{rate(per_window, per_window_before):.1f} {what}/s, below '
-                            f'{cur.windows_per_s:.0f}')
-        for key, label in (('lost_packets', 'lost packets'), ('restarts', 'stream restarted'),
-                           ('unknown_encoding', 'unknown encodings'),
-                           ('bad_images', 'bad images'),
-                           ('oversized_images', 'oversized images')):
-            if inp.get(key, 0) > pinp.get(key, 0):
-                problems.append(f'{label} (+{inp[key] - pinp.get(key, 0)})')
-        if c.dropped_windows > pc.dropped_windows:
-            problems.append(f'dropped windows (+{c.dropped_windows - pc.dropped_windows}): '
-                            'inference behind')
-        if c.dropped_packets > pc.dropped_packets:
-            problems.append(f'dropped packets (+{c.dropped_packets - pc.dropped_packets}): '
-                            'worker behind')
-        if c.garbage > pc.garbage:
-            problems.append(f'unreadable messages (+{c.garbage - pc.garbage})')
-        if _bad(inp) > _bad(pinp):
-            problems.append(f'bad packets (+{_bad(inp) - _bad(pinp)})')
-        if cur.missing_images > pmiss:
-            problems.append(f'missing images (+{cur.missing_images - pmiss})')
-        poff = 0 if prev is None else prev.images_off_clock
-        if cur.images_off_clock > poff:
-            problems.append(f'images off the event clock (+{cur.images_off_clock - poff})')
-        pg = None if prev is None else prev.geometry
-        if g is not None:
-            for now_n, before_n, label in (
-                    (g.refused_camera_infos, 0 if pg is None else pg.refused_camera_infos,
-                     'refused camera infos'),
-                    (g.refused_transforms, 0 if pg is None else pg.refused_transforms,
-                     'refused transforms')):
-                if now_n > before_n:
-                    problems.append(f'{label} (+{now_n - before_n})')
-    if cur.uses_images and (cur.last_image_mono_ns is None
-                            or now - cur.last_image_mono_ns > 1e9):
-        problems.append(f'no images on {images_topic}')
-    if problems:
-        level = 1
-    if dt > 0 and c.inference_errors > pc.inference_errors:
-        level = 2
-        problems.insert(0, f'inference failing (+{c.inference_errors - pc.inference_errors})')
-    message = '; '.join(problems) if problems else (
-        f'{rate(per_window, per_window_before):.1f} {what}/s, latency p50 {p50:.2f} ms')
-    return level, message, values
-
-
-def _bad(inp: dict) -> int:
-    keys = ('out_of_order', 'truncated', 'unknown_encoding', 'bad_geometry', 'geometry_changes',
-            'stamp_backwards', 'internal_errors', 'unreadable')
-    return sum(int(inp.get(k, 0)) for k in keys)

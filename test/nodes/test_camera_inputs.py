@@ -11,6 +11,7 @@ from ros_helpers import (
     EVENTS,
     IMAGES,
     SENSOR_TOPICS,
+    diag_messages,
     event_packet,
     evt3_packets,
     fresh_diag_values,
@@ -93,7 +94,7 @@ def test_compressed_frames_and_bad_ones(tmp_path, spawn, probe):
         COMPRESSED: ['sensor_msgs/msg/CompressedImage']}
     points = probe.wait_for_count('/predictor/collision_point', 45, timeout=10)
     values = fresh_diag_values(probe)
-    msgs = [m.status[0].message for _, m in probe.messages('/diagnostics')]
+    msgs = diag_messages(probe)
     print(len(points), 'predictions;', msgs)
     assert int(values['bad images']) == 5  # k % 10 == 3: each one, counted once
     assert int(values['oversized images']) == 2

@@ -10,7 +10,15 @@ publishes under its namespace.
 from __future__ import annotations
 
 import numpy as np
-from ros_helpers import ROOT, node_subscriptions, output_qos, probe, spawn
+from ros_helpers import (
+    ROOT,
+    diag_messages,
+    diag_values,
+    node_subscriptions,
+    output_qos,
+    probe,
+    spawn,
+)
 
 from eva_ros.bag.reader import Bag
 
@@ -77,12 +85,10 @@ def test_two_drones_in_two_namespaces_never_mix(spawn, probe):
         assert np.all((stamps > start) & (stamps <= end + 100_000_000)), (d, stamps, spans)
         print(f'{d}: {len(stamps)} predictions from {BAGS[d].name}')
     assert probe.messages('/predictor/collision_point') == []
-    # one /diagnostics for both, told apart by the namespace in the status name
-    probe.wait(lambda: {m.status[0].name for _, m in probe.messages('/diagnostics')} >= {
-        'drone1/predictor: collision prediction', 'drone2/predictor: collision prediction'},
-        5, 'both statuses')
-    last = {m.status[0].name.split('/')[0]: {kv.key: kv.value for kv in m.status[0].values}
-            for _, m in probe.messages('/diagnostics')}
+    # one /diagnostics for both, told apart by the namespace in the status names
+    names = {'drone1/predictor', 'drone2/predictor'}
+    probe.wait(lambda: all(diag_messages(probe, n) for n in names), 5, 'both statuses')
+    last = {n.split('/')[0]: diag_values(probe, n) for n in names}
     assert last['drone1']['model'] == 'fusion-50Hz' and last['drone2']['model'] == 'evs-50Hz'
     for d, node in predictors.items():
         assert node.stop() == 0 and 'Traceback' not in node.stderr(), d

@@ -13,6 +13,7 @@ import pytest
 from ros_helpers import (
     ROOT,
     SENSOR_TOPICS,
+    diag_messages,
     diag_values,
     event_packet,
     evt3_packets,
@@ -174,14 +175,19 @@ def test_bad_input_keeps_predictions_coming_and_diagnostics_say_why(tmp_path, sp
     k = np.round((np.array([stamp_ns(m) for _, m in points]) - T0) / 20e6).astype(int)
     assert len(k) >= 0.9 * (k[-1] - k[0] + 1)  # (almost) every window predicted
     values = fresh_diag_values(probe)
-    msgs = [m.status[0].message for _, m in probe.messages('/diagnostics')]
+    msgs = diag_messages(probe)
     print(msgs)
     assert int(values['unknown encoding packets']) >= 10
     assert int(values['unreadable messages']) >= 1
     assert int(values['missing images']) >= 0.9 * len(k)
     assert any('no images on /camera/image_raw' in m for m in msgs)
     assert any('unknown encodings' in m for m in msgs)
-    assert values['level'] == 1  # WARN, not ERROR: it works, on degraded input
+    # the event input WARNs while it plays (degraded, not blind) and the model never
+    # fails: the bad input is the input's concern, not the model's
+    concerns = [{st.name.split(': ')[1]: st.level[0] for st in m.status}
+                for _, m in probe.messages('/diagnostics')]
+    assert 1 in {c['event input'] for c in concerns}
+    assert all(c['model'] != 2 for c in concerns), concerns
     markers = probe.messages('/predictor/marker')
     assert len(markers) >= 0.9 * len(points)
     m = markers[-1][1]

@@ -93,6 +93,12 @@ def test_node_predicts_50hz_over_a_replayed_bag(tmp_path, spawn, probe, models):
         assert t.time_ref.sec * 10**9 + t.time_ref.nanosec >= 0
     assert values['model'] == 'evs-50Hz' and float(values['latency p50 ms']) > 0
     assert 'tracks' not in values
+    # one status per concern, named as diagnostic_updater names its tasks; hardware_id the
+    # event camera (the packets' frame_id, size and encoding), not the model
+    last = probe.messages('/diagnostics')[-1][1].status
+    assert [s.name for s in last] == [
+        'predictor: event input', 'predictor: model', 'predictor: output rate']
+    assert {s.hardware_id for s in last} == {'event_camera (320x320 evt3)'}
     # a collision predictor has no tracker: no collision_estimate topic at all
     assert '/predictor/collision_estimate' not in dict(probe.node.get_topic_names_and_types())
     assert node.stop() == 0 and 'Traceback' not in node.stderr()  # Ctrl-C: clean exit

@@ -9,7 +9,8 @@ from ros_helpers import evt3_packets, image_msg, sensor_messages, tiny_model
 
 from eva_ros.bag.types import typestore
 from eva_ros.errors import ConfigError, ModelLoadError
-from eva_ros.runtime.engine import Engine, PredictorConfig, diagnostics, load_model, resolve_model
+from eva_ros.runtime.diagnostics import diagnostics
+from eva_ros.runtime.engine import Engine, PredictorConfig, load_model, resolve_model
 
 T0 = 1_700_000_000 * 10**9
 PACKET = 'event_camera_msgs/msg/EventPacket'

@@ -7,7 +7,8 @@ from bad_model_files import nan_onnx
 from ros_helpers import event_packet, evt3_packets
 
 from eva_ros.bag.types import typestore
-from eva_ros.runtime.engine import Engine, PredictorConfig, diagnostics, load_model
+from eva_ros.runtime.diagnostics import diagnostics
+from eva_ros.runtime.engine import Engine, PredictorConfig, load_model
 
 T0 = 1_700_000_000 * 10**9
 PACKET = 'event_camera_msgs/msg/EventPacket'

@@ -21,11 +21,11 @@ from ros_helpers import event_packet, evt3_packets
 
 from eva_ros.bag.types import typestore
 from eva_ros.errors import ConfigError, ModelLoadError
+from eva_ros.runtime.diagnostics import diagnostics
 from eva_ros.runtime.engine import (
     TRACKER_SUFFIX,
     Engine,
     PredictorConfig,
-    diagnostics,
     load_model,
     resolve_model,
 )

@@ -19,7 +19,8 @@ from ball_helpers import fly, packet_bytes, true_crossing
 from detector_helpers import ScriptedDetector
 from ros_helpers import evt3_packets
 
-from eva_ros.runtime.engine import Engine, PredictorConfig, diagnostics
+from eva_ros.runtime.diagnostics import diagnostics
+from eva_ros.runtime.engine import Engine, PredictorConfig
 from eva_ros.runtime.geometry import CameraGeometry, CameraInfoFields
 from eva_ros.track import CameraModel
 from eva_ros.track.frames import StaticTransform

@@ -7,7 +7,8 @@ import pytest
 from ros_helpers import image_msg, sensor_messages, tiny_model
 
 from eva_ros.bag.types import typestore
-from eva_ros.runtime.engine import Engine, PredictorConfig, diagnostics, load_model
+from eva_ros.runtime.diagnostics import diagnostics
+from eva_ros.runtime.engine import Engine, PredictorConfig, load_model
 
 T0 = 1_700_000_000 * 10**9
 HOUR_NS = 3600 * 10**9
