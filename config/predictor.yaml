@@ -17,11 +17,13 @@
     window_ms: 0.0
     # windows per sample (1: 50 Hz model, 2: 25 Hz); other values must equal the model's; 0 (the model's) or in [1, 2]
     windows_stacked: 0
-    # oldest RGB frame (before the window end) paired with a window that has none inside (as the dataset); in [0, 10000] ms
-    max_image_age_ms: 20.0
+    # oldest RGB frame (before the window end) paired with a window that has none inside (as the dataset); 0 (the model's: 20 with wait, as trained with latest) or in [0.001, 10000] ms
+    max_image_age_ms: 0.0
     # RGB frames stamped further than this from the newest window end (ahead or behind) are dropped (counted); at least max_image_age_ms; in [20, 3600000] ms
     max_image_skew_ms: 1000.0
-    # how long past its end a window waits for its frame; in [0, 10000] ms
+    # how a window gets its RGB frame: wait = the frame exposed inside it, waiting up to image_wait_ms past its end for it (adds the camera delay); latest = at once when it closes, the newest frame received (normally the previous one); model = as the model was trained; one of model, wait, latest
+    image_pairing: "model"
+    # how long past its end a window waits for its frame (image_pairing wait); in [0, 10000] ms
     image_wait_ms: 30.0
     # no frame for a window: zeros = predict with a zero image, skip = no prediction; one of skip, zeros
     missing_image_policy: "zeros"

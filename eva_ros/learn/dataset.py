@@ -107,6 +107,11 @@ class BuildParams:
     window_us: int = 20_000
     full_scale: float = 16.0  # event count per bin mapped to +-1 (eva_ros.stream.windows)
     max_image_age_us: int = 20_000  # newest RGB frame not older than this is paired
+    # 'wait': each window waits for the frame exposed inside it; 'latest': decided when it
+    # closes, with the frames received by then (the bag's order: as the node receives
+    # them), as the node pairs under that policy (eva_ros.stream.sync). Written into the
+    # models trained on the cache (ModelConfig.rgb_pairing).
+    image_pairing: str = 'wait'
     min_ttc_s: float = 0.0  # windows with TTC below (after the collision) are dropped
     max_ttc_s: float = 3.0  # windows further ahead (ball not thrown yet) are dropped
 
@@ -477,7 +482,7 @@ def bag_windows(rec: Recording, params: BuildParams) -> Iterator[Window]:
         cfg = EventTensorConfig(window_us=params.window_us, full_scale=params.full_scale)
         inp = EventInput(cfg, params=InputParams(
             use_images=bool(im_topics), max_image_age_ns=params.max_image_age_us * 1000,
-            missing_image='zeros'))
+            missing_image='zeros', image_pairing=params.image_pairing))
         windows = []
         topics = ev_topics[:1] + im_topics[:1]
         for r in bag.records(topics):
@@ -640,6 +645,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--window-us', type=int, default=BuildParams.window_us)
     parser.add_argument('--full-scale', type=float, default=BuildParams.full_scale,
                         help='event count per bin mapped to +-1 (default %(default)s)')
+    parser.add_argument('--image-pairing', choices=('wait', 'latest'),
+                        default=BuildParams.image_pairing,
+                        help="how a window gets its RGB frame: wait for the one exposed inside "
+                        "it, or the latest received when it closes (as the node's "
+                        'image_pairing; default %(default)s)')
+    parser.add_argument('--max-image-age-us', type=int, default=None,
+                        help='oldest frame (window end - stamp) paired when none is inside '
+                        '(default 20000 with wait, 40000 with latest: the previous frame)')
     parser.add_argument('--force', action='store_true', help='rebuild even if up to date')
     parser.add_argument('--jobs', type=int, default=os.cpu_count() or 1,
                         help='processes reading bags (default: all cores, %(default)s)')
@@ -647,7 +660,12 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         recs = find_recordings(args.bags, args.splits)
-        params = BuildParams(window_us=args.window_us, full_scale=args.full_scale)
+        age = args.max_image_age_us if args.max_image_age_us is not None else (
+            40_000 if args.image_pairing == 'latest' else BuildParams.max_image_age_us)
+        if not 0 <= age <= 1_000_000:
+            raise ConfigError(f'--max-image-age-us {age} must be in [0, 1000000]')
+        params = BuildParams(window_us=args.window_us, full_scale=args.full_scale,
+                             max_image_age_us=age, image_pairing=args.image_pairing)
         out, built = build_cache(recs, args.out, params, progress=not args.no_progress,
                                  force=args.force, jobs=args.jobs)
         m = json.loads((out / 'manifest.json').read_text())

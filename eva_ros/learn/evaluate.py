@@ -855,9 +855,16 @@ def evaluate(cache_dir: str, split: str, models: list[tuple[str, str]], baseline
              log=print, pose_hz: float | None = None,
              detect_threshold: float = DETECT_THRESHOLD,
              detectors: Sequence[tuple[str, DetectFn]] = (), tracker_config=None,
-             refine: bool = True, sequences: Sequence[tuple[str, str]] = ()) -> list[dict]:
+             refine: bool = True, sequences: Sequence[tuple[str, str]] = (),
+             paired_caches: Sequence[str] = ()) -> list[dict]:
     """Score ``models`` [(label, path)] (collision predictors; ball detectors run with the
     tracker), the baseline and the floors, in both views, and write the outputs.
+
+    An image model is scored on the cache built with the RGB pairing it was trained with
+    (:meth:`~eva_ros.models.config.ModelConfig.rgb_pairing_policy`): ``cache_dir`` or one
+    of ``paired_caches``, which must hold the same windows (the same recordings through
+    another pairing: ``eva_ros dataset --image-pairing latest``). The labels, floors and
+    the baseline come from ``cache_dir``.
 
     ``pose_hz``: pose rate (Hz) for the paper's protocol (None: each recording's bag,
     module doc); ``detect_threshold``: the visible_p from which a detector's window goes
@@ -871,7 +878,8 @@ def evaluate(cache_dir: str, split: str, models: list[tuple[str, str]], baseline
 
     Raises:
         ConfigError: no entries, an empty split, a pose rate or threshold out of range, a
-            detector trained on another sensor size than a recording's camera.
+            detector trained on another sensor size than a recording's camera, an image
+            model with no cache of its pairing, paired caches of other windows.
         ModelLoadError: a model that cannot be read.
     """
     import torch
@@ -886,22 +894,57 @@ def evaluate(cache_dir: str, split: str, models: list[tuple[str, str]], baseline
     if not 0.0 <= detect_threshold <= 1.0:
         raise ConfigError(f'detection threshold {detect_threshold!r} must be in [0, 1]')
     cache = Cache(cache_dir)
+    caches = [cache] + [_same_windows(cache, Cache(d)) for d in paired_caches]
     threads = threads or torch.get_num_threads()
-    predictors = []
+    predictors, model_caches = [], {}
     try:
         for label, path in models:
-            predictors.append((label, load_backend(path, backend=backend, threads=threads)))
+            p = load_backend(path, backend=backend, threads=threads)
+            predictors.append((label, p))
+            model_caches[label] = _cache_of(p.config, caches, label)
         return _evaluate(cache, split, models, predictors, baseline, Path(out_dir), name, log,
                          pose_hz, detect_threshold, detectors, tracker_config, refine,
-                         sequences)
+                         sequences, model_caches)
     finally:
         for _, p in predictors:
             p.close()
 
 
+def _pairing_of_cache(cache) -> tuple[str, int]:
+    params = cache.params
+    return params.image_pairing, int(params.max_image_age_us)
+
+
+def _cache_of(config, caches: list, label: str):
+    """The cache whose RGB pairing is the one ``config``'s model was trained with (any for
+    an events-only model: the first)."""
+    if not config.uses_rgb:
+        return caches[0]
+    want = config.rgb_pairing_policy()
+    for c in caches:
+        if _pairing_of_cache(c) == want:
+            return c
+    have = ', '.join(f'{str(c.folder)!r}: {_pairing_of_cache(c)}' for c in caches)
+    raise ConfigError(f'{label} was trained with RGB pairing {want[0]} (frames up to '
+                      f'{want[1] / 1000:g} ms old) and no cache given pairs so ({have}): build one '
+                      f"with 'eva_ros dataset --image-pairing {want[0]}' and add --paired-data")
+
+
+def _same_windows(cache, other):
+    """``other``, checked to hold the windows of ``cache`` in the same rows."""
+    same = (len(other.targets) == len(cache.targets)
+            and [r['name'] for r in other.recordings] == [r['name'] for r in cache.recordings]
+            and all(np.array_equal(np.asarray(getattr(other, a)), np.asarray(getattr(cache, a)))
+                    for a in ('recording', 'window', 't_end_ns')))
+    if not same:
+        raise ConfigError(f'cache {str(other.folder)!r} does not hold the windows of '
+                          f'{str(cache.folder)!r} (build both from the same bags and splits)')
+    return other
+
+
 def _evaluate(cache, split, models, predictors, baseline, out, name, log, pose_hz,
               detect_threshold, detectors, tracker_config, refine=True,
-              sequences=()) -> list[dict]:
+              sequences=(), model_caches=None) -> list[dict]:
     stacks = [p.config.windows_stacked for _, p in predictors if p.config.task == 'regress']
     rows = common_rows(cache, split, stacks)
     if len(rows) == 0:
@@ -914,12 +957,14 @@ def _evaluate(cache, split, models, predictors, baseline, out, name, log, pose_h
     for label, p in predictors:
         hz = 1e6 / (p.config.window_us * p.config.windows_stacked)
         if p.config.task == 'regress':
-            pred = model_predictions(p, cache, rows)
+            pred = model_predictions(p, (model_caches or {}).get(label, cache), rows)
             entries.append(Entry(label, pred.astype(np.float64), hz))
             log(f'{label}: {p.name} ({p.backend}) on {len(rows)} {split} windows')
             continue
-        def detect(r, p=p):
-            out = detector_outputs(p, cache, r)
+        own = (model_caches or {}).get(label, cache)
+
+        def detect(r, p=p, own=own):
+            out = detector_outputs(p, own, r)
             return refined_outputs(cache, r, out, detect_threshold) if refine else out
 
         res = track_cache(cache, rows, detect, prior, tracker_config, detect_threshold,
@@ -1049,6 +1094,10 @@ def model_arg(text: str) -> tuple[str, str]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='eva_ros evaluate', description=__doc__.split('\n')[0])
     parser.add_argument('--data', required=True, help='dataset cache folder')
+    parser.add_argument('--paired-data', action='append', default=[], metavar='CACHE',
+                        help='the same windows through another RGB pairing (eva_ros dataset '
+                        '--image-pairing latest): image models trained so are scored on it '
+                        '(repeatable)')
     parser.add_argument('--split', default='test1', help='split to score (default %(default)s)')
     parser.add_argument('--model', action='append', default=[], type=model_arg,
                         metavar='NAME=PATH', help='a checkpoint or ONNX file (repeatable); a '
@@ -1076,7 +1125,8 @@ def main(argv: list[str] | None = None) -> int:
         rows = evaluate(args.data, args.split, args.model, args.baseline, args.out_dir,
                         args.name or f'eval_{args.split}', args.backend, args.threads,
                         pose_hz=args.pose_hz, detect_threshold=args.detect_threshold,
-                        refine=not args.no_refine, sequences=args.sequence)
+                        refine=not args.no_refine, sequences=args.sequence,
+                        paired_caches=args.paired_data)
         for r in rows:
             if r['range_m'] in ('all', '0.5+') and r['subset'] == 'all':
                 print(f'{r["view"]:>5} {r["model"]:>18} {r["range_m"]:>5}: n {r["n"]}, '

@@ -774,7 +774,24 @@ def _new_config(tc: TrainConfig, cache: Cache) -> ModelConfig:
         rgb_width=int(geometry.get('rgb_width', 640)),
         rgb_height=int(geometry.get('rgb_height', 480)),
         event_scaling=event_scaling(params.full_scale, params.window_us, tc.windows_stacked),
-        rgb_scaling=rgb_scaling(), compression=tc.compression)
+        rgb_scaling=rgb_scaling(), compression=tc.compression,
+        rgb_pairing=('' if tc.modality == 'evs'
+                     else rgb_pairing(params.image_pairing, params.max_image_age_us)))
+
+
+def rgb_pairing(policy: str, max_age_us: int) -> str:
+    """:attr:`ModelConfig.rgb_pairing` of a cache built with ``policy`` and ``max_age_us``.
+
+    Raises:
+        ConfigError: a 'wait' cache with another age than the node's 20 ms (it would run
+            with pairings it was not trained on).
+    """
+    if policy == 'latest':
+        return f'latest:{int(max_age_us)}'
+    if max_age_us != 20_000:
+        raise ConfigError(f'a cache paired by waiting with max_image_age_us {max_age_us}: '
+                          'models record only 20000 for that policy')
+    return ''
 
 
 @dataclass(frozen=True)

@@ -77,7 +77,7 @@ MAX_FEATURE_VALUES = 64_000_000
 """Most values of one feature map of one sample (256 MB of float32; the paper's largest,
 48 x 78 x 78, has 0.3 M)."""
 _INT_FIELDS = ('windows_stacked', *SIZE_BOUNDS)
-_STR_FIELDS = ('modality', 'task', 'event_scaling', 'rgb_scaling', 'compression')
+_STR_FIELDS = ('modality', 'task', 'event_scaling', 'rgb_scaling', 'compression', 'rgb_pairing')
 
 
 @dataclass(frozen=True)
@@ -114,6 +114,12 @@ class ModelConfig:
     # '' (a float model) or a compression of eva_ros.models.spec, e.g. 'lsq+:4',
     # 'binary:irnet' (stored canonical; absent from float models' dicts)
     compression: str = ''
+    # How each window got its RGB frame in training (image models): '' the frame exposed
+    # inside the window, waited for (else the newest up to 20 ms older): eva_ros.stream.sync
+    # 'wait'; or 'latest:<max_age_us>': at once when the window closed, the newest frame
+    # received by then, not older than max_age_us ('latest'). The node pairs the same way
+    # by default (rgb_pairing_policy). Absent from the dicts of '' (those of before).
+    rgb_pairing: str = ''
 
     def __post_init__(self) -> None:
         self._check_types()
@@ -145,6 +151,7 @@ class ModelConfig:
                 raise ConfigError('compression is implemented for the single-branch models '
                                   "(evs, rgb), got modality 'fusion'")
             object.__setattr__(self, 'compression', str(CompressionSpec.parse(self.compression)))
+        self.rgb_pairing_policy()  # raises on a malformed value
         if self.feature_size() < 1:
             raise ConfigError(f'in_size {self.in_size!r} is too small for {len(self.channels)} '
                               'unpadded 3x3 convolutions and the pooling')
@@ -286,7 +293,23 @@ class ModelConfig:
             del d['compression']
         if d['task'] == 'regress':  # and collision predictors that of before detectors
             del d['task']
+        if not d['rgb_pairing']:  # and models paired by waiting that of before the policy
+            del d['rgb_pairing']
         return d
+
+    def rgb_pairing_policy(self) -> tuple[str, int]:
+        """(pairing, max_image_age_us) of :attr:`rgb_pairing`: ('wait', 20000) for ''.
+
+        Raises:
+            ConfigError: neither '' nor 'latest:<max_age_us>' with 0 <= max_age_us <= 1 s.
+        """
+        if not self.rgb_pairing:
+            return 'wait', 20_000
+        policy, _, age = self.rgb_pairing.partition(':')
+        if policy != 'latest' or not age.isdigit() or not 0 <= int(age) <= 1_000_000:
+            raise ConfigError(f"rgb_pairing {self.rgb_pairing!r} is neither '' nor "
+                              "'latest:<max_age_us>' (0 to 1000000)")
+        return 'latest', int(age)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> ModelConfig:
@@ -296,7 +319,7 @@ class ModelConfig:
             ConfigError: on unknown or missing keys or invalid values.
         """
         if isinstance(d, dict):  # see to_dict
-            d = {'compression': '', 'task': 'regress', **d}
+            d = {'compression': '', 'task': 'regress', 'rgb_pairing': '', **d}
         return _strict_from_dict(cls, d)
 
 

@@ -155,6 +155,7 @@ def _image_input(p: _Period, hardware_id: str, topic: str) -> Status:
     prev_missing = 0 if p.prev is None else p.prev.missing_images
     prev_off = 0 if p.prev is None else p.prev.images_off_clock
     values = [
+        ('image pairing', cur.image_pairing),
         ('images/s', f'{p.rate(c.images_in, pc.images_in):.1f}'),
         ('dropped images (queue)', str(c.dropped_images)),
         ('bad images', str(inp.get('bad_images', 0))),
@@ -185,6 +186,8 @@ def _model(p: _Period, hardware_id: str) -> Status:
         ('model', cur.model), ('backend', cur.backend), ('window clock', cur.clock_source),
         ('windows/s', f'{p.rate(c.windows, pc.windows):.1f}'),
         ('latency p50 ms', f'{p50:.3f}'), ('latency p99 ms', f'{p99:.3f}'),
+        ('latency from window end p50 ms', _percentile(cur.age_ms, 50)),
+        ('latency from window end p99 ms', _percentile(cur.age_ms, 99)),
         ('dropped windows', str(c.dropped_windows)),
         ('inference errors', str(c.inference_errors)),
     ]
@@ -262,6 +265,11 @@ def _geometry(p: _Period, hardware_id: str) -> Status:
             warnings.append(f'{label} (+{n})')
     ok = f'intrinsics: {g.intrinsics}; mounting: {g.mounting}'
     return _status('camera geometry', hardware_id, values, [], warnings, ok)
+
+
+def _percentile(ms: np.ndarray, q: float) -> str:
+    """'%.3f' of the q-th percentile, '-' when there is nothing to take it of."""
+    return f'{float(np.percentile(ms, q)):.3f}' if ms.size else '-'
 
 
 def _bad(inp: dict) -> int:

@@ -57,7 +57,7 @@ from eva_ros.models import backend as _backend
 from eva_ros.runtime.geometry import GEOMETRY_SOURCES, CameraGeometry
 from eva_ros.runtime.params import check_all, param
 from eva_ros.stream.image import MAX_PIXELS
-from eva_ros.stream.sync import MISSING_POLICIES
+from eva_ros.stream.sync import MISSING_POLICIES, PAIRINGS
 from eva_ros.topics import EVENT_CAMERA_INFO, EVENTS, IMAGE_TRANSPORTS, IMAGES, TF_STATIC
 from eva_ros.track.camera import CameraModel
 
@@ -78,6 +78,7 @@ SHIPPED = ('evs', 'evs-int8', 'rgb', 'fusion', 'fusion-int8', *TRACKERS)
 # the integer ONNX graphs of the EVS and fusion models
 _SHIPPED_STEM = {'evs-int8': 'evs.int8', 'fusion-int8': 'fusion.int8'}
 BACKENDS = _backend.BACKENDS  # written once, in eva_ros.models.backend
+PAIRING_CHOICES = ('model', *PAIRINGS)
 TRACKER_SUFFIX = '+tracker'
 """Appended to a detector's name for the outputs' ``source`` and the diagnostics, e.g.
 ``evs-detect-50Hz+tracker``: what is published comes from the tracker."""
@@ -101,9 +102,11 @@ class PredictorConfig:
     windows_stacked: int = param(0, 'windows per sample (1: 50 Hz model, 2: 25 Hz); other '
                                  "values must equal the model's", min=1, max=2,
                                  special=(0, "the model's"))
-    max_image_age_ms: float = param(20.0, 'oldest RGB frame (before the window end) paired '
+    max_image_age_ms: float = param(0.0, 'oldest RGB frame (before the window end) paired '
                                     'with a window that has none inside (as the dataset)',
-                                    unit='ms', min=0.0, max=10_000.0)
+                                    unit='ms', min=0.001, max=10_000.0,
+                                    special=(0.0, "the model's: 20 with wait, as trained with "
+                                             'latest'))
     # A camera clock far off, or one glitched stamp, must not fill the frame buffer with
     # frames no window will use (eva_ros.stream.sync): 1 s is ~50 frames, far more than
     # any pairing looks back (max_image_age_ms) or any latency between the two sensors.
@@ -111,8 +114,13 @@ class PredictorConfig:
                                      'newest window end (ahead or behind) are dropped '
                                      '(counted); at least max_image_age_ms', unit='ms',
                                      min=20.0, max=3_600_000.0)
-    image_wait_ms: float = param(30.0, 'how long past its end a window waits for its frame',
-                                 unit='ms', min=0.0, max=10_000.0)
+    image_pairing: str = param('model', 'how a window gets its RGB frame: wait = the frame '
+                               'exposed inside it, waiting up to image_wait_ms past its end '
+                               'for it (adds the camera delay); latest = at once when it '
+                               'closes, the newest frame received (normally the previous one); '
+                               'model = as the model was trained', choices=PAIRING_CHOICES)
+    image_wait_ms: float = param(30.0, 'how long past its end a window waits for its frame '
+                                 '(image_pairing wait)', unit='ms', min=0.0, max=10_000.0)
     missing_image_policy: str = param('zeros', 'no frame for a window: zeros = predict with a '
                                       'zero image, skip = no prediction',
                                       choices=MISSING_POLICIES)
@@ -440,6 +448,9 @@ class Snapshot:
     images_off_clock: int = 0  # frames dropped, stamped > max_image_skew_ms off the windows
     event_sensor: str = ''  # the event camera: packets' frame_id and sensor size ('' before)
     image_sensor: str = ''  # the RGB camera: the frames' frame_id ('' before)
+    image_pairing: str = ''  # image models: 'wait' or 'latest', with the frames' max age
+    age_ms: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+    # recent ms from window end (stamp) to the outputs, by the ROS clock; newest last
     geometry: GeometryStatus | None = None  # tracker models: the camera and its sources
 
 
@@ -501,11 +512,19 @@ class Engine:
         self.uses_images = bool(mcfg.uses_rgb)
         event_cfg, image_cfg = input_configs(mcfg)
         self.window_us = event_cfg.window_us
+        # the RGB pairing: the parameters', else the model's (as it was trained)
+        trained, trained_age_us = mcfg.rgb_pairing_policy()
+        self.image_pairing = trained if config.image_pairing == 'model' else config.image_pairing
+        max_age_ms = config.max_image_age_ms or (
+            trained_age_us / 1000 if self.image_pairing == trained
+            else 40.0 if self.image_pairing == 'latest' else 20.0)
+        self.max_image_age_ms = max_age_ms
         params = InputParams(
             max_wait_ns=round(config.max_window_wait_ms * 1e6),
             use_images=self.uses_images,
-            max_image_age_ns=round(config.max_image_age_ms * 1e6),
+            max_image_age_ns=round(max_age_ms * 1e6),
             image_wait_ns=round(config.image_wait_ms * 1e6),
+            image_pairing=self.image_pairing,
             missing_image=config.missing_image_policy,
             max_image_skew_ns=round(config.max_image_skew_ms * 1e6),
             max_image_pixels=config.max_image_pixels,
@@ -527,6 +546,10 @@ class Engine:
         self._lock = threading.Lock()  # guards counters/latencies read by snapshot()
         self._latency = np.zeros(self.LATENCY_KEPT, dtype=np.float64)
         self._latency_n = 0
+        # ms from each window's end (its stamp) to its outputs, by the ROS clock (only
+        # while it agrees with the stamps: not in a bag replayed without use_sim_time)
+        self._age = np.zeros(self.LATENCY_KEPT, dtype=np.float64)
+        self._age_n = 0
         self._arrivals = 0
         self._last_packet_mono: int | None = None
         self._last_image_mono: int | None = None
@@ -942,6 +965,11 @@ class Engine:
             if latency is not None:
                 self._latency[self._latency_n % self.LATENCY_KEPT] = latency / 1e6
                 self._latency_n += 1
+        if self.clock_source == 'ROS clock':
+            age = (self._now_ros() - window.stamp_ns) / 1e6
+            with self._lock:
+                self._age[self._age_n % self.LATENCY_KEPT] = age
+                self._age_n += 1
 
     # -- statistics ------------------------------------------------------------------
     def snapshot(self) -> Snapshot:
@@ -950,6 +978,9 @@ class Engine:
             n = min(self._latency_n, self.LATENCY_KEPT)
             start = self._latency_n % self.LATENCY_KEPT if self._latency_n > n else 0
             lat = np.roll(self._latency, -start)[:n].copy()
+            n_age = min(self._age_n, self.LATENCY_KEPT)
+            start = self._age_n % self.LATENCY_KEPT if self._age_n > n_age else 0
+            age = np.roll(self._age, -start)[:n_age].copy()
             counters = dataclasses.replace(self.counters)
             last_packet, last_image = self._last_packet_mono, self._last_image_mono
             last_pred = self._last_prediction
@@ -963,7 +994,11 @@ class Engine:
                         self.clock_source, self.uses_images, 1e6 / self.window_us, tracker,
                         images_off_clock=off_clock,
                         geometry=None if self.geometry is None else self.geometry.status(),
-                        event_sensor=self._event_sensor(), image_sensor=self._image_frame_id)
+                        event_sensor=self._event_sensor(), image_sensor=self._image_frame_id,
+                        image_pairing=(f'{self.image_pairing}, frames up to '
+                                       f'{self.max_image_age_ms:g} ms old'
+                                       if self.uses_images else ''),
+                        age_ms=age)
 
     def _event_sensor(self) -> str:
         """'frame_id (WxH encoding)' of the event stream, '' before its first packet."""

@@ -88,9 +88,10 @@ class InputParams:
         max_wait_ns: a window also closes when the ROS clock passes its end plus this
             (ns), so a quiet scene still yields windows; later events are late.
         use_images: pair windows with RGB frames (fusion / RGB models).
-        max_image_age_ns, image_wait_ns, missing_image, max_image_skew_ns: see
-            :class:`eva_ros.stream.sync.Synchronizer` (age, wait, 'zeros' or 'skip',
-            farthest a frame's stamp may be from the newest window's end).
+        max_image_age_ns, image_wait_ns, missing_image, max_image_skew_ns,
+            image_pairing: see :class:`eva_ros.stream.sync.Synchronizer` (age, wait,
+            'zeros' or 'skip', farthest a frame's stamp may be from the newest window's
+            end, 'wait' or 'latest').
         max_backstep_us, max_gap_windows: see :class:`eva_ros.stream.windows.WindowBuilder`.
         reorder_window: a seq at most this much below the last one, with a stamp not
             later than the last one's nor more than ``stamp_backstep_ns`` before it, is
@@ -119,6 +120,7 @@ class InputParams:
     image_wait_ns: int = 30_000_000
     missing_image: str = 'zeros'
     max_image_skew_ns: int = 1_000_000_000
+    image_pairing: str = 'wait'
     max_backstep_us: int = 100_000
     max_gap_windows: int = 50
     reorder_window: int = 100
@@ -267,7 +269,7 @@ class EventInput:
         self.sync = (
             Synchronizer(p.max_image_age_ns, p.missing_image, p.image_wait_ns,
                          (3, self.config.size, self.config.size),
-                         max_skew_ns=p.max_image_skew_ns)
+                         max_skew_ns=p.max_image_skew_ns, pairing=p.image_pairing)
             if p.use_images else None
         )  # fmt: skip
         self._window_stats = WindowStats()

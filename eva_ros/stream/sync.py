@@ -7,8 +7,18 @@ Rule, for a window covering ROS time [end - length, end) (ns):
 3. the missing policy: ``'zeros'`` (an all-zero image, as the paper's code did) or
    ``'skip'`` (the window is not given out; counted).
 
-Frames later than the window's end are never used (that would be the future). A
-window waits until its frame is known: a frame inside it arrived, or a frame at or
+When, is the pairing policy (:data:`PAIRINGS`):
+
+- ``'wait'`` (latency second): a window waits until its frame is known (below), so it
+  gets the frame exposed inside it even when the camera delivers it after the window's
+  end, and the camera's delay is added to the window's latency;
+- ``'latest'`` (latency first): a window is decided the moment it closes, with the
+  frames received by then (normally the previous one: the window's own frame is still
+  being read out); no wait. A model is trained with the pairing it runs with
+  (:class:`eva_ros.learn.dataset.BuildParams`), so that what it sees agrees.
+
+Frames later than the window's end are never used (that would be the future). Under
+``'wait'`` a window waits until its frame is known: a frame inside it arrived, or a frame at or
 past its end is kept (frames come in stamp order, so none inside can follow), or the
 ROS clock passed end + ``max_wait_ns`` (:meth:`Synchronizer.tick`), or more than
 ``max_windows`` windows wait (the oldest is decided with what is there).
@@ -35,6 +45,7 @@ from eva_ros.errors import ConfigError
 from eva_ros.stream.windows import Window
 
 MISSING_POLICIES = ('skip', 'zeros')
+PAIRINGS = ('wait', 'latest')
 
 
 @dataclasses.dataclass(frozen=True)
@@ -80,10 +91,11 @@ class Synchronizer:
         max_windows, max_frames: buffer bounds.
         max_skew_ns: farthest a frame's stamp may be from the event clock (the newest
             window's end), ahead or behind; at least ``max_image_age_ns``.
+        pairing: 'wait' or 'latest' (module doc).
 
     Raises:
-        ConfigError: unknown missing policy, negative durations, bounds < 1, a skew
-            below the image age.
+        ConfigError: unknown missing policy or pairing, negative durations, bounds < 1, a
+            skew below the image age.
     """
 
     def __init__(
@@ -95,9 +107,12 @@ class Synchronizer:
         max_windows: int = 16,
         max_frames: int = 8,
         max_skew_ns: int = 1_000_000_000,
+        pairing: str = 'wait',
     ) -> None:
         if missing not in MISSING_POLICIES:
             raise ConfigError(f'missing image policy {missing!r} is not one of {MISSING_POLICIES}')
+        if pairing not in PAIRINGS:
+            raise ConfigError(f'image pairing {pairing!r} is not one of {PAIRINGS}')
         if max_image_age_ns < 0 or max_wait_ns < 0:
             raise ConfigError(
                 f'max_image_age_ns {max_image_age_ns} and max_wait_ns {max_wait_ns} '
@@ -114,6 +129,7 @@ class Synchronizer:
         self.max_windows = int(max_windows)
         self.max_frames = int(max_frames)
         self.max_skew_ns = int(max_skew_ns)
+        self.pairing = pairing
         self._zeros = np.zeros(image_shape, dtype=np.float32)
         self._zeros.flags.writeable = False
         self._stamps: list[int] = []
@@ -231,7 +247,8 @@ class Synchronizer:
         while self._windows:
             w = self._windows[0]
             known = (
-                self._inside(w) is not None
+                self.pairing == 'latest'
+                or self._inside(w) is not None
                 or (bool(self._stamps) and self._stamps[-1] >= w.stamp_ns)
                 or (now_ns is not None and now_ns >= w.stamp_ns + self.max_wait_ns)
             )

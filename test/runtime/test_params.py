@@ -45,11 +45,12 @@ def test_constraints_in_words():
 def test_help_lines():
     assert PRED['threads'].help() == 'inference threads; in [1, 64] (default 1)'
     assert PRED['image_wait_ms'].help() == ('how long past its end a window waits for its '
-                                            'frame; in [0, 10000] ms (default 30.0 ms)')
+                                            'frame (image_pairing wait); in [0, 10000] ms '
+                                            '(default 30.0 ms)')
     assert PRED['publish_marker'].help() == 'publish ~/marker for RViz (default False)'
     assert REPLAY['exclude'].help().endswith('(default none)')
     assert PRED['image_wait_ms'].summary() == ('how long past its end a window waits for its '
-                                               'frame (ms)')
+                                               'frame (image_pairing wait) (ms)')
 
 
 @pytest.mark.parametrize('decl, value, message', [
