@@ -55,6 +55,7 @@ import numpy as np
 
 from eva_ros.bag.reader import Bag
 from eva_ros.errors import BagError, ConfigError, EvaError, user_error
+from eva_ros.models.backend import BACKENDS
 from eva_ros.nodes.demo import RANGES, Listener, Truth, _start, _stop, _tail, sensor_topics
 from eva_ros.topics import COLLISION_ESTIMATE, resolved
 
@@ -125,7 +126,8 @@ def build_parser() -> argparse.ArgumentParser:
                         'seed<S>_rooms<R>_n<N>)')
     p.add_argument('--rate', type=float, default=1.0, help='replay rate (default 1.0)')
     p.add_argument('--jobs', type=int, default=2, help='simulation processes (default 2)')
-    p.add_argument('--backend', default='auto', help='auto, onnxruntime or torch')
+    p.add_argument('--backend', default='auto', choices=BACKENDS,
+                   help="as the predictor's backend parameter (default %(default)s)")
     p.add_argument('--timeout', type=float, default=120.0,
                    help='give up on one run after S seconds (default 120)')
     return p

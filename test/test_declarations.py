@@ -31,6 +31,11 @@ PACKAGE = 'eva_ros'
 ROSDEP_NAMES = {'opencv-python-headless': 'python3-opencv', 'torch': 'python3-pytorch-pip'}
 """rosdep keys that are not ``python3-<distribution>`` or ``python3-<distribution>-pip``:
 rosdep names these after the project (OpenCV, PyTorch), PyPI after the wheel."""
+OPTIONAL = {'openvino': 'openvino'}
+"""{module: distribution} that eva_ros uses when installed and runs without (each behind
+an availability check, with a test that it does): in requirements/requirements.in, so
+that the plain venv has them, but without a rosdep key, as package.xml lists what eva_ros
+needs; the distribution is named here for a venv that lacks it."""
 
 
 # -- what the code imports ---------------------------------------------------------------
@@ -152,7 +157,7 @@ def undeclared(root: Path) -> list[str]:
     problems = []
     for module, files in sorted(third_party_imports(root).items()):
         where = f'{module} (imported by {", ".join(files)})'
-        dists = distributions(module)
+        dists = distributions(module) or ([OPTIONAL[module]] if module in OPTIONAL else [])
         if is_ros_package(module) or module in built:
             if module not in keys:
                 problems.append(f'{where}: package.xml has no <exec_depend>{module}<')
@@ -165,8 +170,9 @@ def undeclared(root: Path) -> list[str]:
             problems.append(f'{where}: no installed distribution provides it; install it '
                             'and declare it in package.xml and requirements/requirements.in')
             continue
-        wanted = set().union(*(rosdep_keys(d) for d in dists))
-        if not wanted & keys:
+        wanted = (set() if module in OPTIONAL
+                  else set().union(*(rosdep_keys(d) for d in dists)))
+        if module not in OPTIONAL and not wanted & keys:
             problems.append(f'{where}: package.xml has no rosdep key for {", ".join(dists)} '
                             f'(looked for {", ".join(sorted(wanted))}; a key named '
                             'otherwise goes into ROSDEP_NAMES of test/test_declarations.py)')
@@ -218,6 +224,7 @@ def test_a_new_undeclared_import_is_reported_by_name(tmp_path):
     ('package.xml', '<exec_depend>python3-numba</exec_depend>', 'numba'),
     ('package.xml', '<exec_depend>rcl_interfaces</exec_depend>', 'rcl_interfaces'),
     ('requirements/requirements.in', 'ruamel.yaml', 'ruamel'),
+    ('requirements/requirements.in', 'openvino', 'openvino'),  # optional, still required here
 ])
 def test_a_dropped_declaration_is_reported_by_name(tmp_path, file, line, module):
     root = _copy(tmp_path)

@@ -88,6 +88,7 @@ from eva_ros.learn.detections import (  # noqa: F401  (part of this module's int
     recording_events,
     refined_outputs,
 )
+from eva_ros.models.backend import BACKENDS
 
 RANGES: tuple[tuple[float, float], ...] = ((0.2, 0.5), (0.5, 1.0), (1.0, 1.5), (1.5, 2.0),
                                            (2.0, math.inf))
@@ -899,7 +900,7 @@ def evaluate(cache_dir: str, split: str, models: list[tuple[str, str]], baseline
     predictors, model_caches = [], {}
     try:
         for label, path in models:
-            p = load_backend(path, backend=backend, threads=threads)
+            p = load_backend(path, backend=backend, threads=threads, log=log)
             predictors.append((label, p))
             model_caches[label] = _cache_of(p.config, caches, label)
         return _evaluate(cache, split, models, predictors, baseline, Path(out_dir), name, log,
@@ -1105,7 +1106,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--baseline', action='store_true', help='add the non-learning baseline')
     parser.add_argument('--out-dir', default='docs', help='where to write (default %(default)s)')
     parser.add_argument('--name', help='output name (default eval_SPLIT)')
-    parser.add_argument('--backend', default='auto', choices=('auto', 'onnxruntime', 'torch'))
+    parser.add_argument('--backend', default='auto', choices=BACKENDS,
+                        help="inference backend, as the predictor's backend parameter (default "
+                        "%(default)s; openvino: the CPU's default precision, bf16 with AMX)")
     parser.add_argument('--threads', type=int, default=0, help='inference threads (0: all)')
     parser.add_argument('--pose-hz', type=float, default=None, metavar='HZ',
                         help="pose rate for the paper's protocol (default: each recording's "

@@ -156,6 +156,15 @@ def probe_difference(ckpt: Checkpoint, run: Callable[[dict[str, np.ndarray]], np
     model = Denormalised(ckpt.build(), ckpt.norm).eval()
     with torch.no_grad():
         want = model(*(torch.from_numpy(feeds[n]) for n in cfg.input_names)).numpy()
+    return output_difference(got, want)
+
+
+def output_difference(got: np.ndarray, want: np.ndarray) -> float:
+    """Max difference between two runs' outputs (batch, outputs), in the outputs' units
+    (m, s; px for a detector), relative to ``want``'s magnitude where it is above 1; NaN
+    when either holds a non-finite value or their shapes differ (what
+    :func:`probe_difference` and the backends' start-up probe measure)."""
+    got, want = np.asarray(got), np.asarray(want)
     if got.shape != want.shape or not (np.isfinite(got).all() and np.isfinite(want).all()):
         return float('nan')
     return float((np.abs(got - want) / np.maximum(1.0, np.abs(want))).max())

@@ -31,6 +31,7 @@ import numpy as np
 
 from eva_ros.bag.reader import Bag
 from eva_ros.errors import BagError, EvaError, user_error
+from eva_ros.models.backend import BACKENDS
 from eva_ros.topics import (
     BALL,
     COLLISION_POINT,
@@ -54,7 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--model', default='fusion', help='evs, rgb, fusion, track-evs, '
                    'track-fusion (shipped) or a path (default fusion); a tracker model '
                    'predicts while it has a track')
-    p.add_argument('--backend', default='auto', help='auto, onnxruntime or torch')
+    p.add_argument('--backend', default='auto', choices=BACKENDS,
+                   help="as the predictor's backend parameter (default %(default)s)")
     p.add_argument('--rate', type=float, default=1.0, help='replay rate (default 1.0)')
     p.add_argument('--every', type=int, default=1, metavar='N',
                    help='print every N-th prediction of the flight (default 1: all)')

@@ -169,7 +169,7 @@ class PredictorNode(Node):
     def __init__(self, given: dict[str, Value]):
         super().__init__(PREDICTOR_NODE, parameter_overrides=overrides(given))
         self.config = PredictorConfig(**declare_parameters(self, PARAMS)).validate()
-        self.model = load_model(self.config)
+        self.model = load_model(self.config, log=self.get_logger().info)  # auto: its choice
         images = IMAGE_TRANSPORTS[self.config.image_transport]
         # the names as subscribed (namespace and remaps applied), for logs and diagnostics
         self._events_topic = self.resolve_topic_name(EVENTS.node_name)

@@ -94,8 +94,11 @@ class PredictorConfig:
 
     model: str = param('fusion', 'checkpoint (.pt) or ONNX file, or a shipped model: '
                        + ', '.join(SHIPPED))
-    backend: str = param('auto', 'inference backend (auto: ONNX Runtime if installed, else '
-                         'torch)', choices=BACKENDS)
+    backend: str = param('auto', 'inference backend (auto: the fastest on a start-up probe '
+                         'of ONNX Runtime and OpenVINO, those installed, a lower precision (bf16) '
+                         f'only within {_backend.PRECISION_TOL:.0%} of f32; torch if neither is. '
+                         "openvino: at the CPU's default precision, bf16 with AMX or AVX-512 "
+                         'BF16; openvino-f32: at f32)', choices=BACKENDS)
     threads: int = param(1, 'inference threads', min=1, max=64)
     window_ms: float = param(0.0, "window length; other values must equal the model's",
                              unit='ms', min=1.0, max=1000.0, special=(0.0, "the model's"))
@@ -315,9 +318,10 @@ def _contract(cls: type[_ContractT], text: str, name: str) -> _ContractT:
                              f'{exc}') from None
 
 
-def load_model(config: PredictorConfig) -> Predictor:
+def load_model(config: PredictorConfig, log: Callable[[str], None] | None = None) -> Predictor:
     """Load the model named by ``config`` and check window_ms / windows_stacked (and that
-    a shipped tracker name holds a ball detector of its modality).
+    a shipped tracker name holds a ball detector of its modality); ``log`` is given the
+    backend 'auto' chose and why (one line, also the model's ``chosen``).
 
     Raises:
         ModelLoadError: missing or bad file, or its windows differ from the parameters.
@@ -332,7 +336,7 @@ def load_model(config: PredictorConfig) -> Predictor:
         expect['task'] = 'detect'
         expect['modality'] = config.model.removeprefix('track-')
     return _backend.load_backend(resolve_model(config.model), config.backend, config.threads,
-                                 expect)
+                                 expect, log)
 
 
 def make_tracker(config: PredictorConfig, model_config: ModelConfig) -> BallTracker:

@@ -66,7 +66,7 @@ def test_shipped_onnx_models_load_and_run_without_torch():
     assert got['torch'] == []
     assert sorted(got['results']) == sorted(ONNX_MODELS)
     for name, (backend, *out) in got['results'].items():
-        assert backend == 'onnxruntime', name
+        assert backend == 'onnxruntime' or backend.startswith('openvino-'), name
         n = N_OUTPUTS.get(name, 7 if Path(name).name.startswith(('evs_det', 'fusion_det')) else 3)
         assert len(out) == n and np.isfinite(out).all(), name
 

@@ -103,5 +103,5 @@ def test_a_detector_onnx_file_runs_the_tracker_without_torch(detector, tmp_path)
                           str(packets)], capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert out.returncode == 0, out.stderr
     got = json.loads(out.stdout.splitlines()[-1])
-    assert got['torch'] == [] and got['backend'] == 'onnxruntime'
+    assert got['torch'] == [] and got['backend'].startswith(('onnxruntime', 'openvino-'))
     assert len(got['states']) >= 4 and set(got['states']) <= {'tracking', 'coasting'}

@@ -57,24 +57,28 @@ def test_backends_agree_with_torch_in_metres_and_seconds(tmp_path, rng, which):
     with torch.no_grad():
         want = model(*(torch.from_numpy(feeds[n])[None] for n in ('events', 'rgb')))[0]
     with load_backend(path, backend=which) as pred:
-        assert pred.backend == ('torch' if which == 'torch' else 'onnxruntime')
+        if which == 'auto':  # a graph runtime, chosen by the probe, maybe at bf16
+            assert pred.backend == 'onnxruntime' or pred.backend.startswith('openvino-')
+        else:
+            assert pred.backend == which
+        atol = 1e-5 if pred.precision == 'f32' else backend_mod.PRECISION_TOL
         got = pred.predict(events=feeds['events'], rgb=feeds['rgb'])
         assert isinstance(got, tuple) and all(isinstance(v, float) for v in got)
-        np.testing.assert_allclose(got, want.numpy(), atol=1e-5)
+        np.testing.assert_allclose(got, want.numpy(), atol=atol)
         # a second call with other inputs gives other outputs (buffers really refreshed)
         again = pred.predict(events=-feeds['events'], rgb=feeds['rgb'])
         assert again != got
         batch = pred.predict_batch(events=np.stack([feeds['events']] * 2),
                                    rgb=np.stack([feeds['rgb']] * 2))
-        np.testing.assert_allclose(batch, np.stack([want.numpy()] * 2), atol=1e-5)
+        np.testing.assert_allclose(batch, np.stack([want.numpy()] * 2), atol=atol)
 
 
 def test_sibling_onnx_is_used_and_checked(tmp_path, rng):
     path = _save(tmp_path, **TINY)
     export_onnx(load_checkpoint(path), path.with_suffix('.onnx'))
-    pred = load_backend(path)
+    pred = load_backend(path, 'onnxruntime')  # one runtime for both: equal to the bit
     assert pred.source.endswith('m.onnx') and pred.backend == 'onnxruntime'
-    direct = load_backend(path.with_suffix('.onnx'))
+    direct = load_backend(path.with_suffix('.onnx'), 'onnxruntime')
     x = _inputs(pred.config, rng)['events']
     assert pred.predict(events=x) == direct.predict(events=x)
     _save(tmp_path, name='m', trained_bn=False, dropout=0.1, **TINY)  # other weights
@@ -137,6 +141,7 @@ def test_onnx_without_eva_metadata(tmp_path):
 def test_without_onnxruntime(tmp_path, monkeypatch):
     path = _save(tmp_path, **TINY)
     monkeypatch.setitem(sys.modules, 'onnxruntime', None)  # import now raises ImportError
+    monkeypatch.setitem(sys.modules, 'openvino', None)  # no graph runtime at all
     assert not backend_mod.onnxruntime_available()
     with pytest.raises(ModelLoadError, match="backend 'onnxruntime' requested but onnxruntime "
                        'is not installed'):

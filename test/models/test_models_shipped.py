@@ -15,7 +15,7 @@ SHIPPED = Path(__file__).resolve().parents[2] / 'eva_ros' / 'models' / 'shipped'
 def test_shipped_model_loads_and_its_onnx_agrees(name, rng):
     ckpt = load_checkpoint(SHIPPED / f'{name}.pt', expect={'modality': name, 'windows_stacked': 1})
     assert ckpt.data_manifest and ckpt.metrics['epochs'] >= 1
-    onnx = load_backend(SHIPPED / f'{name}.pt')
+    onnx = load_backend(SHIPPED / f'{name}.pt', 'onnxruntime')
     assert onnx.backend == 'onnxruntime' and onnx.source.endswith(f'{name}.onnx')
     torch_b = load_backend(SHIPPED / f'{name}.pt', backend='torch')
     ev = rng.uniform(-1, 1, (1, 80, 80)).astype(np.float32)

@@ -31,7 +31,8 @@ def test_module_example_runs():
 def test_constraints_in_words():
     assert PRED['threads'].constraint() == 'in [1, 64]'
     assert PRED['window_ms'].constraint() == "0 (the model's) or in [1, 1000] ms"
-    assert PRED['backend'].constraint() == 'one of auto, onnxruntime, torch'
+    assert PRED['backend'].constraint() == ('one of auto, onnxruntime, openvino, openvino-f32, '
+                                            'torch')
     assert PRED['drone_frame'].constraint() == ''
     assert REPLAY['clock_hz'].constraint() == 'in [0, 10000] Hz (0 = no /clock)'
     assert REPLAY['start_offset'].constraint() == '>= 0 s'
