@@ -51,6 +51,10 @@ EOF
 
 dataset() {
   $EVA dataset "$DATA/sim" --splits "$DATA/splits.json" --out "$DATA/cache" --jobs "$JOBS"
+  # the same windows, each paired with the latest frame received when it closed (the
+  # node's image_pairing latest, Fusion's default: no wait for the camera; docs/models.md)
+  $EVA dataset "$DATA/sim" --splits "$DATA/splits.json" --out "$DATA/cache_latest" \
+    --image-pairing latest --jobs "$JOBS"
 }
 
 train() {
@@ -59,7 +63,8 @@ train() {
   # (val 449 mm / 188 ms, the median's 449 mm / 198 ms); 0.1 learnt from the start.
   # Two runs at a time, one core each (faster in all than one run on two cores); Fusion
   # starts its branches from the trained EVS and RGB encoders and keeps them fixed, training
-  # attention and output layer: trained end to end it over-fits in 2-3 epochs (docs/models.md).
+  # attention and output layer: trained end to end it over-fits in 2-3 epochs (docs/models.md);
+  # on the latest-frame pairing (cache_latest), as it runs in the node by default.
   # The ball detectors of the tracker (events only; events + RGB, half-width encoders)
   # in one lane, the paper's models in the other: two runs at a time, one core each.
   mkdir -p "$DATA/runs"
@@ -74,7 +79,8 @@ train() {
       > "$r/evs.log" 2>&1 &&
     $EVA train "${common[@]}" --modality rgb --out "$r/rgb.pt" --max-minutes "$((6 * m))" \
       > "$r/rgb.log" 2>&1 &&
-    $EVA train "${common[@]}" --modality fusion --init-events "$r/evs.pt" --init-rgb "$r/rgb.pt" \
+    $EVA train --data "$DATA/cache_latest" "${common[@]:2}" --modality fusion \
+      --init-events "$r/evs.pt" --init-rgb "$r/rgb.pt" \
       --freeze-branches --out "$r/fusion.pt" --max-minutes "$((5 * m))" > "$r/fusion.log" 2>&1 &&
     $EVA train "${common[@]}" --modality evs --windows 2 --out "$r/evs25.pt" \
       --max-minutes "$((5 * m))" > "$r/evs25.log" 2>&1; } &
@@ -98,16 +104,22 @@ export_models() {
   # the integer graphs (models evs-int8, fusion-int8, and the trackers' detectors),
   # calibrated on 256 training windows
   for m in evs fusion evs_det fusion_det; do
-    $EVA int8 "$OUT/$m.pt" -o "$OUT/$m.int8.onnx" --calib "$DATA/cache"
+    local calib="$DATA/cache"
+    [ "$m" = fusion ] && calib="$DATA/cache_latest"  # as it was trained and runs
+    $EVA int8 "$OUT/$m.pt" -o "$OUT/$m.int8.onnx" --calib "$calib"
   done
 }
 
 evaluate() {
   for split in test1 test2; do
-    $EVA evaluate --data "$DATA/cache" --split "$split" --out-dir docs \
+    # each image model on the windows paired as it was trained (Fusion: cache_latest); in
+    # float (ONNX Runtime): the reference that bench/bench_inference.py compares others with
+    $EVA evaluate --data "$DATA/cache" --paired-data "$DATA/cache_latest" --split "$split" \
+      --backend onnxruntime --out-dir docs \
       --model "EVS=$OUT/evs.pt" --model "RGB=$OUT/rgb.pt" --model "Fusion=$OUT/fusion.pt" \
       --model "EVS 25 Hz=$OUT/evs25.pt" --model "Tracker EVS=$OUT/evs_det.pt" \
-      --model "Tracker Fusion=$OUT/fusion_det.pt" --baseline
+      --model "Tracker Fusion=$OUT/fusion_det.pt" --sequence "GRU EVS=$OUT/seq_evs.pt" \
+      --baseline
   done
 }
 
