@@ -776,7 +776,26 @@ def _new_config(tc: TrainConfig, cache: Cache) -> ModelConfig:
         event_scaling=event_scaling(params.full_scale, params.window_us, tc.windows_stacked),
         rgb_scaling=rgb_scaling(), compression=tc.compression,
         rgb_pairing=('' if tc.modality == 'evs'
-                     else rgb_pairing(params.image_pairing, params.max_image_age_us)))
+                     else rgb_pairing(params.image_pairing, params.max_image_age_us)),
+        event_camera=training_camera(cache.recordings, tc.train_split))
+
+
+def training_camera(recordings: list[dict], split: str = 'train') -> str:
+    """:attr:`ModelConfig.event_camera` of a cache's ``split`` recordings: their event
+    camera's intrinsics when all agree within 0.1 % (the simulator's are one camera), ''
+    when they differ or a recording does not say (a real set's metadata may not)."""
+    cams = [r.get('meta', {}).get('event_camera') for r in recordings
+            if r.get('split') == split]
+    if not cams or any(not isinstance(c, dict) for c in cams):
+        return ''
+    try:
+        values = [[float(c[k]) for k in ('fx', 'fy', 'cx', 'cy')] for c in cams]
+    except (KeyError, TypeError, ValueError):
+        return ''
+    first = values[0]
+    if any(abs(v - f) > 1e-3 * max(abs(f), 1.0) for row in values for v, f in zip(row, first)):
+        return ''
+    return json.dumps(dict(zip(('fx', 'fy', 'cx', 'cy'), first)), sort_keys=True)
 
 
 def rgb_pairing(policy: str, max_age_us: int) -> str:

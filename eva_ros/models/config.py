@@ -20,6 +20,8 @@ regression models' de-normalisation is.
 from __future__ import annotations
 
 import dataclasses
+import json
+import math
 import numbers
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, TypeVar, overload
@@ -77,7 +79,8 @@ MAX_FEATURE_VALUES = 64_000_000
 """Most values of one feature map of one sample (256 MB of float32; the paper's largest,
 48 x 78 x 78, has 0.3 M)."""
 _INT_FIELDS = ('windows_stacked', *SIZE_BOUNDS)
-_STR_FIELDS = ('modality', 'task', 'event_scaling', 'rgb_scaling', 'compression', 'rgb_pairing')
+_STR_FIELDS = ('modality', 'task', 'event_scaling', 'rgb_scaling', 'compression', 'rgb_pairing',
+               'event_camera')
 
 
 @dataclass(frozen=True)
@@ -120,6 +123,11 @@ class ModelConfig:
     # received by then, not older than max_age_us ('latest'). The node pairs the same way
     # by default (rgb_pairing_policy). Absent from the dicts of '' (those of before).
     rgb_pairing: str = ''
+    # The event camera's intrinsics in training, JSON {"fx", "fy", "cx", "cy"} (px, full
+    # sensor resolution), when every training recording had the same; '' when unknown or
+    # mixed. A detector's image positions and radii are that camera's: the node says when
+    # the camera in use differs (eva_ros.runtime.geometry). Absent from the dicts of ''.
+    event_camera: str = ''
 
     def __post_init__(self) -> None:
         self._check_types()
@@ -152,6 +160,7 @@ class ModelConfig:
                                   "(evs, rgb), got modality 'fusion'")
             object.__setattr__(self, 'compression', str(CompressionSpec.parse(self.compression)))
         self.rgb_pairing_policy()  # raises on a malformed value
+        self.trained_intrinsics()
         if self.feature_size() < 1:
             raise ConfigError(f'in_size {self.in_size!r} is too small for {len(self.channels)} '
                               'unpadded 3x3 convolutions and the pooling')
@@ -295,7 +304,28 @@ class ModelConfig:
             del d['task']
         if not d['rgb_pairing']:  # and models paired by waiting that of before the policy
             del d['rgb_pairing']
+        if not d['event_camera']:  # and those of unknown camera that of before it was kept
+            del d['event_camera']
         return d
+
+    def trained_intrinsics(self) -> tuple[float, float, float, float] | None:
+        """(fx, fy, cx, cy) px of :attr:`event_camera`, None when ''.
+
+        Raises:
+            ConfigError: not a JSON object of four finite numbers, focal lengths > 0.
+        """
+        if not self.event_camera:
+            return None
+        try:
+            d = json.loads(self.event_camera)
+            out = tuple(float(d[k]) for k in ('fx', 'fy', 'cx', 'cy'))
+        except (ValueError, TypeError, KeyError) as exc:
+            raise ConfigError(f'event_camera {self.event_camera!r} is not '
+                              '{"fx", "fy", "cx", "cy"} in px') from exc
+        if not all(math.isfinite(v) for v in out) or min(out[:2]) <= 0:
+            raise ConfigError(f'event_camera {self.event_camera!r}: focal lengths must be > 0 '
+                              'and every value finite')
+        return out  # type: ignore[return-value]
 
     def rgb_pairing_policy(self) -> tuple[str, int]:
         """(pairing, max_image_age_us) of :attr:`rgb_pairing`: ('wait', 20000) for ''.
@@ -319,7 +349,8 @@ class ModelConfig:
             ConfigError: on unknown or missing keys or invalid values.
         """
         if isinstance(d, dict):  # see to_dict
-            d = {'compression': '', 'task': 'regress', 'rgb_pairing': '', **d}
+            d = {'compression': '', 'task': 'regress', 'rgb_pairing': '', 'event_camera': '',
+                 **d}
         return _strict_from_dict(cls, d)
 
 

@@ -19,7 +19,9 @@ message, named ``<node>: <concern>`` by the node (diagnostic_updater's task name
   WARN within :data:`RATE_ERROR_FRACTION` below it (or above the OK band), ERROR below
   that, none at all included;
 - ``camera geometry`` (tracker models): where the intrinsics and the mounting come
-  from, changes, refused CameraInfos and transforms (WARN while those rise).
+  from, changes, refused CameraInfos and transforms (WARN while those rise), the
+  intrinsics the detector was trained on (WARN while the camera in use differs from
+  them: :mod:`eva_ros.runtime.geometry`).
 
 ``hardware_id`` names the sensor a status is about (:attr:`Status.hardware_id`): the
 event camera (the packets' frame_id and sensor size) for all but the image input, which
@@ -254,8 +256,10 @@ def _geometry(p: _Period, hardware_id: str) -> Status:
     values = [('camera intrinsics', g.intrinsics), ('camera mounting', g.mounting),
               ('camera geometry changes', str(g.changes)),
               ('refused camera infos', str(g.refused_camera_infos)),
-              ('refused transforms', str(g.refused_transforms))]
-    warnings = []
+              ('refused transforms', str(g.refused_transforms)),
+              ('detector trained on', g.trained or '-')]
+    warnings = [f'camera differs from the detector\'s training: {g.off_training}'] \
+        if g.off_training else []
     for now, before, label in (
             (g.refused_camera_infos, 0 if pg is None else pg.refused_camera_infos,
              'refused camera infos'),

@@ -506,7 +506,7 @@ class Engine:
         # the tracker's camera: the parameters', replaced by a published one (auto)
         self.geometry = None if self.tracker is None else CameraGeometry(
             self.tracker.camera, config.drone_frame, config.camera_geometry == 'auto',
-            camera_info_topic, tf_topic, log=self._log)
+            camera_info_topic, tf_topic, log=self._log, trained=mcfg.trained_intrinsics())
         self.model_name = mcfg.name + (TRACKER_SUFFIX if self.tracker is not None else '')
         self._tracker_stats = None if self.tracker is None else self.tracker.stats
         self._restarts_seen = 0  # EventInput.stats.restarts already acted on

@@ -20,6 +20,14 @@ as the ``camera_*`` parameters; with ``camera_geometry`` ``auto`` (the default):
   Transforms that are not finite, not unit quaternions or that would close a loop are
   refused, by name, counted.
 
+The detector records the intrinsics of the camera it was trained on
+(:meth:`~eva_ros.models.config.ModelConfig.trained_intrinsics`). A camera in use whose
+focal length is more than :data:`TRAINED_FOCAL_TOL` from it, or whose principal point is
+more than :data:`TRAINED_CENTRE_TOL_PX` away, is said by name: one warning line per
+distinct camera, and a WARN in ``/diagnostics`` while it is in use (the detector then
+sees the ball at other sizes and places than in training; the tracker still projects
+through the camera in use).
+
 Each change of the camera (or of where it comes from) is logged in one line and counted;
 the engine takes it (:meth:`CameraGeometry.take_change`) before the next window and
 starts the track again, since a track's state was estimated through the old camera.
@@ -44,6 +52,10 @@ GEOMETRY_SOURCES = ('auto', 'parameters')
 parameters) or ``parameters`` (the ``camera_*`` parameters only)."""
 
 PARAMETERS = 'parameters'
+TRAINED_FOCAL_TOL = 0.02
+"""Relative difference of fx or fy from the detector's training camera that is said."""
+TRAINED_CENTRE_TOL_PX = 2.0
+"""Distance (px) of cx or cy from the training camera's that is said."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -76,6 +88,8 @@ class GeometryStatus:
     changes: int
     refused_camera_infos: int
     refused_transforms: int
+    trained: str = ''  # the detector's training intrinsics ('' when it does not say)
+    off_training: str = ''  # how the camera in use differs from them ('' within tolerance)
 
 
 def describe_intrinsics(cam: CameraModel) -> str:
@@ -102,13 +116,16 @@ class CameraGeometry:
         use_topics: False for ``camera_geometry`` ``parameters``: every offer is ignored.
         camera_info_topic, tf_topic: the topics' names as subscribed, for messages.
         log: called with one warning line.
+        trained: (fx, fy, cx, cy) px of the camera the detector was trained on, or None.
     """
 
     def __init__(self, parameters: CameraModel, drone_frame: str, use_topics: bool = True,
                  camera_info_topic: str = EVENT_CAMERA_INFO.name,
                  tf_topic: str = TF_STATIC.name,
-                 log: Callable[[str], None] | None = None) -> None:
+                 log: Callable[[str], None] | None = None,
+                 trained: tuple[float, float, float, float] | None = None) -> None:
         self.parameters = parameters
+        self.trained = trained
         self.drone_frame = drone_frame
         self.use_topics = use_topics
         self._info_topic = camera_info_topic
@@ -125,6 +142,7 @@ class CameraGeometry:
         self.changes = 0
         self.refused_camera_infos = 0
         self.refused_transforms = 0
+        self._say_off_training(parameters)
 
     # -- inputs (any thread) ------------------------------------------------------------
     def offer_camera_info(self, info: CameraInfoFields) -> bool:
@@ -190,7 +208,31 @@ class CameraGeometry:
             cam, (intr, mount) = self._camera, self._sources
             return GeometryStatus(f'{intr}: {describe_intrinsics(cam)}',
                                   f'{mount}: {describe_mounting(cam)}', self.changes,
-                                  self.refused_camera_infos, self.refused_transforms)
+                                  self.refused_camera_infos, self.refused_transforms,
+                                  '' if self.trained is None else
+                                  'fx {:.2f}, fy {:.2f}, cx {:.2f}, cy {:.2f} px'.format(
+                                      *self.trained),
+                                  self.off_training(cam))
+
+    def off_training(self, cam: CameraModel) -> str:
+        """How ``cam``'s intrinsics differ from the detector's training camera, naming
+        each value beyond the tolerances ('' when within them or unknown)."""
+        if self.trained is None:
+            return ''
+        out = []
+        for name, now, then in zip(('fx', 'fy', 'cx', 'cy'), (cam.fx, cam.fy, cam.cx, cam.cy),
+                                   self.trained):
+            if name[0] == 'f' and abs(now - then) > TRAINED_FOCAL_TOL * then:
+                out.append(f'{name} {now:.2f} px, trained {then:.2f} ({now / then - 1:+.0%})')
+            elif name[0] == 'c' and abs(now - then) > TRAINED_CENTRE_TOL_PX:
+                out.append(f'{name} {now:.2f} px, trained {then:.2f}')
+        return '; '.join(out)
+
+    def _say_off_training(self, cam: CameraModel) -> None:
+        off = self.off_training(cam)
+        if off:
+            self._say(f'off training {off}', f'the event camera differs from the one the '
+                      f'detector was trained on: {off} (detections may be worse)')
 
     # -- inside ---------------------------------------------------------------------------
     def _refusal(self, info: CameraInfoFields) -> str | None:
@@ -250,3 +292,4 @@ class CameraGeometry:
         self._log(f'camera geometry {self.changes}: intrinsics from {intr} '
                   f'({describe_intrinsics(cam)}), mounting from {mount} '
                   f'({describe_mounting(cam)}); the track starts again')
+        self._say_off_training(cam)

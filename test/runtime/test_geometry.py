@@ -10,6 +10,7 @@ event_camera_optical_frame (the optical rotation, quaternion (-0.5, 0.5, -0.5, 0
 
 from __future__ import annotations
 
+import json
 import math
 import re
 
@@ -267,3 +268,55 @@ def test_a_change_mid_throw_starts_the_track_again():
     assert level == 1 and 'refused camera infos (+1)' in message
     got = dict(values)
     assert got['refused camera infos'] == '1' and got['camera geometry changes'] == '1'
+
+
+# -- the camera the detector was trained on ------------------------------------------------
+TRAINED = (228.50368107873834, 228.50368107873834, 159.5, 159.5)  # the shipped detectors'
+
+
+def test_a_camera_other_than_the_detectors_training_one_is_said_by_name():
+    geo, logs = geometry(trained=TRAINED)
+    assert not logs and geo.status().off_training == ''  # the parameters are that camera
+    assert geo.status().trained == 'fx 228.50, fy 228.50, cx 159.50, cy 159.50 px'
+    assert geo.offer_camera_info(INFO)  # fx 300: used (the tracker needs the true one), said
+    off = 'fx 300.00 px, trained 228.50 (+31%); fy 300.00 px, trained 228.50 (+31%)'
+    assert geo.status().off_training == off
+    assert logs[-1] == ('the event camera differs from the one the detector was trained on: '
+                        f'{off} (detections may be worse)')
+    n = len(logs)
+    geo.offer_camera_info(INFO)  # repeated at 1 Hz: said once
+    assert len(logs) == n
+    # within the tolerances (2 % of fx, 2 px of the centre): nothing said
+    near = CameraInfoFields(OPTICAL, 320, 320, (232.0, 0.0, 161.0, 0.0, 232.0, 158.0,
+                                                0.0, 0.0, 1.0), (0.0,) * 5, 'plumb_bob')
+    assert geo.offer_camera_info(near) and geo.status().off_training == ''
+    moved = CameraInfoFields(OPTICAL, 320, 320, (228.5, 0.0, 165.0, 0.0, 228.5, 159.5,
+                                                 0.0, 0.0, 1.0), (0.0,) * 5, 'plumb_bob')
+    assert geo.offer_camera_info(moved)
+    assert geo.status().off_training == 'cx 165.00 px, trained 159.50'
+
+
+def test_the_parameters_off_the_training_camera_are_said_at_start():
+    logs: list[str] = []
+    CameraGeometry(PUBLISHED, 'base_link', log=logs.append, trained=TRAINED)
+    assert logs == ['the event camera differs from the one the detector was trained on: fx '
+                    '300.00 px, trained 228.50 (+31%); fy 300.00 px, trained 228.50 (+31%) '
+                    '(detections may be worse)']
+
+
+def test_the_diagnostics_warn_while_the_camera_is_not_the_trained_one():
+    engine = Engine(PredictorConfig(model='track-evs').validate(),
+                    ScriptedDetector(lambda _k: [0.0] * 7, event_camera=json.dumps(
+                        dict(zip(('fx', 'fy', 'cx', 'cy'), TRAINED)))), lambda _p: None,
+                    lambda: 0,
+                    log=lambda _m: None)
+    from eva_ros.runtime.diagnostics import statuses
+
+    geo = next(s for s in statuses(None, engine.snapshot()) if s.concern == 'camera geometry')
+    assert geo.level == 0
+    assert dict(geo.values)['detector trained on'] == ('fx 228.50, fy 228.50, cx 159.50, '
+                                                       'cy 159.50 px')
+    engine.offer_camera_info(INFO)
+    geo = next(s for s in statuses(None, engine.snapshot()) if s.concern == 'camera geometry')
+    assert geo.level == 1 and geo.message.startswith(
+        "camera differs from the detector's training: fx 300.00 px, trained 228.50")

@@ -116,3 +116,34 @@ def test_the_node_pairs_as_the_model_was_trained_unless_told(tmp_path, param, tr
     assert engine.input.sync.max_image_age_ns == expect[1] * MS
     image = next(s for s in statuses(None, engine.snapshot()) if s.concern == 'image input')
     assert dict(image.values)['image pairing'] == f'{expect[0]}, frames up to {expect[1]:g} ms old'
+
+
+# -- the event camera a model was trained on (recorded like its pairing) -------------------
+def test_the_training_camera_is_recorded_when_the_recordings_share_one():
+    from eva_ros.learn.train import training_camera
+
+    cam = {'fx': 228.5, 'fy': 228.5, 'cx': 159.5, 'cy': 159.5, 'width': 320}
+    recs = [{'split': 'train', 'meta': {'event_camera': dict(cam)}} for _ in range(3)]
+    recs.append({'split': 'val', 'meta': {'event_camera': {**cam, 'fx': 300.0}}})
+    got = training_camera(recs)
+    cfg = ModelConfig(task='detect', event_camera=got)
+    assert cfg.trained_intrinsics() == (228.5, 228.5, 159.5, 159.5)  # val does not count
+    assert ModelConfig.from_dict(cfg.to_dict()) == cfg
+    assert 'event_camera' not in ModelConfig().to_dict()  # unknown: the dict of before
+    recs[0]['meta']['event_camera']['fx'] = 230.0  # two cameras in training: unknown
+    assert training_camera(recs) == ''
+    assert training_camera([{'split': 'train', 'meta': {}}]) == ''  # a set that does not say
+    with pytest.raises(ConfigError, match='event_camera .* is not'):
+        ModelConfig(event_camera='{"fx": 1}')
+    with pytest.raises(ConfigError, match='focal lengths must be > 0'):
+        ModelConfig(event_camera='{"fx": 0, "fy": 1, "cx": 0, "cy": 0}')
+
+
+def test_the_shipped_detectors_say_their_training_camera():
+    from eva_ros.models.backend import load_backend
+    from eva_ros.runtime.engine import resolve_model
+
+    for name in ('track-evs', 'track-fusion'):
+        with load_backend(resolve_model(name)) as det:
+            fx, fy, cx, cy = det.config.trained_intrinsics()
+            assert (round(fx, 2), round(fy, 2), cx, cy) == (228.5, 228.5, 159.5, 159.5)
