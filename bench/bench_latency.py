@@ -1,16 +1,35 @@
-"""End-to-end latency of the predictor node, its CPU and memory, over real DDS.
+"""End-to-end latency of the predictor node beside its floor, its CPU and memory, over real DDS.
 
     .venv/bin/python bench/bench_latency.py [--quick] [--rate-mev 10] [--threads 1]
-                                            [--models evs fusion] [--long 60]
+                                            [--models evs-int8 fusion-int8]
+                                            [--camera-delay-ms 16 35] [--pairing wait latest]
+                                            [--long 60]
 
 This process plays the sensors: EVT3 event packets (``--rate-mev`` million events per
-second, default 10; one packet per 1.024 ms of sensor time, sensor time = wall time)
-and, for image models, 640x480 rgb8 frames at 50 Hz (stamped mid-window, published
-3 ms later as a camera would). The ``predictor`` runs in a second process. For every
-window, the latency is the time from this process publishing the packet that closes
-the window (the first one holding an event at or after the window's end) to this
-process receiving the prediction (``~/time_to_collision``, the later of the two
-outputs), on one monotonic clock: two DDS hops, decode, windowing, inference.
+second, default 10; one packet per 1.024 ms of sensor time, sensor time = wall time,
+each published when its time span ends)
+and, for image models, 640x480 rgb8 frames at 50 Hz with a camera's timing: each frame
+stamped at its exposure start (5 ms into its window) and published ``--camera-delay-ms``
+later (16 ms: the simulator's IMX219, exposure + 8 ms read-out + the driver; 35 ms: a
+slower USB pipeline). The ``predictor`` runs in a second process, each image model once
+per RGB pairing policy (``image_pairing``: wait for the window's own frame, or pair at
+once with the latest received) and camera delay.
+
+Two figures per window, on one monotonic clock, to this process receiving the
+prediction (``~/time_to_collision``, the later of the two outputs):
+
+- **from release**: from publishing the message that released the window to
+  publication: the packet that closed it (the first holding an event at or after its
+  end) or, for a window that waited for its frame, that frame (or the end of the wait,
+  ``image_wait_ms``, when the frame came later). The node's ``/diagnostics`` latency is
+  the part of this inside the predictor (receipt of that message to the prediction
+  ready), without the two DDS hops;
+- **from window end**: from the wall time of the window's end (sensor time = wall time
+  here), what a planner waits for the window's answer: packetisation (1 ms) included.
+
+The floor: a bare rclpy relay (``bench/relay.py``) of the same stream in place of the
+predictor, answering every 20th packet with a small message, run first in the same
+run; every model's figure prints as a ratio to the relay's p50.
 
 Then a long run (``--long`` s, default 60) at the same event rate with the fusion
 model (``--long-model``): the predictor's CPU (user + system, % of one core) and RSS
@@ -282,37 +301,43 @@ class Bench:
                 raise RuntimeError('the predictor did not come up')
             time.sleep(0.02)
 
-    def play(self, block, seconds: float, images: bool):
-        """Publish ``seconds`` of stream in real time; return per packet (publish mono
-        ns, last event t us) and the event count."""
+    def play(self, block, seconds: float, images: bool, camera_delay_ms: float = 16.0):
+        """Publish ``seconds`` of stream in real time. Returns per packet (publish mono
+        ns, last event t us), per frame k its publish mono ns, the start (mono ns of
+        sensor time 0) and the event count."""
         payloads, first, last, counts = block
         n = int(seconds * 1e6 / PACKET_US)
         sent = np.zeros(n, np.int64)
         last_t = np.zeros(n, np.int64)
         frame = bytes(640 * 480 * 3)
         start = time.monotonic_ns() + 20_000_000
+        n_frames = int(seconds * 50)
+        img_sent = np.zeros(n_frames, np.int64)
         next_image = 0
         events = 0
+        delay_ns = int(camera_delay_ms * 1e6)
         for i in range(n):
             j = i
             b, k = divmod(j, BLOCK_PACKETS)
             t_first = b * BLOCK_PACKETS * PACKET_US + int(first[k])
             raw = packet_cdr(T0 + t_first * 1000, j, shift_time(payloads[k], b * 1000))
-            due = start + i * PACKET_US * 1000
-            # images: stamped in the middle of their 20 ms window, sent 3 ms later
-            if images:
-                img_due = start + next_image * 20_000_000 + 13_000_000
-                if img_due <= due:
-                    stamp = T0 + next_image * 20_000_000
-                    self._sleep_until(img_due)
-                    self.img_pub.publish(image_cdr(stamp + 10_000_000, frame))
-                    next_image += 1
+            due = start + (i + 1) * PACKET_US * 1000  # when its span ends, as a driver sends
+            # frame k: exposed from 20 k + 5 ms (its stamp), published camera_delay_ms later
+            while images and next_image < n_frames:
+                exposed = next_image * 20_000_000 + 5_000_000
+                img_due = start + exposed + delay_ns
+                if img_due > due:
+                    break
+                self._sleep_until(img_due)
+                img_sent[next_image] = time.monotonic_ns()
+                self.img_pub.publish(image_cdr(T0 + exposed, frame))
+                next_image += 1
             self._sleep_until(due)
             sent[i] = time.monotonic_ns()
             self.pub.publish(raw)
             last_t[i] = b * BLOCK_PACKETS * PACKET_US + int(last[k])
             events += int(counts[k])
-        return sent, last_t, events
+        return sent, last_t, img_sent, start, events
 
     @staticmethod
     def _sleep_until(due_ns: int):
@@ -337,44 +362,66 @@ class Bench:
         rclpy.try_shutdown()
 
 
-def latencies(received, sent, last_t) -> np.ndarray:
-    """ms from publishing the closing packet of each window to receiving its prediction."""
-    out = []
+def latencies(received, sent, last_t, img_sent=None, start=0, wait_ms=None) -> dict:
+    """ms to receiving each window's prediction: {'release': from publishing the message
+    that released the window, 'end': from the window's end (wall)}. ``wait_ms``: the
+    window waited up to this for its own frame (pairing wait; None: it did not)."""
+    release, end = [], []
     for stamp, recv in received:
         t_end_us = (stamp - T0) // 1000
         j = int(np.searchsorted(last_t, t_end_us, side='left'))  # first packet reaching it
-        if j < len(sent) and sent[j] > 0:
-            out.append((recv - sent[j]) / 1e6)
-    return np.array(out)
+        if j >= len(sent) or sent[j] == 0:
+            continue
+        released = sent[j]
+        k = int(t_end_us // 20_000) - 1  # the window's own frame (exposed inside it)
+        end_wall = start + t_end_us * 1000
+        if wait_ms is not None and img_sent is not None and 0 <= k < len(img_sent):
+            came = img_sent[k] if img_sent[k] > 0 else end_wall + 10**12
+            released = max(released, min(came, end_wall + int(wait_ms * 1e6)))
+        release.append((recv - released) / 1e6)
+        end.append((recv - end_wall) / 1e6)
+    return {'release': np.array(release), 'end': np.array(end)}
 
 
-def run_model(bench: Bench, name: str, path: Path, block, seconds: float, threads: int,
-              env: dict, logs: Path, sample: bool = False):
-    from eva_ros.models.backend import load_backend
+def run_model(bench: Bench, name: str, path: Path | None, block, seconds: float, threads: int,
+              env: dict, logs: Path, sample: bool = False, pairing: str = 'wait',
+              camera_delay_ms: float = 16.0):
+    """One predictor (``path`` None: the bare relay) on ``seconds`` of stream."""
+    if path is None:
+        images, cmd = False, [sys.executable, str(ROOT / 'bench' / 'relay.py')]
+    else:
+        from eva_ros.models.backend import load_backend
 
-    with load_backend(path) as probe:
-        images = probe.config.uses_rgb
-    log = (logs / f'predictor_{name}.log').open('w')
-    proc = subprocess.Popen([sys.executable, '-m', 'eva_ros.nodes.predictor', '--model',
-                             str(path), '--threads', str(threads)], cwd=ROOT, env=env,
-                            stdout=log, stderr=subprocess.STDOUT)
+        with load_backend(path) as probe:
+            images = probe.config.uses_rgb
+        cmd = [sys.executable, '-m', 'eva_ros.nodes.predictor', '--model', str(path),
+               '--threads', str(threads)] + (['--image-pairing', pairing] if images else [])
+    log = (logs / f'predictor_{name}_{pairing}_{camera_delay_ms:g}.log').open('w')
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
     sampler = None
     try:
         bench.wait_matched(proc, images=images)
         sampler = ProcSampler(proc.pid) if sample else None
         bench.received.clear()
+        bench.diag = {}
         t0 = time.monotonic()
-        sent, last_t, events = bench.play(block, seconds, images)
+        sent, last_t, img_sent, start, events = bench.play(block, seconds, images,
+                                                           camera_delay_ms)
         wall = time.monotonic() - t0
-        time.sleep(0.3)
+        time.sleep(1.2)  # a /diagnostics of the whole run
         if sampler:
             sampler.stop()
         received = list(bench.received)
-        lat = latencies(received, sent, last_t)
-        inside = bench.diag.get('latency p50 ms', 'nan')
+        if path is None:  # the relay answers packets: from publishing that packet
+            lat = relay_latencies(received, sent, block)
+        else:
+            lat = latencies(received, sent, last_t, img_sent, start,
+                            wait_ms=30.0 if images and pairing == 'wait' else None)
         windows = len(sent) * PACKET_US / 20_000
         return {'lat': lat, 'predictions': len(received), 'windows': windows,
-                'events_per_s': events / wall, 'wall': wall, 'inside_p50': inside,
+                'events_per_s': events / wall, 'wall': wall,
+                'inside_p50': bench.diag.get('latency p50 ms', 'nan'),
+                'inside_p99': bench.diag.get('latency p99 ms', 'nan'),
                 'proc': sampler.summary() if sampler else None}
     finally:
         if proc.poll() is None:
@@ -386,20 +433,43 @@ def run_model(bench: Bench, name: str, path: Path, block, seconds: float, thread
         log.close()
 
 
-def report_latency(name: str, r: dict, threads: int, targets: dict):
-    lat = r['lat']
-    p50, p90, p99 = (np.percentile(lat, q) for q in (50, 90, 99))
-    t50, t99 = targets.get(name, (None, None))
+def relay_latencies(received, sent, block) -> dict:
+    """The relay's answers are stamped as the packet they answer: ms from its publication."""
+    _, first, _, _ = block
+    n = len(sent)
+    stamps = {}
+    for i in range(n):
+        b, k = divmod(i, BLOCK_PACKETS)
+        stamps[T0 + (b * BLOCK_PACKETS * PACKET_US + int(first[k])) * 1000] = i
+    out = [(recv - sent[stamps[s]]) / 1e6 for s, recv in received if s in stamps]
+    return {'release': np.array(out), 'end': np.array(out)}
+
+
+def report_latency(label: str, r: dict, floor_p50: float | None, targets: dict) -> float:
+    """Print one run's figures; return its p50 from release (ms)."""
+    rel, end = r['lat']['release'], r['lat']['end']
+    if rel.size == 0:
+        print(f'{label}: no predictions received', flush=True)
+        return float('nan')
+    p50, p99 = np.percentile(rel, 50), np.percentile(rel, 99)
+    e50, e99 = np.percentile(end, 50), np.percentile(end, 99)
+    ratio = f' = {p50 / floor_p50:.2f}x the relay' if floor_p50 else ''
     verdict = []
-    if t50:
-        verdict.append(f'p50 target < {t50} ms: {"met" if p50 < t50 else "NOT met"}')
-    if t99:
-        verdict.append(f'p99 target < {t99} ms: {"met" if p99 < t99 else "NOT met"}')
-    print(f'{name:7s} threads={threads}: latency p50 {p50:.2f} ms, p90 {p90:.2f} ms, p99 '
-          f'{p99:.2f} ms, max {lat.max():.1f} ms over {lat.size} windows; '
-          f'{r["predictions"]} predictions for {r["windows"]:.0f} windows, '
-          f'{r["events_per_s"] / 1e6:.2f} Mev/s sent; inside the node (callback to prediction, '
-          f'its diagnostics) p50 {r["inside_p50"]} ms. ' + '; '.join(verdict), flush=True)
+    name = label.split()[0]
+    if name in targets and floor_p50:
+        k_floor, k_tail = targets[name]
+        met = p50 <= k_floor * floor_p50
+        verdict.append(f'p50 <= {k_floor}x relay: {"met" if met else "NOT met"}')
+        if k_tail:
+            met = p99 <= k_tail * p50
+            verdict.append(f'p99 <= {k_tail}x own p50: {"met" if met else "NOT met"}')
+    inside = (f'; inside the node (its /diagnostics) p50 {r["inside_p50"]} / p99 '
+              f'{r["inside_p99"]} ms' if r['inside_p50'] != 'nan' else '')
+    print(f'{label}: from release p50 {p50:.2f} ms{ratio}, p99 {p99:.2f} ms; from window end '
+          f'p50 {e50:.2f} ms, p99 {e99:.2f} ms; {rel.size} answers, {r["predictions"]} for '
+          f'{r["windows"]:.0f} windows, {r["events_per_s"] / 1e6:.2f} Mev/s sent{inside}'
+          + ('. ' + '; '.join(verdict) if verdict else ''), flush=True)
+    return float(p50)
 
 
 def main(argv=None) -> int:
@@ -407,11 +477,15 @@ def main(argv=None) -> int:
     p.add_argument('--quick', action='store_true', help='short runs (latency 5 s, long 15 s)')
     p.add_argument('--rate-mev', type=float, default=10.0, help='events per second, millions')
     p.add_argument('--threads', type=int, nargs='+', default=[1], help='inference threads')
-    p.add_argument('--models', nargs='+', default=['evs', 'fusion'],
+    p.add_argument('--models', nargs='+', default=['evs-int8', 'fusion-int8'],
                    help='evs, evs-int8, rgb, fusion, fusion-int8 (shipped names) or paths')
+    p.add_argument('--camera-delay-ms', type=float, nargs='+', default=[16.0, 35.0],
+                   help='frame exposure start to publication (image models)')
+    p.add_argument('--pairing', nargs='+', default=['wait', 'latest'],
+                   choices=('wait', 'latest'), help='image_pairing policies (image models)')
     p.add_argument('--seconds', type=float, default=15.0, help='latency run per model')
     p.add_argument('--long', type=float, default=60.0, help='CPU / RSS run (s), 0 = none')
-    p.add_argument('--long-model', default='fusion', help='model of the long run')
+    p.add_argument('--long-model', default='fusion-int8', help='model of the long run')
     p.add_argument('--rt', type=int, default=0, metavar='PRIO',
                    help='run this process and the predictor with SCHED_FIFO priority PRIO '
                    '(needs the right; shows what other work on the machine costs)')
@@ -444,18 +518,32 @@ def main(argv=None) -> int:
     mb = sum(w.nbytes for w in block[0]) / 1e6 / (BLOCK_PACKETS * PACKET_US / 1e6)
     print(f'stream encoded in {time.monotonic() - t:.1f} s: {mb:.1f} MB/s of EVT3, '
           f'{block[3].mean() / PACKET_US:.2f} Mev per ms', flush=True)
-    targets = {'evs': (2.1, 5.0), 'evs-int8': (2.1, 5.0), 'fusion': (4.0, None),
-               'fusion-int8': (4.0, None)}
+    # the issue's targets, as ratios in this run: p50 at most k x the relay's p50, and
+    # (EVS) p99 at most k x its own p50
+    targets = {'evs-int8': (2.0, 2.0), 'fusion-int8': (3.0, None)}
+    from eva_ros.models.backend import load_backend
+
     bench = Bench()
     try:
+        r = run_model(bench, 'relay', None, block, args.seconds, 1, env, logs)
+        floor = report_latency('relay (floor: rclpy, two DDS hops, no work)', r, None, {})
         for name in args.models:
+            with load_backend(paths[name]) as probe:
+                images = probe.config.uses_rgb
+            runs = ([(pairing, delay) for pairing in args.pairing
+                     for delay in args.camera_delay_ms] if images else [('-', 0.0)])
             for threads in args.threads:
-                r = run_model(bench, name, paths[name], block, args.seconds, threads, env, logs)
-                report_latency(name, r, threads, targets)
+                for pairing, delay in runs:
+                    r = run_model(bench, name, paths[name], block, args.seconds, threads,
+                                  env, logs, pairing=pairing if images else 'wait',
+                                  camera_delay_ms=delay)
+                    label = (f'{name} threads={threads}' + (
+                        f' pairing={pairing} camera +{delay:g} ms' if images else ''))
+                    report_latency(label, r, floor, targets)
         if args.long:
             r = run_model(bench, args.long_model, paths[args.long_model], block, args.long,
                           args.threads[0], env, logs, sample=True)
-            report_latency(args.long_model, r, args.threads[0], targets)
+            report_latency(f'{args.long_model} long run', r, floor, {})
             s = r['proc']
             rate = r['predictions'] / (r['windows'] * 0.02)
             print(f'long run, {args.long_model}, {r["wall"]:.0f} s at '

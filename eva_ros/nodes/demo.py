@@ -409,8 +409,13 @@ def _summary(rows, truth, listener, replay_line: str, model) -> None:
     print(f'predictions: {len(rows)} over {span:.2f} s of sensor time = '
           f'{len(rows) / span:.1f} Hz (one per 20 ms window)')
     if diag:
-        print(f'predictor diagnostics: latency p50 '
-              f'{diag.get("latency p50 ms")} ms, p99 {diag.get("latency p99 ms")} ms; dropped '
+        # the one definition of latency (msg_docs): receipt of the message that released the
+        # window to the prediction ready; and the second figure, from the window's end
+        print(f'predictor diagnostics: latency (from receipt of the message that released '
+              f'the window to the prediction) p50 {diag.get("latency p50 ms")} ms, p99 '
+              f'{diag.get("latency p99 ms")} ms; from the window\'s end p50 '
+              f'{diag.get("latency from window end p50 ms")} ms, p99 '
+              f'{diag.get("latency from window end p99 ms")} ms; dropped '
               f'windows {diag.get("dropped windows")}, lost packets {diag.get("lost packets")}, '
               f'missing images {diag.get("missing images")}; model {diag.get("model")} '
               f'({diag.get("backend")})')
