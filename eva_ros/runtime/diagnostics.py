@@ -37,7 +37,7 @@ import dataclasses
 
 import numpy as np
 
-from eva_ros.runtime.engine import EngineCounters, Snapshot
+from eva_ros.runtime.engine import STAGES, EngineCounters, Snapshot
 from eva_ros.topics import EVENTS, IMAGES
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
@@ -190,6 +190,9 @@ def _model(p: _Period, hardware_id: str) -> Status:
         ('latency p50 ms', f'{p50:.3f}'), ('latency p99 ms', f'{p99:.3f}'),
         ('latency from window end p50 ms', _percentile(cur.age_ms, 50)),
         ('latency from window end p99 ms', _percentile(cur.age_ms, 99)),
+        ('stages p50 ms', ', '.join(
+            f'{name} {float(np.percentile(cur.stages_ms[:, i], 50)):.3f}'
+            for i, name in enumerate(STAGES)) if len(cur.stages_ms) else '-'),
         ('dropped windows', str(c.dropped_windows)),
         ('inference errors', str(c.inference_errors)),
     ]

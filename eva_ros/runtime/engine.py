@@ -71,6 +71,12 @@ if TYPE_CHECKING:
     from eva_ros.track.frames import StaticTransform
     from eva_ros.track.tracker import BallDetection, BallTracker, TrackerStats
 
+STAGES = ('queue', 'input', 'waiting', 'model', 'publish')
+"""Where a published window's latency goes (``/diagnostics`` ``stages p50 ms``), from the
+receipt of its releasing message: queued for the worker; decoded and windowed (the input
+side, image conversion included); waiting behind the windows before it in the same
+step; its model (and the tracker); its publication (after the latency's end, which is
+the prediction ready to publish)."""
 TRACKERS = ('track-evs', 'track-fusion')
 """Shipped tracker models: the ball tracker over the events-only or the events + RGB
 ball detector."""
@@ -455,6 +461,8 @@ class Snapshot:
     image_pairing: str = ''  # image models: 'wait' or 'latest', with the frames' max age
     age_ms: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
     # recent ms from window end (stamp) to the outputs, by the ROS clock; newest last
+    stages_ms: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 5)))
+    # recent published windows' ms in each of STAGES (rows in no particular order)
     geometry: GeometryStatus | None = None  # tracker models: the camera and its sources
 
 
@@ -554,6 +562,11 @@ class Engine:
         # while it agrees with the stamps: not in a bag replayed without use_sim_time)
         self._age = np.zeros(self.LATENCY_KEPT, dtype=np.float64)
         self._age_n = 0
+        # per published window released by a message, ns in each of STAGES (worker only;
+        # read as a whole by snapshot, a row being written at most off by one window)
+        self._stages = np.zeros((self.LATENCY_KEPT, len(STAGES)), dtype=np.float64)
+        self._stages_n = 0
+        self._emit_ns = 0
         self._arrivals = 0
         self._last_packet_mono: int | None = None
         self._last_image_mono: int | None = None
@@ -676,19 +689,22 @@ class Engine:
     def step(self) -> list[Prediction]:
         """Process what is queued, tick the input with the ROS clock, predict; return
         the predictions published (also used directly by tests and the benchmark)."""
-        # (window, release mono ns or None, first window after a stream restart)
-        pending: list[tuple[Window, int | None, bool]] = []
+        # (window, release mono ns or None, first window after a stream restart, mono ns
+        # when its releasing message was taken from the queue and when it was pushed)
+        pending: list[tuple[Window, int | None, bool, int, int]] = []
         while True:
             item = self._next_item()
             if item is None:
                 break
             kind, recv, raw = item
+            taken = time.monotonic_ns()
             windows = self._push(kind, raw, recv)
+            pushed = time.monotonic_ns()
             self._note_restart()
             for window in windows:
-                pending.append((window, recv, self._take_restart()))
+                pending.append((window, recv, self._take_restart(), taken, pushed))
         for window in self.input.tick(self._tick_clock()):
-            pending.append((window, None, self._take_restart()))
+            pending.append((window, None, self._take_restart(), 0, 0))
         if not pending:
             return []
         excess = len(pending) - self.config.pending_windows
@@ -697,13 +713,30 @@ class Engine:
             if excess > 0:
                 self.counters.dropped_windows += excess
         if excess > 0:
-            restarted = any(r for _, _, r in pending[:excess])
+            restarted = any(r for _, _, r, _, _ in pending[:excess])
             pending = pending[excess:]
             if restarted:  # the restart is still to be acted on, at the first kept window
-                first, first_recv, _ = pending[0]
-                pending[0] = (first, first_recv, True)
-        return [p for w, released, restart in pending
-                if (p := self._predict(w, released, restart)) is not None]
+                pending[0] = (*pending[0][:2], True, *pending[0][3:])
+        out = []
+        for w, released, restart, taken, pushed in pending:
+            start = time.monotonic_ns()
+            self._emit_ns = 0
+            p = self._predict(w, released, restart)
+            if p is not None:
+                out.append(p)
+                if released is not None:
+                    self._keep_stages(released, taken, pushed, start, time.monotonic_ns())
+        return out
+
+    def _keep_stages(self, released: int, taken: int, pushed: int, start: int,
+                     done: int) -> None:
+        """Where one published window's time went (mono ns): its releasing message
+        queued for the worker, taken and pushed through the input side, then waiting
+        behind the windows before it, its model (and tracker), its publication."""
+        row = self._stages[self._stages_n % self.LATENCY_KEPT]
+        row[:] = (taken - released, pushed - taken, start - pushed,
+                  done - start - self._emit_ns, self._emit_ns)
+        self._stages_n += 1
 
     def _note_restart(self) -> None:
         """After a push: did the input side restart the stream (seq or stamps went back,
@@ -937,6 +970,7 @@ class Engine:
     def _emit(self, pred: Prediction | None, est: Estimate | None) -> bool:
         """Publish ``pred`` and ``est`` (those given); False when publishing raised
         (counted; logged once unless stopping)."""
+        t0 = time.monotonic_ns()
         try:
             if pred is not None:
                 self._publish(pred)
@@ -949,6 +983,7 @@ class Engine:
             if n == 1 and not self._stop.is_set():
                 self._log(f'publishing failed: {type(exc).__name__}: {exc}')
             return False
+        self._emit_ns = time.monotonic_ns() - t0
         return True
 
     def _count(self, window: Window, pred: Prediction | None, latency: int | None,
@@ -985,6 +1020,7 @@ class Engine:
             n_age = min(self._age_n, self.LATENCY_KEPT)
             start = self._age_n % self.LATENCY_KEPT if self._age_n > n_age else 0
             age = np.roll(self._age, -start)[:n_age].copy()
+            stages = self._stages[:min(self._stages_n, self.LATENCY_KEPT)].copy() / 1e6
             counters = dataclasses.replace(self.counters)
             last_packet, last_image = self._last_packet_mono, self._last_image_mono
             last_pred = self._last_prediction
@@ -1002,7 +1038,7 @@ class Engine:
                         image_pairing=(f'{self.image_pairing}, frames up to '
                                        f'{self.max_image_age_ms:g} ms old'
                                        if self.uses_images else ''),
-                        age_ms=age)
+                        age_ms=age, stages_ms=stages)
 
     def _event_sensor(self) -> str:
         """'frame_id (WxH encoding)' of the event stream, '' before its first packet."""

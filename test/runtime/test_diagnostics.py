@@ -129,3 +129,15 @@ def test_the_first_status_has_no_period_yet(models):
     feed_events(engine)
     rate = by_concern(statuses(None, engine.snapshot()))['output rate']
     assert rate.level == OK and rate.message.startswith('first period')
+
+
+def test_where_each_window_s_latency_goes(models):
+    engine = engine_for(models['evs'])
+    assert dict(statuses(None, engine.snapshot())[1].values)['stages p50 ms'] == '-'
+    feed_events(engine)
+    model = by_concern(statuses(None, engine.snapshot()))['model']
+    text = dict(model.values)['stages p50 ms']
+    stages = dict(part.split(' ') for part in text.split(', '))
+    assert list(stages) == ['queue', 'input', 'waiting', 'model', 'publish']
+    assert all(float(v) >= 0 for v in stages.values()) and float(stages['model']) > 0
+    assert len(engine.snapshot().stages_ms) == engine.counters.predictions
