@@ -422,6 +422,8 @@ def run_model(bench: Bench, name: str, path: Path | None, block, seconds: float,
                 'events_per_s': events / wall, 'wall': wall,
                 'inside_p50': bench.diag.get('latency p50 ms', 'nan'),
                 'inside_p99': bench.diag.get('latency p99 ms', 'nan'),
+                'stages': bench.diag.get('stages p50 ms', '-'),
+                'backend': bench.diag.get('backend', '-'),
                 'proc': sampler.summary() if sampler else None}
     finally:
         if proc.poll() is None:
@@ -463,8 +465,9 @@ def report_latency(label: str, r: dict, floor_p50: float | None, targets: dict) 
         if k_tail:
             met = p99 <= k_tail * p50
             verdict.append(f'p99 <= {k_tail}x own p50: {"met" if met else "NOT met"}')
-    inside = (f'; inside the node (its /diagnostics) p50 {r["inside_p50"]} / p99 '
-              f'{r["inside_p99"]} ms' if r['inside_p50'] != 'nan' else '')
+    inside = (f'; inside the node (its /diagnostics, {r["backend"]}) p50 {r["inside_p50"]} / '
+              f'p99 {r["inside_p99"]} ms, stages p50 ({r["stages"]}) ms'
+              if r['inside_p50'] != 'nan' else '')
     print(f'{label}: from release p50 {p50:.2f} ms{ratio}, p99 {p99:.2f} ms; from window end '
           f'p50 {e50:.2f} ms, p99 {e99:.2f} ms; {rel.size} answers, {r["predictions"]} for '
           f'{r["windows"]:.0f} windows, {r["events_per_s"] / 1e6:.2f} Mev/s sent{inside}'
