@@ -10,12 +10,24 @@ metavision_driver flushes them. It is decoded one 20 ms window at a time, as the
 does. A second, worst-case stream has background noise only (3 Mev/s, every event
 its own ADDR_Y + ADDR_X + TIME_LOW).
 
+A third stream is like a real Prophesee recording (640x480, ~660 events per 1 ms
+packet, EXT_TRIGGER and OTHERS words, no vector word; see :func:`sparse_packets` for
+its word layout): each packet is a serialized EventPacket, and the node's input path
+is timed exactly as the engine runs it (``EventInput.push_packet`` on the fields
+``read_event_packet`` gives, the payload a view into the message), beside the fused
+kernel alone on the same words, an empty packet, and ``evt3`` on the same payloads.
+
 Figures (from CPU time, best of the repeats and median; the machine may be shared):
 
 - Mev/s of decode + binning for every technique tried, on the same bytes;
 - the `evt3` PyPI package (Rust) side by side when installed (never a dependency:
   ``pip install evt3`` only for a benchmark run), with a check that it decodes the
   same events as eva_ros;
+- on the real-like sparse stream: Mev/s and us per packet of the node path and of
+  ``evt3``, their ratio, and the node path's overhead per packet (node path minus the
+  kernel alone, and the cost of an empty packet); checks that eva_ros decodes the
+  events and triggers written, that ``evt3`` decodes the same events, and that the
+  node path's windows hold every event and equal the binning of their events;
 - the latency of a 20 ms window of 200k events (a close, fast ball): all its bytes
   decoded, binned and scaled in one go, and per 1 ms packet as the node does.
 """
@@ -33,9 +45,11 @@ os.environ.setdefault('NUMBA_NUM_THREADS', '1')
 import numba
 import numpy as np
 
-from eva_ros.events import EVENT_DTYPE
+from eva_ros.events import EVENT_DTYPE, TRIGGER_DTYPE
+from eva_ros.stream import evt3 as evt3_module
+from eva_ros.stream.cdr import read_event_packet
 from eva_ros.stream.decode import StreamDecoder
-from eva_ros.stream.evt3 import Evt3Decoder, Evt3Encoder, payload_words
+from eva_ros.stream.evt3 import OTHERS, Evt3Decoder, Evt3Encoder, payload_words
 from eva_ros.stream.input import EventInput
 from eva_ros.stream.windows import (
     EventTensorConfig,
@@ -85,6 +99,41 @@ notes:
   - the node path is bounded by one call per 1 ms packet (~2 us of Python per packet
     on top of the kernel; batching a window's packets into one call would hold windows
     back until the next packet, changing when they close).
+- third round, sparse streams (issue 16: a real 640x480 recording, one address per
+  event, decoded at 0.52x evt3; here, real-like stream, kernel alone per packet,
+  interleaved runs; numba 0.68):
+  - the fast loop needed a vector base (VECT_BASE_X), which an address-per-event
+    stream never writes: every word went through the general loop (~10 us per 660-event
+    packet). An address loop for such streams, entered once time and row are valid,
+    taking ``[TIME_LOW] ADDR_Y ADDR_X`` as one step (the TIME_LOW by a select, not a
+    branch): 10.0 -> 5.3 us;
+  - events outside the crop (a quarter of a 640x480 sensor's) into a scratch element
+    by ``min(row + column, scratch)`` instead of leaving the loop: in that; one
+    scratch element made every such event wait on the last one's store (a chain
+    through memory): 16 rotating ones, -20%;
+  - unsigned array indices in the hot loops (numba wraps every signed index for
+    negative values): 4.1 -> 2.9 us (sparse), +10% (dense);
+  - each inner loop a function of its own (the kernel's ~40 live values spilled to
+    the stack in the loops): +12-16% sparse, +12% dense;
+  - tried and dropped (no gain or slower): a branch-free loop over every word (x1.8
+    slower: a hist add per word), two groups per step, loading the next three words
+    before knowing where the group starts (-10%), telling TIME_LOW from ADDR_Y by bit
+    14 alone, one combined type test for ADDR_Y + ADDR_X, an unsigned time test, the
+    counts packed in one register, a cheaper row recovery at the loop's end;
+  - around the kernel, per packet (empty packet 2.6 -> 1.6-1.8 us): the payload
+    passed to the kernel as the CDR reader's memoryview, viewed as words in the kernel
+    (np.frombuffer ~0.3-0.5 us per packet, the kernel's dispatch of a memoryview ~0.15
+    more than of an array); bounds in ``info`` (3 arguments less); INFO_FIRST_T reset by
+    the kernel; push_evt3 calls the kernel on the decoder's state (two Python calls
+    less); the seq test and the packet check without a call of their own on the
+    common path; per window, the histogram's buffer handed to the window (no copy +
+    clear), one copy less in FrameStack.push, the scale passed as a float (a numpy
+    scalar argument costs ~0.2 us in numba's dispatch);
+  - measured, not kept: calling the compiled overload's entry point directly (no
+    dispatch: -0.35-0.4 us per packet, +7%) relies on numba internals and passes no
+    type check: a wrong argument type would crash;
+  - the CDR read in front (read_event_packet, eva_ros/stream/cdr.py) costs ~6 us per
+    packet, more than the whole input path.
 """
 
 WINDOW_US = 20_000
@@ -126,6 +175,84 @@ def encode_packets(events, duration_us):
         enc.encode(events[np.searchsorted(t, a) : np.searchsorted(t, a + PACKET_US)])
         for a in range(0, duration_us, PACKET_US)
     ]
+
+
+
+# ------------------------------------------------------------------ a real-like sparse stream
+
+SPARSE_SIZE = (640, 480)
+SPARSE_PACKET_EVENTS = 660
+TRIGGER_PERIOD_US = 1_000
+"""One EXT_TRIGGER pair (rising, then falling edge half a period later) per period."""
+OTHERS_PER_PACKET = 8
+
+
+def sparse_packets(rng, n_packets, t0_us=1_234_000, width=640, height=480,
+                   per_packet=SPARSE_PACKET_EVENTS):  # fmt: skip
+    """A real-like sparse stream as metavision_driver publishes it, in 1 ms packets.
+
+    Every CD event is its own address: no two events of one microsecond, row and
+    polarity lie within 12 px of each other (those are dropped), so the encoder writes
+    no vector word. The words of one packet, in the EVT3 layout (events.md):
+
+    - ``0x8hhh`` TIME_HIGH (bits 23-12 of the 24-bit us counter) when that part of the
+      time changes (about once per 4 packets), ``0x6lll`` TIME_LOW (bits 11-0) before
+      most events (about 0.7 per event: the times are uniform in the packet's ms);
+    - ``0x0yyy`` ADDR_Y then ``0x2pxx`` ADDR_X (polarity bit 11, x bits 10-0) per
+      event: uniform over the whole 640x480 sensor, so a quarter of them fall outside
+      the central 480x480 that is binned (counted, not binned);
+    - ``0xA00e`` EXT_TRIGGER, channel 0, edge e: a rising edge at 250 us and a falling
+      edge at 750 us into every packet's ms (written by the encoder at their time);
+    - ``0xE000`` OTHERS: OTHERS_PER_PACKET per packet at random word positions (they
+      carry no state, so any position is valid).
+
+    Returns (payloads as bytes, CD events in stream order, triggers, OTHERS words).
+    """
+    enc = Evt3Encoder()
+    payloads, parts, trigs = [], [], []
+    for k in range(n_packets):
+        a = t0_us + k * PACKET_US
+        n = rng.poisson(per_packet)
+        e = np.zeros(n, EVENT_DTYPE)
+        e['t'] = rng.integers(a, a + PACKET_US, n)
+        e['x'], e['y'] = rng.integers(0, width, n), rng.integers(0, height, n)
+        e['p'] = rng.integers(0, 2, n)
+        e = e[np.lexsort((e['x'], e['p'], e['y'], e['t']))]  # the decoder's order
+        near = ((e['t'][1:] == e['t'][:-1]) & (e['y'][1:] == e['y'][:-1])
+                & (e['p'][1:] == e['p'][:-1]) & (np.diff(e['x'].astype(np.int64)) < 12))
+        e = e[np.concatenate([[True], ~near])]  # (a second near one, if any, stays apart)
+        tr = np.zeros(2, TRIGGER_DTYPE)
+        tr['t'] = (a + TRIGGER_PERIOD_US // 4, a + 3 * TRIGGER_PERIOD_US // 4)
+        tr['edge'] = (1, 0)
+        words = np.frombuffer(enc.encode(e, tr), dtype='<u2')
+        at = np.sort(rng.integers(0, words.size + 1, OTHERS_PER_PACKET))
+        words = np.insert(words, at, np.uint16(OTHERS << 12))
+        payloads.append(words.tobytes())
+        parts.append(e)
+        trigs.append(tr)
+    return payloads, np.concatenate(parts), np.concatenate(trigs), OTHERS_PER_PACKET * n_packets
+
+
+def cdr_event_packets(payloads, width, height, t0_us):
+    """Each payload as a serialized EventPacket (CDR), stamped 0.3 ms after its first
+    microsecond as the driver's host clock would: the bytes the node's subscription gets."""
+    from eva_ros.bag.types import typestore
+
+    store = typestore()
+    types = store.types
+    out = []
+    for seq, payload in enumerate(payloads):
+        stamp = 5_000_000_000 + (t0_us + seq * PACKET_US) * 1000 + 300_000
+        msg = types['event_camera_msgs/msg/EventPacket'](
+            header=types['std_msgs/msg/Header'](
+                stamp=types['builtin_interfaces/msg/Time'](sec=stamp // 10**9,
+                                                           nanosec=stamp % 10**9),
+                frame_id='event_camera'),
+            height=height, width=width, seq=seq, time_base=0, encoding='evt3',
+            is_bigendian=False, events=np.frombuffer(payload, dtype=np.uint8),
+        )  # fmt: skip
+        out.append(bytes(store.serialize_cdr(msg, 'event_camera_msgs/msg/EventPacket')))
+    return out
 
 
 # ------------------------------------------------------------------ alternatives tried
@@ -255,6 +382,126 @@ def windows_of(packets):
     """Consecutive 20 packets = one 20 ms window's bytes."""
     k = WINDOW_US // PACKET_US
     return [packets[i : i + k] for i in range(0, len(packets), k)]
+
+
+def sparse_section(n_packets, repeats, evt3):
+    """The real-like sparse stream: the node's input path per packet, its kernel alone,
+    the cost of an empty packet and ``evt3`` on the same bytes, timed interleaved."""
+    width, height = SPARSE_SIZE
+    t0 = 1_234_000
+    payloads, events, triggers, n_others = sparse_packets(np.random.default_rng(11), n_packets,
+                                                          t0, width, height)  # fmt: skip
+    raws = cdr_event_packets(payloads, width, height, t0)
+    fields = [read_event_packet(r) for r in raws]  # .events: a view into the message
+    n = events.size
+    data = b''.join(payloads)
+    typ = payload_words(data) >> 12
+    mix = ', '.join(f'{np.count_nonzero(typ == code) / typ.size:.1%} {name}' for name, code in (
+        ('ADDR_Y', 0x0), ('ADDR_X', 0x2), ('TIME_LOW', 0x6), ('TIME_HIGH', 0x8),
+        ('EXT_TRIGGER', 0xA), ('OTHERS', 0xE), ('VECT_*', 0x4)))  # fmt: skip
+    print(f'\nreal-like sparse stream: {width}x{height}, {n_packets} packets of 1 ms, '
+          f'{n / n_packets:.0f} events each ({n} events, {len(data) / n:.2f} bytes/event); '
+          f'words: {mix}')  # fmt: skip
+
+    cfg = EventTensorConfig()
+
+    def node(packets=fields):
+        inp = EventInput(config=cfg)
+        push = inp.push_packet
+        out = []
+        for f in packets:  # as the engine, after read_event_packet
+            out += push(f.stamp_ns, f.seq, f.width, f.height, f.encoding, f.time_base,
+                        f.is_bigendian, f.events)  # fmt: skip
+        return inp, out
+
+    def node_from_cdr():
+        inp = EventInput(config=cfg)
+        push = inp.push_packet
+        for r in raws:
+            f = read_event_packet(r)
+            push(f.stamp_ns, f.seq, f.width, f.height, f.encoding, f.time_base,
+                 f.is_bigendian, f.events)  # fmt: skip
+
+    empty = fields[:1] + [f._replace(events=memoryview(b'')) for f in fields[1:]]
+    # The kernel's input as the node's path hands it on (StreamDecoder.check's words).
+    check = evt3_stream(width, height).check
+    kernel_input = [check('evt3', width, height, f.events) for f in fields]
+    table = binning(width, height, cfg.size).table
+
+    def kernel_only():  # one call per packet, the stream in one histogram: no window
+        state = np.zeros(evt3_module._STATE_SIZE, dtype=np.int64)
+        hist = np.zeros(cfg.size * cfg.size + evt3_module.HIST_PAD, dtype=np.int32)
+        info = np.zeros(evt3_module.INFO_SIZE, dtype=np.int64)
+        info[evt3_module.INFO_FIRST_T] = -1
+        big = 1 << 62
+        info[evt3_module.INFO_T_END : evt3_module.INFO_T_RESET + 1] = (big, -big, -big)
+        kernel = evt3_module.bin_kernel
+        for w in kernel_input:
+            kernel(w, 0, state, table, hist, info)
+
+    fns = [
+        ('EventInput.push_packet per packet, payload a view into the CDR message (node)',
+         node),
+        ('read_event_packet + EventInput.push_packet (the engine\'s intake from CDR bytes)',
+         node_from_cdr),
+        ('numba fused kernel alone, one call per packet (no windows)', kernel_only),
+        ('EventInput.push_packet on empty payloads (the fixed cost of a packet)',
+         lambda: node(empty)),
+    ]  # fmt: skip
+    if evt3 is not None:
+        def rust():
+            d = evt3.Decoder(sensor_width=width, sensor_height=height)
+            for p in payloads:
+                d.feed(p)
+
+        fns.append((f'evt3 {evt3.__version__} (PyPI, Rust) streaming decode only, per packet',
+                    rust))  # fmt: skip
+    for _, fn in fns:
+        fn()  # JIT / cache load and warm-up
+    times = timed_all([fn for _, fn in fns], 3 * repeats)
+    print(f'  {"(Mev/s from CPU time, best and median; us per packet from the best)":<88} '
+          f'{"best":>8} {"median":>8}  us/packet')  # fmt: skip
+    for (name, _), (best, med) in zip(fns, times, strict=True):
+        rate = '' if name.endswith('(the fixed cost of a packet)') else (
+            f'{n / best / 1e6:8.1f} {n / med / 1e6:8.1f}')
+        print(f'  {name:<88} {rate:>17}  {best / n_packets * 1e6:8.2f}')
+    (node_b, node_m), _, (kern_b, kern_m), (empty_b, _) = times[:4]
+    print(f'node path overhead per packet (node path - kernel alone): '
+          f'{(node_b - kern_b) / n_packets * 1e6:.2f} us best, '
+          f'{(node_m - kern_m) / n_packets * 1e6:.2f} us median; an empty packet costs '
+          f'{empty_b / n_packets * 1e6:.2f} us (target <= 5 us)')  # fmt: skip
+    if evt3 is not None:
+        rust_b, rust_m = times[-1]
+        print(f'node input path vs evt3 decode only on the sparse stream, same run: '
+              f'{rust_b / node_b:.2f}x best/best, {rust_m / node_m:.2f}x median/median '
+              '(target >= 1.5x)')  # fmt: skip
+
+    # Checks: our decoder, evt3 and the node path see the same events.
+    dec = Evt3Decoder(width, height)
+    ours, trig = dec.decode(data)
+    exact = all(np.array_equal(ours[k], events[k]) for k in ('x', 'y', 'p', 't'))
+    print(f'eva_ros decodes the {n} events (x, y, p, t) written: {exact}; the {triggers.size} '
+          f'triggers: {np.array_equal(trig, triggers)}; {dec.counters.other_words} OTHERS '
+          f'words counted of {n_others}')  # fmt: skip
+    inp, windows = node()
+    windows += inp.flush()
+    counted = sum(w.n_events for w in windows)
+    same_frames = all(
+        np.array_equal(w.frame[-1], scale_counts(bin_events(
+            events[(events['t'] >= w.t_start_us) & (events['t'] < w.t_end_us)],
+            binning(width, height, cfg.size)), cfg))
+        for w in windows
+    )  # fmt: skip
+    c = inp.decoder.counters
+    print(f'node path: {len(windows)} windows hold {counted} of {n} events, every frame '
+          f'equal to the binning of its events: {same_frames}; {inp.stats.packets} '
+          f'packets, {c.other_words} OTHERS words, {c.dropped_events} events dropped')  # fmt: skip
+    if evt3 is not None:
+        e = evt3.Decoder(sensor_width=width, sensor_height=height).feed(data)
+        same = (len(e.x) == n and all(np.array_equal(np.asarray(a).astype(np.int64), events[k])
+                                      for a, k in ((e.x, 'x'), (e.y, 'y'), (e.p, 'p'),
+                                                   (e.t, 't'))))  # fmt: skip
+        print(f'evt3 and eva_ros decode the same {n} events (x, y, p, t): {same}')
 
 
 def pin_one_core():
@@ -458,6 +705,9 @@ def main(argv=None) -> int:
     for (name, _), (best, med) in zip(sparse_fns, timed_all([f for _, f in sparse_fns], repeats),
                                       strict=True):  # fmt: skip
         print(f'  {name:<88} {ns / best / 1e6:8.1f} {ns / med / 1e6:8.1f}')
+
+    # ---- real-like sparse stream (a Prophesee 640x480 recording's kind)
+    sparse_section(200 if args.quick else 600, repeats, evt3)
 
     # ---- a 200k-event window: close, fast ball
     rng = np.random.default_rng(7)

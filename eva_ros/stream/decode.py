@@ -23,7 +23,7 @@ import numpy as np
 from eva_ros.errors import DecodeError
 from eva_ros.events import EVENT_DTYPE, TRIGGER_DTYPE
 from eva_ros.stream.cdr import Payload
-from eva_ros.stream.evt3 import Evt3Counters, Evt3Decoder, payload_words
+from eva_ros.stream.evt3 import Evt3Counters, Evt3Decoder, Words, payload_view
 
 ENCODINGS = ('evt3', 'mono')
 """Encodings :class:`StreamDecoder` decodes."""
@@ -131,7 +131,7 @@ class StreamDecoder:
         self.evt3 = None
         self.dropped_mono = 0
 
-    def check(self, encoding: str, width: int, height: int, payload: Payload) -> np.ndarray:
+    def check(self, encoding: str, width: int, height: int, payload: Payload) -> Words:
         """Check one packet against the stream; return its payload as words.
 
         The first packet (after construction or :meth:`reset`) starts the stream: its
@@ -143,9 +143,10 @@ class StreamDecoder:
             payload: the packet's payload.
 
         Returns:
-            The payload as the encoding's words, zero-copy where it can be: uint16 EVT3
-            words (:func:`eva_ros.stream.evt3.payload_words`) or one uint64 per 'mono'
-            event (:func:`mono_words`).
+            The payload as the encoding's words, zero-copy: EVT3 words as the fused
+            kernel takes them (:func:`eva_ros.stream.evt3.payload_view`: a byte
+            memoryview as it is, bytes as a memoryview of them, else a uint16 array) or
+            one uint64 per 'mono' event (:func:`mono_words`).
 
         Raises:
             UnknownEncodingError: an encoding not in ENCODINGS (named).
@@ -156,7 +157,7 @@ class StreamDecoder:
         """
         if encoding == self.encoding and width == self.width and height == self.height:
             # Every packet but a stream's first: nothing else to check.
-            return payload_words(payload) if encoding == 'evt3' else mono_words(payload)
+            return payload_view(payload) if encoding == 'evt3' else mono_words(payload)
         check_fields(encoding, width, height)
         if self.encoding is not None:
             if encoding != self.encoding:
@@ -166,13 +167,13 @@ class StreamDecoder:
             raise StreamChangedError(
                 f'sensor size changed from {self.width}x{self.height} to {width}x{height}'
             )
-        words = payload_words(payload) if encoding == 'evt3' else mono_words(payload)
+        words = payload_view(payload) if encoding == 'evt3' else mono_words(payload)
         self.encoding, self.width, self.height = encoding, int(width), int(height)
         if encoding == 'evt3':
             self.evt3 = Evt3Decoder(width, height)
         return words
 
-    def decode_words(self, words: np.ndarray) -> np.ndarray:
+    def decode_words(self, words: Words) -> np.ndarray:
         """The CD events (EVENT_DTYPE, t in us) of EVT3 ``words`` (from :meth:`check`)
         with the stream's state: instead of :meth:`bin_evt3` for that packet, never both.
 
@@ -204,13 +205,14 @@ class StreamDecoder:
         words = self.check(encoding, width, height, payload)
         if self.evt3 is not None:  # an evt3 stream (check keeps the encoding the stream's)
             return self.evt3.decode(words)
-        events = decode_mono(words, width, height, time_base)
-        self.dropped_mono += words.size - events.size
+        raw = mono_words(words)  # (the array check gave: no copy)
+        events = decode_mono(raw, width, height, time_base)
+        self.dropped_mono += raw.size - events.size
         return events, np.empty(0, dtype=TRIGGER_DTYPE)
 
     def bin_evt3(
-        self, words: np.ndarray, start: int, table: np.ndarray, hist: np.ndarray,
-        t_end: int, t_late: int, t_reset: int, info: np.ndarray,
+        self, words: Words, start: int, table: np.ndarray, hist: np.ndarray,
+        info: np.ndarray,
     ) -> tuple[int, int, int]:  # fmt: skip
         """Decode EVT3 ``words[start:]`` (from :meth:`check`) with the stream's state
         straight into a window builder's histogram (the fast path; arguments and
@@ -222,7 +224,7 @@ class StreamDecoder:
         evt3 = self.evt3
         if evt3 is None:
             raise DecodeError(f'bin_evt3 on a stream of encoding {self.encoding!r}, not evt3')
-        return evt3.bin_into(words, start, table, hist, t_end, t_late, t_reset, info)
+        return evt3.bin_into(words, start, table, hist, info)
 
     def resync(self) -> None:
         """After lost or dropped packets: the EVT3 decoder forgets address and time

@@ -37,12 +37,14 @@ pays only for loading them.
 from __future__ import annotations
 
 import dataclasses
+import sys
 from collections.abc import Callable
 from typing import Any
 
 import numba
 import numpy as np
-from numba.extending import intrinsic
+from numba.core import types
+from numba.extending import intrinsic, overload
 
 from eva_ros.errors import DecodeError
 from eva_ros.events import EVENT_DTYPE, TRIGGER_DTYPE
@@ -64,6 +66,9 @@ TIME_HIGH = 0x8
 EXT_TRIGGER = 0xA
 OTHERS = 0xE
 CONTINUED_12 = 0xF
+
+_WORD = np.dtype('<u2')
+"""An EVT3 word: 16 bits, little-endian."""
 
 TIME_RANGE_US = 1 << 24
 """Period of the EVT3 time counter: 16.777216 s, in us."""
@@ -267,12 +272,16 @@ def payload_words(payload: Payload, what: str = 'evt3 payload') -> np.ndarray:
     Raises:
         DecodeError: the byte count is odd (a truncated payload), naming the count.
     """
-    if type(payload) is bytes:  # the common case (a message's bytes): no memoryview
-        if len(payload) % 2:
-            raise DecodeError(
-                f'{what} has an odd byte count {len(payload)}; EVT3 words are 2 bytes'
-            )
-        return np.frombuffer(payload, dtype='<u2')
+    kind = type(payload)
+    if kind is memoryview or kind is bytes:
+        # The common cases, a message's bytes or the CDR reader's view into them: one
+        # frombuffer (~0.3 us; the general way below costs ~0.8). A byte count that is
+        # not whole words, or a view numpy does not take as it is (not contiguous),
+        # goes the general way, which says why.
+        try:
+            return np.frombuffer(payload, dtype=_WORD)
+        except (ValueError, BufferError):
+            pass
     if isinstance(payload, np.ndarray) and payload.dtype == np.uint16:
         return payload
     view = memoryview(payload)  # type: ignore[arg-type]  # ndarray: see cdr.Payload
@@ -280,8 +289,56 @@ def payload_words(payload: Payload, what: str = 'evt3 payload') -> np.ndarray:
     if nbytes % 2:
         raise DecodeError(f'{what} has an odd byte count {nbytes}; EVT3 words are 2 bytes')
     if nbytes == 0:
-        return np.empty(0, dtype='<u2')
-    return np.frombuffer(view.cast('B'), dtype='<u2')
+        return np.empty(0, dtype=_WORD)
+    return np.frombuffer(view.cast('B'), dtype=_WORD)
+
+
+Words = np.ndarray | bytes | memoryview
+"""EVT3 words as the fused kernel takes them (:func:`payload_view`): a uint16 word array,
+or a contiguous byte memoryview (or bytes) of whole words, which the kernel views as
+words itself."""
+
+_VIEW_IN_KERNEL = sys.byteorder == 'little'  # numba's uint16 is the host's order
+
+
+def payload_view(payload: Payload, what: str = 'evt3 payload') -> Words:
+    """A payload as the fused kernel takes it, checked: a contiguous byte memoryview of
+    whole words as it is (the CDR reader's view into a message), bytes as a memoryview
+    of them (so that both are one compiled kernel, the one a warm-up on bytes loads);
+    the kernel views those as words without numpy's ~0.4 us per packet. Anything else
+    as :func:`payload_words` gives it.
+
+    Raises:
+        DecodeError: the byte count is odd (a truncated payload), naming the count.
+    """
+    if _VIEW_IN_KERNEL:
+        if type(payload) is memoryview:
+            if payload.format == 'B' and payload.c_contiguous and not payload.nbytes % 2:
+                return payload
+        elif type(payload) is bytes and not len(payload) % 2:
+            return memoryview(payload)
+    return payload_words(payload, what)
+
+
+def _as_words(payload: Words) -> np.ndarray:
+    """In a kernel: :data:`Words` as a uint16 array (a byte buffer viewed, no copy)."""
+    return payload_words(payload)
+
+
+@overload(_as_words)
+def _as_words_in_kernel(payload: Any) -> Callable[[Any], Any] | None:
+    # (numba wants the implementations' parameters as this one's, annotation included)
+    if isinstance(payload, types.Array):
+        def words(payload: Any) -> Any:
+            return payload
+
+        return words
+    if isinstance(payload, (types.Bytes, types.MemoryView)):
+        def viewed(payload: Any) -> Any:
+            return np.frombuffer(payload, np.uint16)
+
+        return viewed
+    return None
 
 
 class Evt3Decoder:
@@ -329,6 +386,13 @@ class Evt3Decoder:
         self._state[_FLAGS] &= ~(_HAVE_Y | _HAVE_BASE | _HAVE_HIGH)
 
     @property
+    def state(self) -> np.ndarray:
+        """The decoder's state (int64), which the kernels update in place: what
+        :func:`bin_kernel` takes, for a caller that runs it directly
+        (:meth:`eva_ros.stream.windows.WindowBuilder.push_evt3`, once per packet)."""
+        return self._state
+
+    @property
     def has_time(self) -> bool:
         """Whether a TIME_HIGH and a TIME_LOW have been seen (events get a time)."""
         return (int(self._state[_FLAGS]) & _HAVE_TIME) == _HAVE_TIME
@@ -337,7 +401,7 @@ class Evt3Decoder:
     def time_us(self) -> int:
         """The current sensor time (us), valid when :attr:`has_time`."""
         s = self._state
-        return int((s[_EPOCH] << 24) + (s[_HIGH12] << 12) + s[_LOW])
+        return (s.item(_EPOCH) << 24) + (s.item(_HIGH12) << 12) + s.item(_LOW)
 
     @property
     def counters(self) -> Evt3Counters:
@@ -380,24 +444,26 @@ class Evt3Decoder:
         return events[:n], triggers[:m]
 
     def bin_into(
-        self, words: np.ndarray, start: int, table: np.ndarray, hist: np.ndarray,
-        t_end: int, t_late: int, t_reset: int, info: np.ndarray,
+        self, words: Words, start: int, table: np.ndarray, hist: np.ndarray,
+        info: np.ndarray,
     ) -> tuple[int, int, int]:  # fmt: skip
         """Decode ``words[start:]`` straight into an ON-OFF histogram (fast path).
 
         Args:
-            words: uint16 EVT3 words (see :func:`payload_words`).
+            words: EVT3 words as :func:`payload_view` gives them (or
+                :func:`payload_words`).
             start: index of the first word to decode.
             table: int32 binning table made by :func:`bin_table` (``Binning.table`` in
                 eva_ros.stream.windows): per sensor x the bin column, per sensor y the
-                bin row * size, both LUT_OUT_CROP or LUT_OUT_SENSOR outside.
+                bin row * size, TABLE_OUT_CROP or negative outside.
             hist: flat int32 histogram, += 1 per ON and -= 1 per OFF event, with
                 HIST_PAD scratch elements after the size * size bins (vector words
-                add zeros there).
-            t_end, t_late, t_reset: sensor times (us); see the return value.
-            info: int64 of INFO_SIZE: INFO_ON / INFO_OFF events binned or cropped,
-                INFO_LATE events in [t_reset, t_late) (dropped), INFO_FIRST_T time of
-                the first timed event seen while it is < 0.
+                add zeros there, events outside the binned region land there).
+            info: int64 of INFO_SIZE: the bounds (sensor times, us) INFO_T_END,
+                INFO_T_LATE, INFO_T_RESET, read (see the return value); INFO_ON /
+                INFO_OFF events binned or cropped, INFO_LATE events in
+                [t_reset, t_late) (dropped), INFO_FIRST_T time of the payload's first
+                timed event (-1 before it; a call at word 0 starts a payload), written.
 
         Returns:
             (next word index, status, stop time): status BIN_DONE, or BIN_PAST_END /
@@ -405,9 +471,7 @@ class Evt3Decoder:
             leaving that word for the next call; the stop time is that word's sensor
             time (us, :attr:`time_us`), 0 with BIN_DONE.
         """
-        pos, status = _bin_kernel(
-            words, start, self._state, table, hist, t_end, t_late, t_reset, info
-        )
+        pos, status = bin_kernel(words, start, self._state, table, hist, info)
         if status == BIN_DONE:  # most calls: a packet inside the open window
             return pos, status, 0
         return pos, status, self.time_us
@@ -419,12 +483,13 @@ def decode_evt3(payload: Payload, width: int, height: int) -> tuple[np.ndarray, 
 
 
 # ----------------------------------------------------------------------------- binning
-# Fused decode + binning, the fast path of the node (WindowBuilder.push_evt3, through
-# StreamDecoder.bin_evt3 and Evt3Decoder.bin_into): words go straight into an int32
-# ON-OFF histogram through per-axis lookup tables, without an event array.
+# Fused decode + binning, the fast path of the node (WindowBuilder.push_evt3 runs
+# bin_kernel on the decoder's state; StreamDecoder.bin_evt3 and Evt3Decoder.bin_into
+# are the same call for other callers): words go straight into an int32 ON-OFF
+# histogram through per-axis lookup tables, without an event array.
 #
 # The kernel lives here, with the decoder, not in windows.py: it is EVT3 decoding (the
-# decoder's private state array, its word rules and counters, kept equal to
+# decoder's state array, its word rules and counters, kept equal to
 # _decode_kernel's by test_fused_binning_equals_decode_then_bin) that writes events into
 # a histogram instead of an array. Windows only hand it a lookup table and a histogram
 # and cut windows where it stops; its table layout is defined and built here
@@ -437,6 +502,8 @@ BIN_PAST_END = 1
 BIN_BACKWARD = 2
 """Binning status: stopped before an event earlier than t_reset."""
 INFO_ON, INFO_OFF, INFO_LATE, INFO_FIRST_T, INFO_OUT_OF_RANGE = range(5)
+INFO_T_END, INFO_T_LATE, INFO_T_RESET = range(5, 8)
+"""Where the fused kernel reads its bounds (us) in ``info``: see :meth:`Evt3Decoder.bin_into`."""
 INFO_SIZE = 8
 LUT_SIZE = 2048 + 16
 """Lookup table length: any 11-bit x plus one vector word past it."""
@@ -454,6 +521,10 @@ LUT_OUT_CROP = -1
 """Lookup value: on the sensor, outside the binned region (counted, not binned)."""
 LUT_OUT_SENSOR = -2
 """Lookup value: outside the sensor (dropped, counted as out of range)."""
+TABLE_OUT_CROP = 1 << 24
+"""LUT_OUT_CROP as a binning table holds it: beyond any bin, so that row + column of a
+pixel outside the binned region is past the last bin, whichever axis is outside, and
+``min(row + column, trash)`` sends it to a scratch element of the histogram."""
 
 
 def bin_table(
@@ -469,129 +540,287 @@ def bin_table(
         x_lo, x_hi: the binned sensor columns are [x_lo, x_hi).
 
     Returns:
-        int32 of TABLE_SIZE: xlut at 0, ylut at TABLE_Y, the shift (x - x0) % factor per
-        sensor x at TABLE_SHIFT, and (factor, x0, x_lo, x_hi) at TABLE_GEOM.
+        int32 of TABLE_SIZE: xlut at 0, ylut at TABLE_Y (LUT_OUT_CROP held as
+        TABLE_OUT_CROP in both), the shift (x - x0) % factor per sensor x at
+        TABLE_SHIFT, and (factor, x0, x_lo, x_hi) at TABLE_GEOM.
     """
     table = np.zeros(TABLE_SIZE, dtype=np.int32)
-    table[:LUT_SIZE] = xlut
-    table[TABLE_Y : TABLE_Y + LUT_SIZE] = ylut
+    table[:LUT_SIZE] = np.where(xlut == LUT_OUT_CROP, TABLE_OUT_CROP, xlut)
+    table[TABLE_Y : TABLE_Y + LUT_SIZE] = np.where(ylut == LUT_OUT_CROP, TABLE_OUT_CROP, ylut)
     table[TABLE_SHIFT : TABLE_SHIFT + LUT_SIZE] = (np.arange(LUT_SIZE) - x0) % factor
     table[TABLE_GEOM:] = (factor, x0, x_lo, x_hi)
     return table
 
 
+# How the address loop stopped (the word it stopped at is the general loop's).
+_RUN_END, _RUN_OTHER, _RUN_VECTORS, _RUN_LATE = range(4)
+
+
 @numba.njit(cache=True, nogil=True, error_model='numpy', boundscheck=False)
-def _bin_kernel(
-    words: np.ndarray, start: int, state: np.ndarray, table: np.ndarray, hist: np.ndarray,
-    t_end: int, t_late: int, t_reset: int, info: np.ndarray,
+def _address_loop(
+    words: np.ndarray, i: int, table: np.ndarray, hist: np.ndarray, trash: ScalarInt,
+    t_high: ScalarInt, t_late: ScalarInt, t_end: ScalarInt, low: ScalarInt, row: ScalarInt,
+    y: ScalarInt,
+) -> tuple[int, ScalarInt, ScalarInt, ScalarInt, ScalarInt, ScalarInt, int, int]:  # fmt: skip
+    """The fused kernel's address loop (see ``bin_kernel``), from word ``i`` with time
+    and row valid, ``t_high + low`` in [t_late, t_end) and ``row`` on the sensor.
+
+    A sensor writing one address per event writes ``[TIME_LOW] ADDR_Y ADDR_X``: the
+    whole group is taken in one step with one test, the TIME_LOW taken or not with a
+    select, not a branch (whether a new microsecond starts is random, and a mispredicted
+    branch per event costs more than the decoding). Other words (ADDR_Y, ADDR_X,
+    TIME_LOW alone, EXT_TRIGGER, OTHERS, CONTINUED) one at a time. An event outside the
+    binned region goes to one of the histogram's scratch elements
+    (``min(row + column, trash + i % 16)``, no branch; rotating, so that consecutive
+    ones do not wait on each other's store).
+
+    Returns (next word, low, row, y, events, their ON - OFF, OTHERS / CONTINUED words,
+    why it stopped: _RUN_END at the end of the words; _RUN_OTHER before a word it
+    does not take (TIME_HIGH, unknown, an address off the sensor); _RUN_VECTORS before
+    a vector word; _RUN_LATE after a TIME_LOW outside [t_late, t_end)).
+    """
+    nw = words.size
+    nw2 = nw - 2
+    n = 0
+    n_net: ScalarInt = 0
+    n_other = 0
+    while True:
+        wy: ScalarInt = -1
+        while i < nw2:  # whole [TIME_LOW] ADDR_Y ADDR_X groups
+            w = np.int64(words[np.uint64(i)])
+            is_low = (w >> 12) == TIME_LOW
+            low2 = (w & 0xFFF) if is_low else low
+            j = i + int(is_low)
+            wy2 = np.int64(words[np.uint64(j)])
+            wx = np.int64(words[np.uint64(j + 1)])
+            t2 = t_high + low2
+            if (wy2 >> 12) != ADDR_Y or (wx >> 12) != ADDR_X or not t_late <= t2 < t_end:
+                break
+            r2 = np.int64(table[np.uint64(TABLE_Y + (wy2 & 0x7FF))])
+            c = np.int64(table[np.uint64(wx & 0x7FF)])
+            if (r2 | c) < 0:  # off the sensor
+                break
+            low = low2
+            row = r2
+            wy = wy2
+            s = ((wx >> 10) & 2) - 1
+            hist[np.uint64(min(row + c, trash + (j & 15)))] += s
+            n_net += s
+            n += 1
+            i = j + 2
+        if wy >= 0:
+            y = wy & 0x7FF
+        if i >= nw:
+            return i, low, row, y, n, n_net, n_other, _RUN_END
+        w = np.int64(words[np.uint64(i)])  # one word
+        typ = w >> 12
+        if typ == ADDR_X:
+            c = np.int64(table[np.uint64(w & 0x7FF)])
+            if c < 0:  # off the sensor
+                return i, low, row, y, n, n_net, n_other, _RUN_OTHER
+            s = ((w >> 10) & 2) - 1
+            hist[np.uint64(min(row + c, trash + (i & 15)))] += s
+            n_net += s
+            n += 1
+        elif typ == ADDR_Y:
+            r2 = np.int64(table[np.uint64(TABLE_Y + (w & 0x7FF))])
+            if r2 < 0:
+                return i, low, row, y, n, n_net, n_other, _RUN_OTHER
+            y = w & 0x7FF
+            row = r2
+        elif typ == TIME_LOW:
+            low = w & 0xFFF
+            t = t_high + low
+            if t >= t_end or t < t_late:
+                return i + 1, low, row, y, n, n_net, n_other, _RUN_LATE
+        elif typ == EXT_TRIGGER:
+            pass  # time is valid: a trigger has nothing to bin or count
+        elif typ == OTHERS or typ == CONTINUED_4 or typ == CONTINUED_12:  # noqa: SIM109
+            n_other += 1
+        elif VECT_BASE_X <= typ <= VECT_8:  # 0x3, 0x4, 0x5: the vector loop's
+            return i, low, row, y, n, n_net, n_other, _RUN_VECTORS
+        else:  # TIME_HIGH or an unknown word
+            return i, low, row, y, n, n_net, n_other, _RUN_OTHER
+        i += 1
+
+
+@numba.njit(cache=True, nogil=True, error_model='numpy', boundscheck=False)
+def _vector_loop(
+    words: np.ndarray, i: int, table: np.ndarray, hist: np.ndarray, t_high: ScalarInt,
+    t_late: ScalarInt, t_end: ScalarInt, low: ScalarInt, row: ScalarInt, y: ScalarInt,
+    base: ScalarInt, vpol: ScalarInt,
+) -> tuple[int, ScalarInt, ScalarInt, ScalarInt, ScalarInt, ScalarInt, ScalarInt, ScalarInt,
+           int]:  # fmt: skip
+    """The fused kernel's vector loop (see ``bin_kernel``), from word ``i`` with time,
+    row and base valid, ``t_high + low`` in [t_late, t_end), ``row`` in the crop and
+    bins of at least 4 px: ADDR_Y, ADDR_X, VECT_BASE_X, VECT_12, VECT_8, TIME_LOW of
+    rows and columns inside the crop, as a plain chain on the word type (a jump table).
+    A vector word adds one popcount per bin over 4 bins (zeros past the last set bit
+    land in the histogram's HIST_PAD tail), no data-dependent loop.
+
+    Returns (next word, low, row, y, base x, vector polarity, events, their ON - OFF,
+    why it stopped: _RUN_END, _RUN_OTHER before a word it does not take or one outside
+    the crop, _RUN_LATE after a TIME_LOW outside [t_late, t_end)).
+    """
+    factor = np.int64(table[TABLE_GEOM])
+    x_lo = np.int64(table[TABLE_GEOM + 2])
+    x_hi = np.int64(table[TABLE_GEOM + 3])
+    fmask = (1 << factor) - 1
+    nw = words.size
+    n: ScalarInt = 0
+    n_net: ScalarInt = 0
+    while i < nw:
+        w = np.int64(words[np.uint64(i)])
+        typ = w >> 12
+        if typ == ADDR_Y:
+            r2 = np.int64(table[np.uint64(TABLE_Y + (w & 0x7FF))])
+            if r2 < 0 or r2 >= TABLE_OUT_CROP:
+                return i, low, row, y, base, vpol, n, n_net, _RUN_OTHER
+            y = w & 0x7FF
+            row = r2
+        elif typ == ADDR_X:
+            c = np.int64(table[np.uint64(w & 0x7FF)])
+            if c < 0 or c >= TABLE_OUT_CROP:
+                return i, low, row, y, base, vpol, n, n_net, _RUN_OTHER
+            s: ScalarInt = ((w >> 10) & 2) - 1
+            hist[np.uint64(row + c)] += s
+            n_net += s
+            n += 1
+        elif typ == VECT_12 or typ == VECT_8:  # noqa: SIM109
+            if base < x_lo or base + 12 > x_hi:
+                return i, low, row, y, base, vpol, n, n_net, _RUN_OTHER
+            if typ == VECT_12:
+                mask: ScalarInt = w & 0xFFF
+                nbits = 12
+            else:
+                mask = w & 0xFF
+                nbits = 8
+            s = 2 * vpol - 1
+            k = _popcount(mask)
+            n += k
+            n_net += s * k
+            cv = np.uint64(row + table[np.uint64(base)])
+            m = mask << table[np.uint64(TABLE_SHIFT + base)]
+            hist[cv] += s * _popcount(m & fmask)
+            hist[cv + np.uint64(1)] += s * _popcount((m >> factor) & fmask)
+            hist[cv + np.uint64(2)] += s * _popcount((m >> (2 * factor)) & fmask)
+            hist[cv + np.uint64(3)] += s * _popcount((m >> (3 * factor)) & fmask)
+            base += nbits
+        elif typ == VECT_BASE_X:
+            base = w & 0x7FF
+            vpol = (w >> 11) & 1
+        elif typ == TIME_LOW:
+            low = w & 0xFFF
+            t = t_high + low
+            if t >= t_end or t < t_late:
+                return i + 1, low, row, y, base, vpol, n, n_net, _RUN_LATE
+        else:
+            return i, low, row, y, base, vpol, n, n_net, _RUN_OTHER
+        i += 1
+    return i, low, row, y, base, vpol, n, n_net, _RUN_END
+
+
+@numba.njit(cache=True, nogil=True, error_model='numpy', boundscheck=False)
+def bin_kernel(
+    payload: Words, start: int, state: np.ndarray, table: np.ndarray, hist: np.ndarray,
+    info: np.ndarray,
 ) -> tuple[int, int]:  # fmt: skip
-    """Decode EVT3 words[start:] straight into the int32 histogram ``hist`` (flat).
+    """Decode EVT3 words[start:] (``payload`` as :func:`payload_view` gives it) straight
+    into the int32 histogram ``hist`` (flat).
 
-    Same state and decoding rules as ``_decode_kernel``; each CD event adds +1 (ON) or
-    -1 (OFF) to ``hist[ylut[y] + xlut[x]]`` if inside the binned region. ``table`` is a
-    binning table (int32 of TABLE_SIZE): xlut at 0, ylut at TABLE_Y, the per-x shift
-    (x - x0) % factor at TABLE_SHIFT, and (factor, x0, x_lo, x_hi) at TABLE_GEOM: bin
-    column = (x - x0) // factor, and [x_lo, x_hi) the sensor columns that are binned.
-    Stops, without consuming it, at the first event word whose time is >= t_end
-    (BIN_PAST_END) or < t_reset (BIN_BACKWARD); events in [t_reset, t_late) are
-    counted late and dropped.
+    Same state and decoding rules as ``_decode_kernel``; each CD event on the sensor
+    adds +1 (ON) or -1 (OFF) to ``hist[row + column]`` when both are inside the binned
+    region; ``row`` and ``column`` come from the binning table (:func:`bin_table`:
+    columns at 0, rows at TABLE_Y, the per-x shift (x - x0) % factor at TABLE_SHIFT,
+    and (factor, x0, x_lo, x_hi) at TABLE_GEOM: bin column = (x - x0) // factor,
+    [x_lo, x_hi) the sensor columns that are binned). Outside the binned region a table
+    value is TABLE_OUT_CROP on that axis (on the sensor: the event is counted) or
+    negative (off the sensor: dropped, counted out of range). Bounds from ``info``
+    (INFO_T_END, INFO_T_LATE, INFO_T_RESET, us): stops, without consuming it, at the
+    first event word whose time is >= t_end (BIN_PAST_END) or < t_reset (BIN_BACKWARD);
+    events in [t_reset, t_late) are counted late and dropped.
 
-    Speed (measured in bench/bench_decode.py): the state lives in locals (few enough
-    to stay in registers); ``ready`` (time and row valid, first time seen, time in
-    [t_late, t_end)) is recomputed only by the words that change it; the dispatch is a
-    plain chain on the word type (a jump table), the rare cases handled after it; a
-    vector word adds one popcount per bin over a fixed number of bins (4 for the 4x4
-    binning; zeros past the last set bit land in the histogram's HIST_PAD tail), with
-    no data-dependent loop. Once everything is valid, an inner fast loop takes the
-    common words (ADDR_Y, ADDR_X, VECT_BASE_X, VECT_12, VECT_8, TIME_LOW) of rows and
-    columns inside the crop with no readiness tests at all; any other word, or one
-    that leaves the crop or the window's time span, drops back to the general loop,
-    which takes that word again.
+    Speed (measured in bench/bench_decode.py): ``ready`` (time and row valid, first
+    time seen, time in [t_late, t_end)) is recomputed only by the words that change it;
+    the rare cases are handled here, one word at a time. Once time and row are valid,
+    one of two inner loops takes the common words with no readiness tests at all, each
+    a function of its own (few enough values live that they stay in registers: 10-15%
+    faster than the same loops inlined here): :func:`_address_loop` (every call starts
+    with it, until the first vector word) for sensors that write one address per event,
+    :func:`_vector_loop` for rows of vector words. Any other word, an address off the
+    sensor or a time outside the window's span comes back here, which takes that word
+    again. Array indices are unsigned in the hot loops: numba adds a negative-index
+    wrap-around to every signed one (removing them: -30% of the time per event).
 
     Returns (position of the next word to decode, status).
     """
+    words = _as_words(payload)
+    t_end = info[INFO_T_END]
+    t_late = info[INFO_T_LATE]
+    t_reset = info[INFO_T_RESET]
     factor = np.int64(table[TABLE_GEOM])
     x0 = np.int64(table[TABLE_GEOM + 1])
     x_lo = np.int64(table[TABLE_GEOM + 2])
     x_hi = np.int64(table[TABLE_GEOM + 3])
+    trash = np.int64(hist.size - HIST_PAD)
     fmask = (1 << factor) - 1
     # 4 bins cover a 12-bit vector at any shift s < factor iff 4 * factor >= 12 + s.
     fast_ok = factor >= 4
-    y = state[_Y]
-    base = state[_BASE_X]
-    vpol = state[_POL]
+    y: ScalarInt = state[_Y]
+    base: ScalarInt = state[_BASE_X]
+    vpol: ScalarInt = state[_POL]
     flags = state[_FLAGS]
     epoch = state[_EPOCH]
     high = state[_HIGH12]
-    low = state[_LOW]
+    low: ScalarInt = state[_LOW]
     t = (epoch << 24) + (high << 12) + low
-    row = table[TABLE_Y + y]
+    row: ScalarInt = np.int64(table[TABLE_Y + y])
     n_on: ScalarInt = 0
-    n_fast = 0  # events binned by the fast loop
+    n_fast = 0  # events binned (or counted in the crop's margin) by the inner loops
     n_net: ScalarInt = 0  # their ON - OFF
     n_all = 0
     n_oor = 0
+    n_other = 0
+    if start == 0:  # a new payload: its first timed event is still to come
+        info[INFO_FIRST_T] = -1
     have_first = info[INFO_FIRST_T] >= 0
     time_ok = (flags & _HAVE_TIME) == _HAVE_TIME
     ready = time_ok and (flags & _HAVE_Y) != 0 and have_first and t_late <= t < t_end
     vready = ready and (flags & _HAVE_BASE) != 0
+    vectors = False  # a vector word was seen in this call: the vector loop from now on
     i = start
     status = BIN_DONE
     nw = words.size
     while i < nw:
-        if vready and fast_ok and row >= 0:
-            # The fast loop: time, row, base valid, t in [t_late, t_end), row in crop.
-            while i < nw:
-                w = np.int64(words[i])
-                typ = w >> 12
-                if typ == ADDR_Y:
-                    r2 = table[TABLE_Y + (w & 0x7FF)]
-                    if r2 < 0:
-                        break
-                    y = w & 0x7FF
-                    row = r2
-                elif typ == ADDR_X:
-                    c = table[w & 0x7FF]
-                    if c < 0:
-                        break
-                    s = ((w >> 10) & 2) - 1
-                    hist[np.uint64(row + c)] += s
-                    n_net += s
-                    n_fast += 1
-                elif typ == VECT_12 or typ == VECT_8:  # noqa: SIM109
-                    if base < x_lo or base + 12 > x_hi:
-                        break
-                    if typ == VECT_12:
-                        mask: ScalarInt = w & 0xFFF
-                        nbits = 12
-                    else:
-                        mask = w & 0xFF
-                        nbits = 8
-                    s = 2 * vpol - 1
-                    n = _popcount(mask)
-                    n_fast += n
-                    n_net += s * n
-                    c = np.uint64(row + table[base])
-                    m = mask << table[TABLE_SHIFT + base]
-                    hist[c] += s * _popcount(m & fmask)
-                    hist[c + np.uint64(1)] += s * _popcount((m >> factor) & fmask)
-                    hist[c + np.uint64(2)] += s * _popcount((m >> (2 * factor)) & fmask)
-                    hist[c + np.uint64(3)] += s * _popcount((m >> (3 * factor)) & fmask)
-                    base += nbits
-                elif typ == VECT_BASE_X:
-                    base = w & 0x7FF
-                    vpol = (w >> 11) & 1
-                elif typ == TIME_LOW:
-                    low = w & 0xFFF
-                    t = (epoch << 24) + (high << 12) + low
-                    if t >= t_end or t < t_late:
-                        ready = False
-                        vready = False
-                        i += 1
-                        break
-                else:
-                    break
-                i += 1
+        if ready and row >= 0 and not vectors:
+            # The address loop (its own function: few enough values to stay in registers).
+            i, low, row, y, dn, dn_net, dn_other, stop = _address_loop(
+                words, i, table, hist, trash, (epoch << 24) + (high << 12), t_late, t_end,
+                low, row, y,
+            )  # fmt: skip
+            n_fast += dn
+            n_net += dn_net
+            n_other += dn_other
+            t = (epoch << 24) + (high << 12) + low
+            if stop == _RUN_LATE:
+                ready = False
+                vready = False
+            elif stop == _RUN_VECTORS:
+                vectors = True
+            if i >= nw:
+                break
+        if vready and fast_ok and 0 <= row < TABLE_OUT_CROP and vectors:
+            # The vector loop (its own function, as the address loop).
+            i, low, row, y, base, vpol, dn, dn_net, stop = _vector_loop(
+                words, i, table, hist, (epoch << 24) + (high << 12), t_late, t_end,
+                low, row, y, base, vpol,
+            )  # fmt: skip
+            n_fast += dn
+            n_net += dn_net
+            t = (epoch << 24) + (high << 12) + low
+            if stop == _RUN_LATE:
+                ready = False
+                vready = False
             if i >= nw:
                 break
         w = np.int64(words[i])
@@ -599,24 +828,21 @@ def _bin_kernel(
         slow = False  # an event word while not ready: decided after the chain
         if typ == ADDR_Y:
             y = w & 0x7FF
-            row = table[TABLE_Y + y]
+            row = np.int64(table[TABLE_Y + y])
             if not flags & _HAVE_Y:
                 flags |= _HAVE_Y
                 ready = time_ok and have_first and t_late <= t < t_end
                 vready = ready and (flags & _HAVE_BASE) != 0
         elif typ == ADDR_X:
             if ready:
-                c = table[w & 0x7FF]
+                c = np.int64(table[w & 0x7FF])
                 p = (w >> 11) & 1
-                if (c | row) >= 0:
-                    hist[np.uint64(row + c)] += 2 * p - 1
+                if (c | row) >= 0:  # on the sensor: binned, or in a scratch element
+                    hist[np.uint64(min(row + c, trash))] += 2 * p - 1
                     n_on += p
                     n_all += 1
-                elif c == LUT_OUT_SENSOR or row == LUT_OUT_SENSOR:
+                else:
                     n_oor += 1
-                else:  # on the sensor, outside the crop
-                    n_on += p
-                    n_all += 1
             else:
                 slow = True
         elif typ == VECT_BASE_X:
@@ -624,31 +850,32 @@ def _bin_kernel(
             vpol = (w >> 11) & 1
             flags |= _HAVE_BASE
             vready = ready
+            vectors = True
         elif typ == VECT_12 or typ == VECT_8:  # noqa: SIM109 (plain compares in numba)
+            vectors = True
             if vready:
                 if typ == VECT_12:
-                    mask = w & 0xFFF
+                    mask: ScalarInt = w & 0xFFF
                     nbits = 12
                 else:
                     mask = w & 0xFF
                     nbits = 8
                 s = 2 * vpol - 1
                 if row >= 0 and base >= x_lo and base + nbits <= x_hi:
-                    # Every pixel of the word is binned: one popcount per bin.
+                    # Every pixel of the word is on the sensor: one popcount per bin.
                     n = _popcount(mask)
-                    c = np.uint64(row + table[base])
+                    cv = np.uint64(min(row + table[base], trash))
                     if factor == 4:
                         m = mask << ((base - x0) & 3)
-                        hist[c] += s * _popcount(m & 15)
-                        hist[c + np.uint64(1)] += s * _popcount((m >> 4) & 15)
-                        hist[c + np.uint64(2)] += s * _popcount((m >> 8) & 15)
-                        hist[c + np.uint64(3)] += s * _popcount((m >> 12) & 15)
+                        hist[cv] += s * _popcount(m & 15)
+                        hist[cv + np.uint64(1)] += s * _popcount((m >> 4) & 15)
+                        hist[cv + np.uint64(2)] += s * _popcount((m >> 8) & 15)
+                        hist[cv + np.uint64(3)] += s * _popcount((m >> 12) & 15)
                     else:
                         m = mask << ((base - x0) % factor)
-                        fmask = (1 << factor) - 1
                         for k in range((nbits + factor - 1) // factor + 1):
-                            hist[c + np.uint64(k)] += s * _popcount((m >> (k * factor)) & fmask)
-                elif row == LUT_OUT_SENSOR or base >= 2048:
+                            hist[cv + np.uint64(k)] += s * _popcount((m >> (k * factor)) & fmask)
+                elif row < 0 or base >= 2048:
                     n = 0
                     n_oor += _popcount(mask)
                 else:  # partly outside the sensor or the crop: pixel by pixel
@@ -656,13 +883,12 @@ def _bin_kernel(
                     while mask:
                         b = _popcount((mask & -mask) - 1)  # lowest set bit
                         mask &= mask - 1
-                        c2 = table[base + b]
-                        if c2 == LUT_OUT_SENSOR:
+                        c2 = np.int64(table[base + b])
+                        if c2 < 0:
                             n_oor += 1
                         else:
                             n += 1
-                            if row >= 0 and c2 >= 0:
-                                hist[row + c2] += s
+                            hist[np.uint64(min(row + c2, trash))] += s
                 n_all += n
                 n_on += n * vpol
                 base += nbits
@@ -693,7 +919,7 @@ def _bin_kernel(
             if not time_ok:
                 state[_C_TRIG_NO_TIME] += 1
         elif typ == OTHERS or typ == CONTINUED_4 or typ == CONTINUED_12:  # noqa: SIM109
-            state[_C_OTHER] += 1
+            n_other += 1
         else:
             state[_C_UNKNOWN] += 1
         if slow:
@@ -724,7 +950,7 @@ def _bin_kernel(
                 else:
                     ready = True
                     vready = (flags & _HAVE_BASE) != 0
-                    continue  # the same word again, now on the fast path
+                    continue  # the same word again, now on an inner loop
             if typ != ADDR_X:
                 base += 12 if typ == VECT_12 else 8
         i += 1
@@ -736,6 +962,7 @@ def _bin_kernel(
     state[_HIGH12] = high
     state[_LOW] = low
     state[_C_OUT_OF_RANGE] += n_oor
+    state[_C_OTHER] += n_other
     on_fast = (n_fast + n_net) >> 1
     info[INFO_ON] += n_on + on_fast
     info[INFO_OFF] += n_all - n_on + n_fast - on_fast

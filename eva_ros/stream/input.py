@@ -52,7 +52,7 @@ from eva_ros.stream.decode import (
     check_geometry,
     decode_mono,
 )
-from eva_ros.stream.evt3 import Evt3Counters
+from eva_ros.stream.evt3 import Evt3Counters, Words
 from eva_ros.stream.image import (
     MAX_PIXELS,
     ImageConfig,
@@ -403,7 +403,10 @@ class EventInput:
                 return self._drop_unsequenced('unknown_encoding', f'seq {seq}: {e}')
             except GeometryError as e:
                 return self._drop_unsequenced('bad_geometry', f'seq {seq}: {e}')
-        if self._next_seq(seq, stamp_ns):
+        last = self._last_seq
+        if last is not None and seq == last + 1:  # the next packet: nothing to count
+            self._unsequenced = 0
+        elif self._next_seq(seq, stamp_ns):
             return []
         if self._last_stamp is not None and stamp_ns < self._last_stamp:
             back = self._last_stamp - stamp_ns
@@ -419,9 +422,16 @@ class EventInput:
                 return []
             self._restart(f'header stamp went back by {back / 1e9:.3f} s')
         self._last_seq = seq
-        words = self._check(seq, encoding, width, height, payload)
-        if words is None:
-            return []
+        try:  # (self.decoder, not d: the seq or stamp may have restarted the stream)
+            words = self.decoder.check(encoding, width, height, payload)
+        except DecodeError as e:  # check changed nothing: counted and logged by reason
+            restarted = self._rejected(e, seq, encoding, width, height, payload)
+            if restarted is None:
+                return []
+            words = restarted
+        else:
+            if self._pending_geometry is not None:  # a good packet: no new size pending
+                self._pending_geometry, self._pending_count = None, 0
         self._last_stamp = stamp_ns
         if self.builder is None:  # the stream's first packet
             self.builder = WindowBuilder(
@@ -480,22 +490,21 @@ class EventInput:
         self._unsequenced = 0
         return False
 
-    def _check(
-        self, seq: int, encoding: str, width: int, height: int, payload: Payload
-    ) -> np.ndarray | None:
-        """The packet's words (:meth:`StreamDecoder.check`), or None if it was dropped
-        (counted by reason and logged). A new sensor size or encoding is taken after
-        ``geometry_confirm`` packets in a row (the stream restarts); before, dropped."""
+    def _rejected(
+        self, error: DecodeError, seq: int, encoding: str, width: int, height: int,
+        payload: Payload,
+    ) -> Words | None:  # fmt: skip
+        """A packet :meth:`StreamDecoder.check` raised ``error`` for: dropped (counted by
+        reason and logged), None; or, after ``geometry_confirm`` packets in a row with a
+        new sensor size or encoding, the stream restarted with it and its words."""
         d = self.decoder
-        try:
-            words = d.check(encoding, width, height, payload)
-        except UnknownEncodingError as e:
-            self._drop('unknown_encoding', f'seq {seq}: {e}')
+        if isinstance(error, UnknownEncodingError):
+            self._drop('unknown_encoding', f'seq {seq}: {error}')
             return None
-        except GeometryError as e:
-            self._drop('bad_geometry', f'seq {seq}: {e}')
+        if isinstance(error, GeometryError):
+            self._drop('bad_geometry', f'seq {seq}: {error}')
             return None
-        except StreamChangedError:
+        if isinstance(error, StreamChangedError):
             new = (width, height, encoding)
             if new != self._pending_geometry:
                 self._pending_geometry, self._pending_count = new, 0
@@ -508,13 +517,16 @@ class EventInput:
                 )
                 return None
             self._restart(f'sensor changed to {width}x{height} {encoding!r}')
-            return self._check(seq, encoding, width, height, payload)  # starts the stream
-        except DecodeError as e:  # the payload does not fit the encoding
-            self._pending_geometry, self._pending_count = None, 0  # not a new size
-            self._drop('truncated', f'seq {seq}: {e}')
-            return None
-        self._pending_geometry, self._pending_count = None, 0
-        return words
+            try:  # starts the new stream
+                words = self.decoder.check(encoding, width, height, payload)
+            except DecodeError as e:
+                return self._rejected(e, seq, encoding, width, height, payload)
+            self._pending_geometry, self._pending_count = None, 0
+            return words
+        # The payload does not fit the encoding.
+        self._pending_geometry, self._pending_count = None, 0  # not a new size
+        self._drop('truncated', f'seq {seq}: {error}')
+        return None
 
     def push_events(
         self, stamp_ns: int, events: np.ndarray, width: int, height: int

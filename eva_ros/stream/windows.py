@@ -45,10 +45,14 @@ from eva_ros.stream.evt3 import (
     INFO_ON,
     INFO_OUT_OF_RANGE,
     INFO_SIZE,
+    INFO_T_END,
+    INFO_T_LATE,
+    INFO_T_RESET,
     LUT_OUT_CROP,
     LUT_OUT_SENSOR,
     LUT_SIZE,
-    ScalarInt,
+    Words,
+    bin_kernel,
     bin_table,
 )
 
@@ -157,12 +161,16 @@ def binning(width: int, height: int, size: int = 80) -> Binning:
 def _bin_arrays(
     x: np.ndarray, y: np.ndarray, p: np.ndarray, t: np.ndarray, start: int,
     width: int, height: int, xlut: np.ndarray, ylut: np.ndarray, hist: np.ndarray,
-    t_end: ScalarInt, t_late: ScalarInt, t_reset: ScalarInt, info: np.ndarray,
+    info: np.ndarray,
 ) -> tuple[int, int]:  # fmt: skip
-    """Bin events[start:] into ``hist`` until one at/past t_end or before t_reset.
+    """Bin events[start:] into ``hist`` until one at/past t_end or before t_reset (us,
+    from ``info`` as the fused EVT3 kernel reads them).
 
-    Returns (position, status) as the fused EVT3 kernel (``evt3._bin_kernel``).
+    Returns (position, status) as the fused EVT3 kernel (``evt3.bin_kernel``).
     """
+    t_end = info[INFO_T_END]
+    t_late = info[INFO_T_LATE]
+    t_reset = info[INFO_T_RESET]
     for i in range(start, x.size):
         ti = t[i]
         if info[INFO_FIRST_T] < 0:
@@ -200,33 +208,37 @@ def bin_events(events: np.ndarray, grid: Binning) -> np.ndarray:
     hist = np.zeros(grid.size * grid.size, dtype=np.int32)
     info = np.zeros(INFO_SIZE, dtype=np.int64)
     xlut, ylut = grid.luts
-    big = np.int64(1) << 62
+    big = 1 << 62
+    info[INFO_T_END], info[INFO_T_LATE], info[INFO_T_RESET] = big, -big, -big
     _bin_arrays(
         events['x'], events['y'], events['p'], events['t'], 0, grid.width, grid.height,
-        xlut, ylut, hist, big, -big, -big, info,
+        xlut, ylut, hist, info,
     )  # fmt: skip
     return hist.reshape(grid.size, grid.size)
 
 
 @numba.njit(cache=True, nogil=True)
-def _scale_int32(counts: np.ndarray, scale: np.float32, frame: np.ndarray) -> None:
-    """frame = clip(float32(counts) * scale, -1, 1), flat, in one pass."""
-    for i in range(counts.size):
-        v = np.float32(counts[i]) * scale
-        frame[i] = min(max(v, np.float32(-1.0)), np.float32(1.0))
+def _scale_int32(counts: np.ndarray, scale: float, frame: np.ndarray) -> None:
+    """frame = clip(float32(counts) * float32(scale), -1, 1), C-contiguous arrays of one
+    shape, in one pass."""
+    c = counts.reshape(counts.size)
+    f = frame.reshape(frame.size)
+    s = np.float32(scale)  # (a float, not a numpy scalar, to the call: ~0.2 us less)
+    for i in range(c.size):
+        v = np.float32(c[i]) * s
+        f[i] = min(max(v, np.float32(-1.0)), np.float32(1.0))
 
 
 def scale_counts(counts: np.ndarray, config: EventTensorConfig) -> np.ndarray:
     """Scale int32 net counts to float32 in [-1, 1]: clip(count / full_scale, -1, 1)."""
-    scale = np.float32(1.0 / config.full_scale)
     if counts.dtype == np.int32 and counts.flags.c_contiguous:
-        # One pass instead of numpy's three (astype, multiply, clip): ~2.5 us, not
-        # ~5.7, per 80x80 window; the same float32 arithmetic, so the same bits.
+        # One pass instead of numpy's three (astype, multiply, clip): ~1 us, not ~5.7,
+        # per 80x80 window; the same float32 arithmetic, so the same bits.
         frame = np.empty(counts.shape, dtype=np.float32)
-        _scale_int32(counts.reshape(-1), scale, frame.reshape(-1))
+        _scale_int32(counts, 1.0 / config.full_scale, frame)
         return frame
     frame = counts.astype(np.float32)
-    frame *= scale
+    frame *= np.float32(1.0 / config.full_scale)
     np.clip(frame, -1.0, 1.0, out=frame)
     return frame
 
@@ -350,7 +362,7 @@ class WindowBuilder:
         self._hist = np.zeros(config.size * config.size + HIST_PAD, dtype=np.int32)
         self._info = np.zeros(INFO_SIZE, dtype=np.int64)
         self._index: int | None = None
-        self._bounds = (_LOW, _LOW, _LOW)  # t_end, t_late, t_reset of the open window
+        self._open(None)  # the open window's bounds, in _info where the kernels read them
         self.first_t_us: int | None = None
         """Sensor time (us) of the first event of the last push (None: no event)."""
         self.restart_split = 0
@@ -379,29 +391,30 @@ class WindowBuilder:
 
     def _open(self, index: int | None) -> None:
         self._index = index
+        info = self._info
         if index is None:  # the first event stops the kernel: it opens a window
-            self._bounds = (_LOW, _LOW, _LOW)
+            info[INFO_T_END] = info[INFO_T_LATE] = info[INFO_T_RESET] = _LOW
         else:
             t0 = index * self.config.window_us
-            self._bounds = (t0 + self.config.window_us, t0, t0 - self.max_backstep_us)
+            info[INFO_T_END] = t0 + self.config.window_us
+            info[INFO_T_LATE] = t0
+            info[INFO_T_RESET] = t0 - self.max_backstep_us
 
     def _emit(self, index: int, out: list[RawWindow]) -> None:
         """Close window ``index`` (the open one) into ``out``."""
         info = self._info
         w = self.config.window_us
         n = self.config.size
-        n_on, n_off = int(info[INFO_ON]), int(info[INFO_OFF])
-        out.append(
-            RawWindow(
-                index=index, t_start_us=index * w, t_end_us=(index + 1) * w,
-                counts=self._hist[: n * n].reshape(n, n).copy(),
-                n_on=n_on, n_off=n_off,
-            )  # fmt: skip
-        )
+        n_on, n_off = info.item(INFO_ON), info.item(INFO_OFF)
+        # The closed window keeps the histogram's buffer as its counts, the next one
+        # gets a fresh zeroed one: ~0.4 us, where copying and clearing cost ~2.7.
+        hist = self._hist
+        self._hist = np.zeros(hist.size, dtype=np.int32)
+        out.append(RawWindow(index, index * w, (index + 1) * w, hist[: n * n].reshape(n, n),
+                             n_on, n_off))  # fmt: skip
         self._stats.windows += 1
         if n_on + n_off == 0:
             self._stats.empty_windows += 1
-        self._hist[:] = 0
         info[INFO_ON] = 0
         info[INFO_OFF] = 0
 
@@ -433,32 +446,32 @@ class WindowBuilder:
         else:
             self._restart(t, out)
 
-    def _first(self) -> None:
-        first = int(self._info[INFO_FIRST_T])
-        self.first_t_us = first if first >= 0 else None
-
-    def push_evt3(self, decoder: StreamDecoder, words: np.ndarray) -> list[RawWindow]:
-        """Decode EVT3 ``words`` (uint16, as :meth:`StreamDecoder.check` gives them) with
+    def push_evt3(self, decoder: StreamDecoder, words: Words) -> list[RawWindow]:
+        """Decode EVT3 ``words`` (as :meth:`StreamDecoder.check` gives them) with
         the stream's decoder straight into windows; return the windows this closed,
         oldest first.
 
-        The one call into the decoder is :meth:`StreamDecoder.bin_evt3`, again after
-        each window this closes (it stops at the first event past the open window).
+        One call of the fused kernel on the decoder's state (what
+        :meth:`StreamDecoder.bin_evt3` calls, here without its two calls around it: a
+        packet per ms), again after each window this closes (it stops at the first event
+        past the open window).
+
+        Raises:
+            DecodeError: the stream is not an EVT3 stream.
         """
-        # The per-packet path: kept to one kernel call and a few attribute reads
-        # (a packet per ms; its Python overhead is a few us).
+        evt3 = decoder.evt3
+        info = self._info  # (the bounds are there; INFO_FIRST_T reset by the call at word 0)
+        if evt3 is None:
+            decoder.bin_evt3(words, 0, self._table, self._hist, info)  # raises: says why
+            return []
+        state = evt3.state
         out: list[RawWindow] = []
-        info = self._info
-        info[INFO_FIRST_T] = -1
-        table, hist = self._table, self._hist
-        t_end, t_late, t_reset = self._bounds
-        pos, status, t = decoder.bin_evt3(words, 0, table, hist, t_end, t_late, t_reset, info)
-        while status != BIN_DONE:
-            self._stopped(status, t, out)
-            t_end, t_late, t_reset = self._bounds
-            pos, status, t = decoder.bin_evt3(words, pos, table, hist, t_end, t_late, t_reset,
-                                              info)  # fmt: skip
-        self._first()
+        pos, status = bin_kernel(words, 0, state, self._table, self._hist, info)
+        while status != BIN_DONE:  # one packet in 20: it closes a window
+            self._stopped(status, evt3.time_us, out)
+            pos, status = bin_kernel(words, pos, state, self._table, self._hist, info)
+        first = info.item(INFO_FIRST_T)
+        self.first_t_us = first if first >= 0 else None
         return out
 
     def push_events(self, events: np.ndarray) -> list[RawWindow]:
@@ -468,12 +481,13 @@ class WindowBuilder:
         out: list[RawWindow] = []
         info = self._info
         info[INFO_FIRST_T] = -1
-        args = (g.width, g.height, self._xlut, self._ylut, self._hist)
-        pos, status = _bin_arrays(x, y, p, t, 0, *args, *self._bounds, info)
+        args = (g.width, g.height, self._xlut, self._ylut)
+        pos, status = _bin_arrays(x, y, p, t, 0, *args, self._hist, info)
         while status != BIN_DONE:
-            self._stopped(status, int(t[pos]), out)
-            pos, status = _bin_arrays(x, y, p, t, pos, *args, *self._bounds, info)
-        self._first()
+            self._stopped(status, int(t[pos]), out)  # (a new histogram when it closed one)
+            pos, status = _bin_arrays(x, y, p, t, pos, *args, self._hist, info)
+        first = info.item(INFO_FIRST_T)
+        self.first_t_us = first if first >= 0 else None
         return out
 
     def close_until(self, t_us: int) -> list[RawWindow]:
@@ -507,15 +521,20 @@ class FrameStack:
 
     def clear(self) -> None:
         """Forget the frames (time went back or jumped: they are not neighbours)."""
-        self._frames[:] = 0
+        self._frames = np.zeros_like(self._frames)  # (never writes an array it returned)
 
     def push(self, frame: np.ndarray) -> np.ndarray:
         """Add the newest frame ((size, size) or (channels, size, size)); return a new
         stacked array."""
         f, c = self._frames, self._c
-        f[:-c] = f[c:].copy()
-        f[-c:] = frame.reshape(c, f.shape[1], f.shape[2])
-        return f.copy()
+        new = np.empty_like(f)
+        if len(f) > c:
+            new[:-c] = f[c:]
+        new[-c:] = frame.reshape(c, f.shape[1], f.shape[2])
+        self._frames = new
+        # One frame (k = 1): the stack keeps nothing of it for later, so the array is
+        # the caller's; with older frames the caller gets a copy of the stack's own.
+        return new if len(new) == c else new.copy()
 
 
 # ----------------------------------------------------------------------------- clock
@@ -576,22 +595,23 @@ class OffsetEstimator:
     def update(self, stamp_ns: int, sensor_t_us: int) -> bool:
         """Add one measurement; return True if it restarted the estimate (a jump)."""
         m = float(stamp_ns - sensor_t_us * 1000)
-        if self.offset_ns is None:
+        offset = self.offset_ns  # (locals: this runs once per packet)
+        if offset is None:
             self.offset_ns = m
             return False
-        if abs(m - self.offset_ns) > self.jump_ns:
+        step = m - offset
+        if abs(step) > self.jump_ns:
             self.outliers += 1
             self._streak += 1
             if self._streak >= self.confirm:
-                jump = m - self.offset_ns
                 self.resets += 1
-                self.last_reset_reason = f'clock offset jumped by {jump / 1e9:+.3f} s'
+                self.last_reset_reason = f'clock offset jumped by {step / 1e9:+.3f} s'
                 self.offset_ns = m
                 self._streak = 0
                 return True
             return False
         self._streak = 0
-        self.offset_ns += self.alpha * (m - self.offset_ns)
+        self.offset_ns = offset + self.alpha * step
         return False
 
     def to_ros_ns(self, sensor_t_us: int) -> int | None:

@@ -14,7 +14,7 @@ from eva_ros.stream.decode import (
     decode_legacy_array,
     decode_mono,
 )
-from eva_ros.stream.evt3 import INFO_SIZE, encode_evt3
+from eva_ros.stream.evt3 import INFO_SIZE, encode_evt3, payload_words
 from eva_ros.stream.windows import binning
 
 
@@ -85,8 +85,11 @@ def test_stream_decoder_check_kinds_and_words():
     with pytest.raises(DecodeError, match='odd byte count 3'):
         dec.check('evt3', 320, 320, bytes(3))
     assert dec.encoding is None and dec.evt3 is None  # a bad first packet starts nothing
-    words = dec.check('evt3', 320, 320, np.array([0x8001, 0x6002], '<u2').tobytes())
-    assert words.dtype == np.dtype('<u2') and words.tolist() == [0x8001, 0x6002]
+    payload = np.array([0x8001, 0x6002], '<u2').tobytes()
+    words = dec.check('evt3', 320, 320, payload)
+    assert words.obj is payload  # a view of the bytes: the fused kernel reads them as words
+    assert payload_words(words).tolist() == [0x8001, 0x6002]
+    assert dec.check('evt3', 320, 320, bytearray(payload)).tolist() == [0x8001, 0x6002]
     assert (dec.encoding, dec.width, dec.height) == ('evt3', 320, 320)
     with pytest.raises(StreamChangedError, match='sensor size changed from 320x320 to 640x480'):
         dec.check('evt3', 640, 480, b'')
@@ -105,7 +108,7 @@ def test_stream_decoder_bins_evt3_only():
     mono = StreamDecoder()
     words = mono.check('mono', 320, 320, b'')
     with pytest.raises(DecodeError, match="bin_evt3 on a stream of encoding 'mono', not evt3"):
-        mono.bin_evt3(words, 0, grid.table, hist, 1 << 62, 0, 0, info)
+        mono.bin_evt3(words, 0, grid.table, hist, info)
     mono.resync()  # nothing to forget in a 'mono' stream
 
 

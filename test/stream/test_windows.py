@@ -13,6 +13,9 @@ from eva_ros.stream.evt3 import (
     INFO_OFF,
     INFO_ON,
     INFO_SIZE,
+    INFO_T_END,
+    INFO_T_LATE,
+    INFO_T_RESET,
     Evt3Decoder,
     Evt3Encoder,
     payload_words,
@@ -155,10 +158,14 @@ def test_fused_binning_equals_decode_then_bin(rng, width, height):
         expected = bin_events(events, grid)
         hist = np.zeros(80 * 80 + HIST_PAD, dtype=np.int32)
         info = np.zeros(INFO_SIZE, dtype=np.int64)
-        pos, status, t_stop = b.bin_into(words, 0, grid.table, hist, BIG, -BIG, -BIG, info)
+        info[INFO_T_END], info[INFO_T_LATE], info[INFO_T_RESET] = BIG, -BIG, -BIG
+        pos, status, t_stop = b.bin_into(words, 0, grid.table, hist, info)
         assert (pos, status, t_stop) == (words.size, 0, 0)
         np.testing.assert_array_equal(hist[: 80 * 80].reshape(80, 80), expected)
-        assert not hist[80 * 80 :].any()  # the scratch tail only ever gets zeros
+        # The scratch tail gets zeros from vector words, and the events outside the
+        # binned region: their net count.
+        net = 2 * np.count_nonzero(events['p'] == 1) - events.size
+        assert hist[80 * 80 :].sum() == net - expected.sum()
         assert info[INFO_ON] == np.count_nonzero(events['p'] == 1)
         assert info[INFO_OFF] == np.count_nonzero(events['p'] == 0)
         assert a.counters == b.counters, trial
@@ -214,7 +221,9 @@ def test_fused_windows_equal_decode_then_array_windows(rng, width, height, high_
         for a, b in zip(expected, got, strict=True):
             np.testing.assert_array_equal(a.counts, b.counts)
             assert (a.n_on, a.n_off) == (b.n_on, b.n_off)
-        assert not wb._hist[cfg.size * cfg.size :].any()  # the scratch tail stays zero
+        g = wb.grid
+        if g.x0 <= 0 and g.y0 <= 0:  # no crop: the scratch tail only ever gets zeros
+            assert not wb._hist[cfg.size * cfg.size :].any()
         assert dataclasses.replace(wb.stats, out_of_range_events=0) == wb_arr.stats
         assert dec.counters == ref.counters
         assert dec.evt3.time_us == ref.time_us
