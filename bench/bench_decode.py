@@ -37,6 +37,7 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
+import struct
 import sys
 import time
 
@@ -745,8 +746,37 @@ def main(argv=None) -> int:
     print(f'  as the node, 20 packets of 1 ms: {lat_packets * 1e3:.3f} ms of work in all; '
           f'closing packet (1 ms of the next window) decoded + frame scaled: '
           f'{lat_close * 1e3:.3f} ms')
+    cdr_read()
     print(NOTES)
     return 0
+
+
+def cdr_read(repeats: int = 5, n: int = 5000) -> None:
+    """The engine's first step per packet: the EventPacket's fields from its CDR bytes
+    (a 20 kB packet, as at 10 M events/s), fast path and full reader side by side."""
+    from eva_ros.stream.cdr import read_event_packet
+
+    payload = bytes(20_000)
+    frame = b'event_camera_optical_frame\x00'
+    head = b'\x00\x01\x00\x00' + struct.pack('<iII', 1_800_000_000, 5, len(frame)) + frame
+    head += b'\x00' * (-(len(head) - 4) % 4) + struct.pack('<II', 320, 320)
+    head += b'\x00' * (-(len(head) - 4) % 8) + struct.pack('<QQI', 7, 0, 5) + b'evt3\x00\x00'
+    head += b'\x00' * (-(len(head) - 4) % 4) + struct.pack('<I', len(payload))
+    raw = head + payload
+    assert bytes(read_event_packet(raw).events) == payload
+    as_view = memoryview(bytearray(raw))  # not bytes: the full reader
+    out = {}
+    for name, buf in (('fast path (bytes, as DDS hands them over)', raw),
+                      ('full reader', as_view)):
+        times = []
+        for _ in range(repeats):
+            t = time.process_time()
+            for _ in range(n):
+                read_event_packet(buf)
+            times.append((time.process_time() - t) / n * 1e6)
+        out[name] = min(times)
+    print('\nEventPacket fields from CDR, per packet: ' + '; '.join(
+        f'{k} {v:.2f} us' for k, v in out.items()))
 
 
 if __name__ == '__main__':

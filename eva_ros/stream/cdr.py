@@ -139,12 +139,76 @@ class _Reader:
         return sec * 1_000_000_000 + nanosec
 
 
+_STAMP_LEN = struct.Struct('<iII')  # header.stamp, then the frame_id's length
+_U32 = struct.Struct('<I')
+_layouts: dict[tuple[int, int], tuple[struct.Struct, int, int]] = {}
+
+
+def _layout(frame_len: int, enc_len: int) -> tuple[struct.Struct, int, int]:
+    """For a little-endian EventPacket whose frame_id and encoding (NUL included) take
+    these many bytes: the Struct of (height, width, seq, time_base, encoding length)
+    from the end of the frame_id, the offset of the encoding's first byte and of the
+    events' length (the CDR alignment, relative to byte 4, worked once)."""
+    key = (frame_len, enc_len)
+    got = _layouts.get(key)
+    if got is None:
+        pos = 16 + frame_len  # after the stamp, the frame_id's length and its bytes
+        pad32 = -(pos - 4) % 4
+        pad64 = -(pos + pad32 + 8 - 4) % 8
+        head = struct.Struct(f'<{pad32}xII{pad64}xQQI')
+        enc = pos + head.size
+        after = enc + enc_len + 1  # the encoding, then is_bigendian
+        events_len = after + -(after - 4) % 4
+        got = (head, enc, events_len)
+        if len(_layouts) < 64:  # a few frame_id / encoding pairs in any real system
+            _layouts[key] = got
+    return got
+
+
+def _fast_event_packet(buf: Payload) -> EventPacketFields | None:
+    """:func:`read_event_packet` for the common case (little-endian CDR, ASCII
+    frame_id and encoding of sane lengths, every field inside ``buf``); None when any
+    of that does not hold (the full reader then decides, with its message)."""
+    if type(buf) is not bytes or len(buf) < 24 or buf[0:2] != b'\x00\x01':
+        return None
+    sec, nanosec, frame_len = _STAMP_LEN.unpack_from(buf, 4)
+    if not 0 < frame_len <= 4096 or nanosec >= 1_000_000_000:
+        return None
+    pos = 16 + frame_len
+    # the encoding's length is read where it would be for its frame_id length
+    head, enc, _ = _layout(frame_len, 0)
+    if enc > len(buf):
+        return None
+    height, width, seq, time_base, enc_len = head.unpack_from(buf, pos)
+    if not 0 < enc_len <= 256:
+        return None
+    head, enc, events_len = _layout(frame_len, enc_len)
+    end_enc = enc + enc_len
+    if events_len + 4 > len(buf) or buf[pos - 1] != 0 or buf[end_enc - 1] != 0:
+        return None
+    (n,) = _U32.unpack_from(buf, events_len)
+    start = events_len + 4
+    if start + n > len(buf):
+        return None
+    try:
+        frame_id = buf[16:pos - 1].decode('ascii')
+        encoding = buf[enc:end_enc - 1].decode('ascii')
+    except UnicodeDecodeError:
+        return None
+    return EventPacketFields(sec * 1_000_000_000 + nanosec, frame_id, height, width, seq,
+                             time_base, encoding, bool(buf[end_enc]),
+                             memoryview(buf)[start:start + n])
+
+
 def read_event_packet(buf: Payload) -> EventPacketFields:
     """The fields of a serialized EventPacket; ``events`` is a view into ``buf``.
 
     Raises:
         DecodeError: the bytes are not a whole EventPacket (names the problem).
     """
+    fast = _fast_event_packet(buf)
+    if fast is not None:
+        return fast
     r = _Reader(buf, 'EventPacket')
     stamp = r.stamp_ns()
     frame_id = r.string()

@@ -322,3 +322,37 @@ def test_compressed_any_damage_a_decode_error_or_a_frame(codec, flips, cut, fmt)
         return
     assert tensor.shape == (3, 16, 16) and tensor.dtype == np.float32
     assert np.isfinite(tensor).all() and tensor.min() >= -1 and tensor.max() <= 1
+
+
+# -- the EventPacket reader's fast path agrees with the full one ---------------------------
+def _full_reader(raw: bytes):
+    """read_event_packet without its fast path (a bytearray never takes it)."""
+    return read_event_packet(bytearray(raw))
+
+
+@FAST
+@given(frame_id=st.text(st.characters(codec='ascii'), max_size=40),
+       encoding=st.text(st.characters(codec='ascii'), max_size=12),
+       payload=st.binary(max_size=64), seq=st.integers(0, 2**64 - 1),
+       sec=st.integers(-2**31, 2**31 - 1), nanosec=st.integers(0, 999_999_999),
+       cut=st.integers(0, 200))
+def test_the_fast_event_packet_reader_is_the_full_one(frame_id, encoding, payload, seq, sec,
+                                                      nanosec, cut):
+    from eva_ros.stream.cdr import _fast_event_packet
+
+    cls = typestore().types['event_camera_msgs/msg/EventPacket']
+    header = typestore().types['std_msgs/msg/Header'](
+        stamp=typestore().types['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec),
+        frame_id=frame_id)
+    msg = cls(header=header, height=480, width=640, seq=seq, time_base=7, encoding=encoding,
+              is_bigendian=False, events=np.frombuffer(payload, np.uint8))
+    raw = bytes(typestore().serialize_cdr(msg, 'event_camera_msgs/msg/EventPacket'))
+    fast, full = _fast_event_packet(raw), _full_reader(raw)
+    assert fast is not None
+    assert fast._replace(events=bytes(fast.events)) == full._replace(events=bytes(full.events))
+    # cut anywhere: the fast path answers only what the full reader reads the same
+    short = raw[:max(0, len(raw) - cut)]
+    got = _fast_event_packet(short)
+    if got is not None:
+        want = _full_reader(short)
+        assert got._replace(events=bytes(got.events)) == want._replace(events=bytes(want.events))
