@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 BAG ?= bags/throw_000
 
-.PHONY: venv demo test lint bench clean
+.PHONY: venv demo test lint bench clean mutants
 
 venv:
 	@tools/setup_venv.sh
@@ -23,6 +23,11 @@ lint: venv
 
 bench: venv
 	@for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+
+# mutation testing, on demand (slow: a test run per mutant; see tools/mutants.sh), e.g.
+# make mutants MODULES=eva_ros/stream/sync.py BUDGET_S=1800
+mutants: venv
+	@MODULES="$(MODULES)" tools/mutants.sh
 
 clean:
 	rm -rf build install log .pytest_cache

@@ -169,7 +169,12 @@ def spawn(tmp_path):
 # -- probe ------------------------------------------------------------------------------
 class Probe:
     """A node in the test process (own context, own executor thread) that records what
-    it receives: (topic, receive monotonic ns, message or bytes)."""
+    it receives: (topic, receive monotonic ns, message or bytes).
+
+    An exception in its executor thread (a callback that raised, the executor failing)
+    stops the thread; it is kept and raised as an AssertionError by the next
+    :meth:`messages`, wait or :meth:`call`, and at :meth:`close`: a probe that stopped
+    receiving must fail the test, not leave it waiting for messages."""
 
     def __init__(self, name: str = 'probe'):
         import rclpy
@@ -183,6 +188,8 @@ class Probe:
         self.lock = threading.Lock()
         self.received: dict[str, list] = {}
         self.subs = {}
+        self.error: BaseException | None = None
+        self._closing = False
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
 
@@ -192,8 +199,17 @@ class Probe:
         try:
             while self.context.ok():
                 self.executor.spin_once(timeout_sec=0.05)
-        except (ExternalShutdownException, Exception):  # teardown races only
-            pass
+        except ExternalShutdownException:
+            pass  # the context went down (close)
+        except Exception as exc:
+            if not self._closing:  # not a teardown race: kept for the test to fail on
+                self.error = exc
+
+    def check(self) -> None:
+        """Raise AssertionError if the executor thread died of an exception."""
+        if self.error is not None:
+            raise AssertionError(f'the probe stopped receiving: {type(self.error).__name__}: '
+                                 f'{self.error}') from self.error
 
     def subscribe(self, topic: str, msg_cls, qos, raw: bool = False):
         self.received[topic] = []
@@ -207,15 +223,16 @@ class Probe:
         return self.subs[topic]
 
     def messages(self, topic: str) -> list:
+        self.check()
         with self.lock:
             return list(self.received[topic])
 
     def wait_for_publisher(self, topic: str, timeout: float = 15.0) -> None:
-        self.wait(lambda: self.subs[topic].get_publisher_count() > 0, timeout,
+        self.wait(lambda: self.check() or self.subs[topic].get_publisher_count() > 0, timeout,
                   f'no publisher matched on {topic}')
 
     def wait_for_count(self, topic: str, n: int, timeout: float) -> list:
-        self.wait(lambda: len(self.received[topic]) >= n, timeout,
+        self.wait(lambda: len(self.messages(topic)) >= n, timeout,
                   f'fewer than {n} messages on {topic}')
         return self.messages(topic)
 
@@ -232,15 +249,17 @@ class Probe:
         if not client.wait_for_service(timeout_sec=timeout):
             raise AssertionError(f'service {name} not available')
         future = client.call_async(srv_cls.Request())
-        self.wait(future.done, timeout, f'no answer from {name}')
+        self.wait(lambda: self.check() or future.done(), timeout, f'no answer from {name}')
         return future.result()
 
     def close(self):
         import rclpy
 
+        self._closing = True
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
         self._thread.join(timeout=5)
+        self.check()
 
 
 @pytest.fixture
@@ -408,3 +427,8 @@ def sensor_bag(path, seconds=1.0, storage='mcap', version=9, seed=7):
              for k in range(int(seconds * 50))]
     msgs.sort(key=lambda m: m[1])
     return write_bag(path, BAG_TOPICS, msgs, storage=storage, version=version)
+
+
+def stamp_ns(msg) -> int:
+    """A stamped message's header stamp, in ns."""
+    return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec

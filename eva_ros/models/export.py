@@ -9,7 +9,10 @@ an ONNX file is checked against its checkpoint like the checkpoint itself.
 Reading the metadata (:func:`read_metadata`, what the ONNX backend calls) needs
 neither torch nor onnx; exporting and checking import them when called.
 
-Command: ``eva_ros export CKPT [-o OUT.onnx]`` (default: CKPT with suffix .onnx).
+Command: ``eva_ros export CKPT [-o OUT.onnx]`` (default: CKPT with suffix .onnx). The
+graph is checked against torch (:func:`check_export`) before it is written: one that
+differs by :data:`CHECK_ATOL` or more, or gives non-finite outputs, is not written, and
+the command exits 1.
 """
 
 from __future__ import annotations
@@ -180,16 +183,17 @@ def main(argv: list[str] | None = None) -> int:
     try:
         ckpt = load_checkpoint(args.checkpoint)
         out = Path(args.out) if args.out else Path(args.checkpoint).with_suffix('.onnx')
-        export_onnx(ckpt, out, args.opset)
-        msg = f'wrote {out} ({out.stat().st_size / 1e6:.2f} MB, {ckpt.config.name})'
-        if not args.no_check:
-            diff = check_export(ckpt, out)
+        data = export_bytes(ckpt, args.opset)
+        check = ''
+        if not args.no_check:  # checked before it is written: a bad graph never lands
+            diff = check_export(ckpt, data)
             if not diff < CHECK_ATOL:  # NaN (non-finite outputs) fails too
                 print(f'eva_ros export: ONNX differs from torch by {diff:.2e} (limit '
-                      f'{CHECK_ATOL:.0e})', file=sys.stderr)
+                      f'{CHECK_ATOL:.0e}); {out} not written', file=sys.stderr)
                 return 1
-            msg += f'; max abs diff vs torch {diff:.1e}'
-        print(msg)
+            check = f'; max abs diff vs torch {diff:.1e}'
+        write_atomic(data, out)
+        print(f'wrote {out} ({out.stat().st_size / 1e6:.2f} MB, {ckpt.config.name}){check}')
     except EvaError as exc:
         return user_error('eva_ros export', exc)
     return 0

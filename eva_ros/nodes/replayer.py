@@ -27,7 +27,8 @@ Ctrl-C (SIGINT) and SIGTERM only set a flag here (rclpy's own handlers, which sh
 context down at once, are not installed): the main loop then stops the player thread
 and joins it before the node and the context go, so the thread never publishes on a
 dead context. A bag that turns out unreadable while playing ends playback with one line
-on stderr naming the bag and the message index, and exit code 1.
+on stderr naming the bag and the message index, and exit code 1; so does any other error
+raised in the player thread (one line naming it, exit code 1).
 """
 
 from __future__ import annotations
@@ -85,8 +86,8 @@ def build_parser() -> argparse.ArgumentParser:
         'too (--ros-args -p rate:=2.0); options given here win.',
         epilog='services: ~/pause, ~/resume (std_srvs/Trigger). Exit codes: 0 done or '
         'interrupted, 1 the bag could not be read to its end (one line naming the bag and the '
-        'message index; the summary says how many messages were not played), 2 bad bag, '
-        'parameter or usage.')
+        'message index; the summary says how many messages were not played) or playback '
+        'failed otherwise (one line), 2 bad bag, parameter or usage.')
     add_options(p, PARAMS, positional=['bag'])
     return p
 
@@ -196,7 +197,7 @@ class ReplayerNode(Node):
         """The player thread: plays the bag; an exception is kept for main's exit code."""
         try:
             self.player.run()
-        except BaseException as exc:  # re-raised by main: a bug must not exit 0
+        except BaseException as exc:  # exit 1 in main, one line: a bug must not exit 0
             self.thread_error = exc
 
     def destroy_node(self) -> None:
@@ -273,7 +274,11 @@ def _run(given: dict, stop: threading.Event) -> int:
             node.destroy_node()
         rclpy.try_shutdown()
     if node is not None and node.thread_error is not None:
-        raise node.thread_error
+        # a bug, not a user error: still one line (the summary above says how far it got)
+        exc = node.thread_error
+        print(f'replayer: error: playback failed: {type(exc).__name__}: {exc}',
+              file=sys.stderr, flush=True)
+        return 1
     return code
 
 

@@ -1,6 +1,8 @@
 """ONNX export vs torch (max abs diff < 1e-4) and the inference backends."""
 
+import dataclasses
 import sys
+from unittest import mock
 
 import numpy as np
 import pytest
@@ -65,9 +67,10 @@ def test_backends_agree_with_torch_in_metres_and_seconds(tmp_path, rng, which):
         got = pred.predict(events=feeds['events'], rgb=feeds['rgb'])
         assert isinstance(got, tuple) and all(isinstance(v, float) for v in got)
         np.testing.assert_allclose(got, want.numpy(), atol=atol)
-        # a second call with other inputs gives other outputs (buffers really refreshed)
+        # a second call with other inputs gives other outputs (buffers really refreshed);
+        # at bf16 this untrained net's outputs move by less than its resolution (3e-6)
         again = pred.predict(events=-feeds['events'], rgb=feeds['rgb'])
-        assert again != got
+        assert again != got or pred.precision != 'f32'
         batch = pred.predict_batch(events=np.stack([feeds['events']] * 2),
                                    rgb=np.stack([feeds['rgb']] * 2))
         np.testing.assert_allclose(batch, np.stack([want.numpy()] * 2), atol=atol)
@@ -159,6 +162,42 @@ def test_export_command(tmp_path, capsys):
     path = _save(tmp_path, **TINY)
     assert main([str(path)]) == 0
     assert 'max abs diff vs torch' in capsys.readouterr().out
-    assert path.with_suffix('.onnx').exists()
+    assert load_backend(path.with_suffix('.onnx')).name == 'evs-50Hz'
     assert main([str(tmp_path / 'nope.pt')]) == 2
     assert 'does not exist' in capsys.readouterr().err
+
+
+def _wrong_graph(kind):
+    """An export_bytes that writes a wrong graph for the checkpoint it is given: one of
+    other weights, or one whose output is NaN (an exporter bug the check must catch)."""
+    from eva_ros.models import export
+
+    real = export.export_bytes
+
+    def wrong(ckpt, opset=export.OPSET):
+        state = {k: v.clone() for k, v in ckpt.state_dict.items()}
+        bias = [k for k in state if k.endswith('.bias')][-1]  # the output layer's
+        state[bias] += float('nan') if kind == 'nan' else 0.5
+        other = dataclasses.replace(ckpt, state_dict=state)
+        with mock.patch.object(export, 'check_finite', lambda *a: None):
+            return real(other, opset)
+
+    return wrong
+
+
+@pytest.mark.parametrize('kind', ['other weights', 'nan'])
+def test_export_command_exits_1_and_writes_nothing_when_onnx_differs_from_torch(
+        tmp_path, capsys, monkeypatch, kind):
+    from eva_ros.models import export
+
+    path = _save(tmp_path, **TINY)
+    monkeypatch.setattr(export, 'export_bytes', _wrong_graph(kind))
+    assert main([str(path)]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith('eva_ros export: ONNX differs from torch by '), err
+    diff = float(err.split(' by ')[1].split()[0])
+    assert np.isnan(diff) if kind == 'nan' else diff > 0.1
+    assert err.endswith(f'(limit 1e-04); {path.with_suffix(".onnx")} not written\n')
+    assert not path.with_suffix('.onnx').exists()
+    assert main([str(path), '--no-check']) == 0  # asked not to check: written as it is
+    assert path.with_suffix('.onnx').exists()

@@ -1,5 +1,7 @@
 """int8 ONNX export: an integer graph, loadable by the predictor backend, close to float."""
 
+from pathlib import Path
+
 import numpy as np
 import onnx
 import pytest
@@ -118,3 +120,71 @@ def test_fusion_model_int8_both_branches_attention_float(tmp_path, frames):
     diff = int8.compare_outputs(export_bytes(fusion), data, inputs)
     assert diff['max_yz_m'] < 0.05 and diff['max_ttc_s'] < 0.05
 
+
+
+# -- the gate: a trained net (the shipped one), compared on windows it was not calibrated on
+BAGS = Path(__file__).resolve().parents[2] / 'bags'
+
+
+def bag_windows(cfg: ModelConfig, name: str) -> dict[str, np.ndarray]:
+    """{input name: (N, C, 80, 80)} of every window of a bundled bag, as the predictor
+    makes them (EventInput over the recorded messages, in order)."""
+    from eva_ros.bag.reader import Bag
+    from eva_ros.runtime.engine import input_configs
+    from eva_ros.stream.cdr import read_event_packet, read_image
+    from eva_ros.stream.input import EventInput, InputParams
+
+    events_cfg, image_cfg = input_configs(cfg)
+    inp = EventInput(events_cfg, image_cfg, InputParams(use_images=cfg.uses_rgb))
+    windows = []
+    with Bag(BAGS / name) as bag:
+        for r in bag.records(['/event_camera/events', '/camera/image_raw']):
+            if r.topic == '/event_camera/events':
+                f = read_event_packet(r.data)
+                windows += inp.push_packet(f.stamp_ns, f.seq, f.width, f.height, f.encoding,
+                                           f.time_base, f.is_bigendian, f.events)
+            else:
+                i = read_image(r.data)
+                windows += inp.push_image(i.stamp_ns, i.encoding, i.width, i.height, i.step,
+                                          i.is_bigendian, i.data)
+    windows += inp.flush()
+    out = {'events': np.stack([w.frame for w in windows])}
+    if cfg.uses_rgb:
+        out['rgb'] = np.stack([w.rgb for w in windows])
+    return out
+
+
+def joined(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+@pytest.mark.parametrize(('model', 'calibrate_on', 'held_out'), [
+    # as `eva_ros int8` without --calib: synthetic frames; judged on the three throws
+    ('evs', None, ('throw_000', 'throw_001', 'throw_002')),
+    # calibrated on one throw's windows (events and camera frames), judged on the others
+    ('fusion', 'throw_000', ('throw_001', 'throw_002')),
+])
+def test_int8_of_a_trained_model_is_close_to_float_on_held_out_windows(model, calibrate_on,
+                                                                       held_out, tmp_path):
+    """On real windows it was not calibrated on, the int8 graph of a shipped (trained)
+    model stays within 3 cm and 30 ms of the float graph everywhere, 1.5 cm and 15 ms on
+    average (measured: 1.6 cm / 18 ms max, 0.8 cm / 8 ms mean), while the float outputs
+    themselves vary over those windows several times more than that."""
+    from eva_ros.runtime.engine import resolve_model
+
+    ckpt = load_checkpoint(resolve_model(model).with_suffix('.pt'))
+    cfg = ckpt.config
+    calib = (int8.synthetic_event_frames(64, seed=0) if calibrate_on is None
+             else bag_windows(cfg, calibrate_on))
+    held = joined([bag_windows(cfg, name) for name in held_out])
+    assert len(held['events']) >= 26
+    data = int8.quantize_int8(ckpt, calib)
+    float_graph = export_bytes(ckpt)
+    diff = int8.compare_outputs(float_graph, data, held)
+    print(f'{model} int8 vs float on {len(held["events"])} held-out windows: '
+          f'{ {k: round(v, 4) for k, v in diff.items() if not k[-1].isdigit()} }')
+    assert diff['max_yz_m'] < 0.03 and diff['max_ttc_s'] < 0.03
+    assert diff['mean_yz_m'] < 0.015 and diff['mean_ttc_s'] < 0.015
+    with load_backend(write_atomic(float_graph, tmp_path / 'f.onnx')) as pred:
+        spread = pred.predict_batch(**held).std(axis=0)
+    assert spread[:2].mean() > 3 * diff['mean_yz_m'] and spread[2] > 3 * diff['mean_ttc_s']

@@ -20,10 +20,9 @@ from ros_helpers import (
     fresh_diag_values,
     output_qos,
     probe,
-    sensor_messages,
     spawn,
+    stamp_ns,
     subscribe_outputs,
-    tiny_model,
     write_bag,
 )
 
@@ -35,24 +34,17 @@ EVENTS = '/event_camera/events'
 
 
 @pytest.fixture(scope='module')
-def models(tmp_path_factory):
-    """The shipped models when installed (trained: outputs that vary with the input make
-    the node-vs-offline comparison meaningful), else untrained ones of the same nets."""
+def models():
+    """The shipped (trained) models, which the package carries: outputs that vary with
+    the input make the node-vs-offline comparison meaningful. Missing, these tests fail
+    (an untrained stand-in would pass them on outputs that hardly vary)."""
     from eva_ros.errors import ModelLoadError
     from eva_ros.runtime.engine import resolve_model
 
-    folder = tmp_path_factory.mktemp('models')
-    out = {}
-    for m in ('evs', 'fusion'):
-        try:
-            out[m] = resolve_model(m)
-        except ModelLoadError:
-            out[m] = tiny_model(folder, m)
-    return out
-
-
-def stamp_ns(msg) -> int:
-    return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+    try:
+        return {m: resolve_model(m) for m in ('evs', 'fusion')}
+    except ModelLoadError as exc:
+        pytest.fail(f'the shipped models are part of the package: {exc}')
 
 
 def offline_predictions(bag_path: Path, model_path: Path) -> dict[int, tuple]:
@@ -88,18 +80,18 @@ def play(spawn, bag, *args, name='replayer'):
 
 
 def test_node_gives_the_offline_numbers(tmp_path, spawn, probe, models):
-    """Same windows, same model: the predictor's outputs equal the offline path's."""
-    if BUNDLED.exists():
-        bag = BUNDLED
-    else:  # until the simulator's bundled bags land
-        bag = write_bag(tmp_path / 'bag', SENSOR_TOPICS, sensor_messages(1.5, 5e5, T0))
+    """Same windows, same model: the predictor's outputs equal the offline path's, on a
+    bundled recording (the repository carries it: no synthetic stand-in)."""
+    bag = BUNDLED
+    assert (bag / 'metadata.yaml').is_file(), f'the bundled bag {bag} is missing'
     offline = offline_predictions(bag, models['evs'])
     subscribe_outputs(probe)
     # windows close by their next packet only (as offline): a packet held up by a host
     # stall must not find its window already closed by the clock (that path: test_pipeline's
     # quiet-scene test and test_predictor's 50 Hz node test)
-    spawn('eva_ros.nodes.predictor', '--model', str(models['evs']), '--max-window-wait-ms',
-          '500', name='predictor')
+    # the backend the offline path uses (auto may pick another, within its tolerance only)
+    spawn('eva_ros.nodes.predictor', '--model', str(models['evs']), '--backend', 'onnxruntime',
+          '--max-window-wait-ms', '500', name='predictor')
     probe.wait_for_publisher('/predictor/collision_point', timeout=30)
     assert play(spawn, bag).wait(timeout=60) == 0
     # the last window: offline, flush() closes it; live, the stream stops with the bag and
@@ -218,6 +210,17 @@ def test_loop_kill_and_restart_of_the_replayer(tmp_path, spawn, probe, models):
     assert second.wait(timeout=30) == 0
     probe.wait(lambda: len(probe.messages(topic)) >= before + 25, 10, 'predictions after restart')
     assert _passes(probe.messages(topic)) >= 3
+    # every pass, the loops' and the restarted replayer's, on the T0 + k * 20 ms grid of
+    # the bag again, from its start
+    stamps = np.array([stamp_ns(m) for _, m in probe.messages(topic)], dtype=np.int64)
+    starts = [0, *(np.flatnonzero(np.diff(stamps) < 0) + 1)]
+    for a, b in zip(starts, [*starts[1:], len(stamps)]):
+        k = (stamps[a:b] - T0) / 20_000_000
+        assert np.all(np.abs(k - np.round(k)) < 1e-4), k  # within 2 us of a window end
+        k = np.round(k).astype(int)
+        assert np.all(np.diff(k) >= 1) and 1 <= k[-1] <= 30 + 3  # + quiet windows at the end
+        if a > 0:  # a pass after a loop or restart starts again at the bag's start
+            assert k[0] <= 5, k
     assert predictor.running()
     probe.wait(lambda: int(diag_values(probe)['stream restarts']) >= 2, 5, 'restarts counted')
     assert diag_values(probe)['window clock'] == 'ROS clock'  # sim time matched the stamps

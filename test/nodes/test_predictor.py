@@ -18,6 +18,7 @@ from ros_helpers import (
     probe,
     sensor_messages,
     spawn,
+    stamp_ns,
     subscribe_outputs,
     tiny_model,
     write_bag,
@@ -87,10 +88,14 @@ def test_node_predicts_50hz_over_a_replayed_bag(tmp_path, spawn, probe, models):
     assert all(m.header.frame_id == 'base_link' and m.point.x == 0.0 for _, m in points)
     assert all(abs(m.point.y) < 10 and abs(m.point.z) < 10 for _, m in points)  # metres
     by_stamp = {(m.header.stamp.sec, m.header.stamp.nanosec): m for _, m in ttcs}
+    ttc_s = []
     for _, p in points:
         t = by_stamp[(p.header.stamp.sec, p.header.stamp.nanosec)]
         assert t.source == 'evs-50Hz'
-        assert t.time_ref.sec * 10**9 + t.time_ref.nanosec >= 0
+        # time_ref = stamp + TTC: a TTC of seconds, not an absolute time (nor the stamp)
+        ttc_s.append((t.time_ref.sec * 10**9 + t.time_ref.nanosec - stamp_ns(p)) * 1e-9)
+    assert all(math.isfinite(v) and abs(v) < 10 for v in ttc_s)
+    assert len(set(ttc_s)) > 1  # one per window, from its input (the blob moves)
     assert values['model'] == 'evs-50Hz' and float(values['latency p50 ms']) > 0
     assert 'tracks' not in values
     # one status per concern, named as diagnostic_updater names its tasks; hardware_id the
@@ -172,24 +177,21 @@ def test_tracker_model_publishes_collision_estimates(tmp_path, spawn, probe):
     points = probe.messages('/predictor/collision_point')
     ttcs = probe.messages('/predictor/time_to_collision')
 
-    def stamp(m):
-        return m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
-
-    by_stamp = {stamp(m): m for _, m in estimates}
+    by_stamp = {stamp_ns(m): m for _, m in estimates}
     assert len(by_stamp) == len(estimates)  # one per window
     k = (np.array(sorted(by_stamp)) - T0) / 20_000_000
     assert np.all(np.abs(k - np.round(k)) < 1e-4)  # window ends
     assert all(m.header.frame_id == 'base_link' for _, m in estimates)
     assert points and len(points) == len(ttcs)
     for _, p in points:  # every collision point has the estimate of its window
-        e = by_stamp[stamp(p)]
+        e = by_stamp[stamp_ns(p)]
         assert e.state in (CollisionEstimate.TRACKING, CollisionEstimate.COASTING)
         assert (p.point.x, p.point.y, p.point.z) == (0.0, e.point.y, e.point.z)
         assert e.updates >= 1 and math.isfinite(e.time_to_collision_std)
     for _, t in ttcs:
         assert t.source == 'evs-detect-50Hz+tracker'
-        e = by_stamp[stamp(t)]
-        ttc_ns = t.time_ref.sec * 10**9 + t.time_ref.nanosec - stamp(t)
+        e = by_stamp[stamp_ns(t)]
+        ttc_ns = t.time_ref.sec * 10**9 + t.time_ref.nanosec - stamp_ns(t)
         assert abs(ttc_ns - e.time_to_collision * 1e9) <= 1
     assert values['model'] == 'evs-detect-50Hz+tracker'
     assert int(values['tracks']) >= 1 and int(values['track updates']) >= 1
@@ -216,17 +218,45 @@ def test_intake_thread_serves_its_subscriptions_and_the_executor_does_not(probe)
     intake = SensorIntake(node, group, [sub], logs.append)
     intake.start()
     pub = node.create_publisher(String, '/eva_intake_test', qos)
-    deadline = time.monotonic() + 10
-    while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
-        time.sleep(0.02)
-    for i in range(20):
-        pub.publish(String(data=f'm{i}'))
-    while len(got) < 20 and time.monotonic() < deadline:
-        time.sleep(0.02)
-    intake.stop()
+    try:
+        probe.wait(lambda: pub.get_subscription_count() > 0, 10, 'the intake subscription')
+        for i in range(20):
+            pub.publish(String(data=f'm{i}'))
+        probe.wait(lambda: len(got) >= 20, 10, 'the intake thread to take 20 messages')
+    finally:
+        intake.stop()
     assert not intake._thread.is_alive() and not logs
     assert all(isinstance(b, bytes) for b in got)
     assert [b[8:-1].decode() for b in got] == [f'm{i}' for i in range(20)]  # CDR strings
+
+
+
+def test_a_probe_whose_executor_thread_dies_fails_the_test_that_waits_on_it():
+    """The helper all node tests observe through: an exception in its executor thread
+    (here a callback that raises) is raised in the test, not swallowed while the test
+    waits for messages that will never come."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from ros_helpers import Probe
+    from std_msgs.msg import String
+
+    p = Probe('probe_that_breaks')
+    try:
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        p.subscribe('/eva_probe_test', String, qos)
+
+        def broken(_msg):
+            raise RuntimeError('a callback failed')
+
+        p.node.create_subscription(String, '/eva_probe_test', broken, qos)
+        pub = p.node.create_publisher(String, '/eva_probe_test', qos)
+        p.wait(lambda: pub.get_subscription_count() == 2, 10, 'both subscriptions')
+        pub.publish(String(data='x'))
+        with pytest.raises(AssertionError, match='the probe stopped receiving: RuntimeError: '
+                                                 'a callback failed'):
+            p.wait_for_count('/eva_probe_test', 1000, timeout=10)
+    finally:
+        with pytest.raises(AssertionError, match='the probe stopped receiving'):
+            p.close()
 
 
 # -- the debug image ------------------------------------------------------------------

@@ -2,12 +2,24 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import time
 
 import numpy as np
 import pytest
-from ros_helpers import BAG_T0, EVENTS, IMAGES, PY, ROOT, probe, sensor_bag, spawn
+from ros_helpers import (
+    BAG_T0,
+    BAG_TOPICS,
+    EVENTS,
+    IMAGES,
+    PY,
+    ROOT,
+    probe,
+    sensor_bag,
+    spawn,
+    write_bag,
+)
 
 from eva_ros.bag.reader import Bag
 
@@ -47,9 +59,10 @@ def test_replays_recorded_bytes_with_recorded_timing_and_qos(tmp_path, spawn, pr
     such gaps; ``time.sleep(0.001)`` overshoots by > 2 ms in 1-2 % of calls at times):
     no user-space player can hide that. So the absolute error (receive minus recorded
     time, less the median) is printed, not asserted, and the interval criterion gets up
-    to three 2 s attempts; each attempt's figures are printed. When the machine itself
+    to three 2 s attempts (six in CI); each attempt's figures are printed. When the machine itself
     could not sleep 1 ms within 1 ms (p99 of a process sleeping beside each attempt)
-    and every attempt failed, the test is skipped, saying so, rather than failed.
+    and every attempt failed, the test is skipped, saying so, rather than failed; but not
+    in CI (CI set, as .ci/run is run): there a figure that could not be checked fails.
     """
     from event_camera_msgs.msg import EventPacket
     from rclpy.qos import ReliabilityPolicy
@@ -63,7 +76,8 @@ def test_replays_recorded_bytes_with_recorded_timing_and_qos(tmp_path, spawn, pr
     probe.subscribe(EVENTS, EventPacket, _sensor_qos(), raw=True)
     probe.subscribe(IMAGES, Image, _sensor_qos(), raw=True)
     figures, busy = [], []
-    for attempt in range(3):
+    # in CI (CI set) a figure that could not be checked fails: there it has six tries
+    for attempt in range(6 if os.environ.get('CI') else 3):
         jitter = JitterProbe()
         with probe.lock:
             probe.received[EVENTS].clear()
@@ -95,8 +109,11 @@ def test_replays_recorded_bytes_with_recorded_timing_and_qos(tmp_path, spawn, pr
         if p99 < 2.0:
             break
     if min(figures) >= 2.0 and min(busy) > 1.0:
-        pytest.skip(f'machine too busy for a 2 ms timing test: 1 ms sleeps overshot by {busy} '
-                    f'ms p99 meanwhile (interval error p99 per attempt: {figures} ms)')
+        why = (f'machine too busy for a 2 ms timing test: 1 ms sleeps overshot by {busy} ms '
+               f'p99 meanwhile (interval error p99 per attempt: {figures} ms)')
+        if os.environ.get('CI'):  # CI must not go green on a figure it did not check
+            pytest.fail(f'{why}; skipped outside CI only')
+        pytest.skip(why)
     assert min(figures) < 2.0, (f'interval error p99 per attempt (ms): {figures}; machine sleep '
                                 f'jitter p99 {busy} ms')
 
@@ -120,8 +137,10 @@ def test_wait_for_counts_subscribers(tmp_path, spawn, probe):
         waited[count] = time.monotonic() - t0
         warned = "fewer than 2 subscriber(s) on ['/event_camera/events'] after 2 s" in node.stderr()
         assert warned == (count == 2), node.stderr()
+        matched = "['/event_camera/events'] matched 1 subscriber(s) after " in node.stderr()
+        assert matched == (count == 1), node.stderr()
         probe.wait(lambda: probe.subs[EVENTS].get_publisher_count() == 0, 10, 'replayer gone')
-    assert waited[2] > 2.0 and waited[1] < 20
+    assert waited[2] > 2.0  # it did wait out its timeout (a bound a busy machine keeps)
 
 
 class JitterProbe:
@@ -212,9 +231,7 @@ def test_ctrl_c_while_looping_or_waiting_is_a_clean_exit(tmp_path, spawn):
             assert node.running() and time.monotonic() < end, node.stderr()
             time.sleep(0.02)
         time.sleep(float(rng.uniform(0.05, 0.6)))  # the moment is the point of the test
-        t0 = time.monotonic()
-        assert node.stop() == 0, node.stderr()
-        assert time.monotonic() - t0 < 5
+        assert node.stop(timeout=5) == 0, node.stderr()  # killed (-9) if not gone in 5 s
         assert 'Traceback' not in node.stderr() and 'RCLError' not in node.stderr()
         assert node.stdout().strip().splitlines()[-1].startswith('replayed ')
 
@@ -247,10 +264,9 @@ def test_the_default_wait_gives_up_saying_so_and_no_wait_plays_at_once(tmp_path)
     assert out.returncode == 0
     assert ("fewer than 1 subscriber(s) on ['/event_camera/events', '/camera/image_raw'] after "
             '1.5 s; playing anyway (--no-wait plays at once)') in out.stderr
-    t0 = time.monotonic()
+    assert waited > 1.5  # it did wait (a bound a busy machine keeps)
     out = run_replayer(str(bag_path), '--no-wait')
-    assert out.returncode == 0 and 'subscriber' not in out.stderr
-    assert waited > 1.5 and time.monotonic() - t0 < waited
+    assert out.returncode == 0 and 'subscriber' not in out.stderr  # neither waited nor matched
 
 
 @pytest.mark.parametrize('kind', ['single_file', 'empty_storage_identifier'])
@@ -275,3 +291,123 @@ def test_plays_a_single_mcap_and_a_bag_without_storage_identifier(tmp_path, kind
     out = run_replayer(str(target), '--rate', '10', '--no-wait')
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().splitlines()[-1].startswith(f'replayed {n} messages on 3 topics')
+
+
+def clock_ns(msg) -> int:
+    return msg.clock.sec * 10**9 + msg.clock.nanosec
+
+
+def test_plays_at_rate_5_skips_unknown_types_and_ticks_clock_at_1khz(tmp_path, spawn, probe):
+    """Rate 5: the play takes 1/5 of the recorded time (achieved rate and the typical
+    interval, both robust to a host stall); a topic whose type is not installed is
+    reported and skipped; /clock ticks at 1 kHz of wall time (5 ms of bag time per
+    tick at rate 5), in order, never past the bag's last message."""
+    from event_camera_msgs.msg import EventPacket
+    from rclpy.serialization import deserialize_message
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    from rosgraph_msgs.msg import Clock
+
+    from eva_ros.bag.types import EVENT_PACKET, EVENT_PACKET_MSG
+
+    store = get_typestore(Stores.ROS2_JAZZY)  # a private store: the shared one stays as is
+    store.register(get_types_from_msg(EVENT_PACKET_MSG, EVENT_PACKET))
+    store.register(get_types_from_msg('int32 value\n', 'eva_absent_msgs/msg/Thing'))
+    thing = store.types['eva_absent_msgs/msg/Thing']
+    with Bag(sensor_bag(tmp_path / 'base', seconds=1.0)) as bag:
+        msgs = [(r.topic, r.timestamp, store.deserialize_cdr(r.data, r.msgtype))
+                for r in bag.records()]
+    topics = dict(BAG_TOPICS, **{'/thing': ('eva_absent_msgs/msg/Thing', 'reliable')})
+    msgs.append(('/thing', T0 + 1000, thing(value=1)))
+    msgs.sort(key=lambda m: m[1])
+    bag_path = write_bag(tmp_path / 'b', topics, msgs, store=store)
+    with Bag(bag_path) as bag:
+        sent = {r.data: r.timestamp for r in bag.records([EVENTS])}
+        end_ns = bag.end_ns
+    probe.subscribe(EVENTS, EventPacket, _sensor_qos(), raw=True)
+    probe.subscribe('/clock', Clock, _sensor_qos(), raw=True)  # (bytes: a light callback)
+    node = spawn('eva_ros.nodes.replayer', str(bag_path), '--rate', '5', '--wait-for', EVENTS,
+                 '/clock', name='replayer')
+    assert node.wait(timeout=30) == 0, node.stderr()
+    got = probe.messages(EVENTS)
+    assert len(got) > 0.95 * len(sent)
+    # the wall time of the whole play as received, and as the replayer measured it: 1/5
+    # of the recorded time (the receive side only ever stretches it: a probe that falls
+    # behind 6 kHz of messages takes the last ones late, in bursts)
+    span = (got[-1][0] - got[0][0]) / (sent[got[-1][1]] - sent[got[0][1]])
+    summary = node.stdout().strip().splitlines()[-1]
+    achieved = float(summary.split('achieved ')[1].split('x')[0])
+    print(f'rate 5: wall/bag span {span:.3f}; {summary}')
+    assert 0.1 < span < 0.5 and 4.0 < achieved < 5.1
+    assert "skipping /thing: message type 'eva_absent_msgs/msg/Thing' not installed" \
+        in node.stderr()
+    assert 'on 3 topics' in summary and "skipped ['/thing']" in summary and 'rate 5' in summary
+    # /clock over the play
+    clock = [clock_ns(deserialize_message(m, Clock)) for _, m in probe.messages('/clock')]
+    values = np.array([c for c in clock if c > T0])  # from the start of the play on
+    steps = np.diff(values)
+    wall_ms = (values[-1] - values[0]) / 5e6  # the bag time it covered, in wall ms
+    print(f'/clock: {len(values)} ticks over {wall_ms:.1f} ms of play, median step '
+          f'{np.median(steps) / 1e6:.3f} ms of bag time')
+    assert 0.5 * wall_ms < len(values) < 1.2 * wall_ms + 5  # ~1 per wall ms (best effort)
+    assert 4e6 <= np.median(steps) <= 6e6  # 1 ms of wall at rate 5
+    assert np.all(steps >= 0) and min(clock) >= T0
+    assert max(clock) <= end_ns  # never ahead of the last message
+
+
+def test_pause_service_holds_playback_and_the_clock(tmp_path, spawn, probe):
+    """~/pause mid-play: no packet goes out while paused (seen over 100 /clock ticks,
+    which go on, holding one bag time); a second ~/pause says so; ~/resume plays the
+    rest."""
+    from event_camera_msgs.msg import EventPacket
+    from rosgraph_msgs.msg import Clock
+    from std_srvs.srv import Trigger
+
+    bag_path = sensor_bag(tmp_path / 'b', seconds=1.0)
+    with Bag(bag_path) as bag:
+        n_events = bag.topics[EVENTS].count
+    probe.subscribe(EVENTS, EventPacket, _sensor_qos(), raw=True)
+    probe.subscribe('/clock', Clock, _sensor_qos())
+    node = spawn('eva_ros.nodes.replayer', str(bag_path), '--wait-for', EVENTS, '/clock',
+                 name='replayer')
+    probe.wait_for_count(EVENTS, 100, timeout=30)
+    answer = probe.call(Trigger, '/replayer/pause')
+    assert (answer.success, answer.message) == (True, 'paused')
+    answer = probe.call(Trigger, '/replayer/pause')
+    assert (answer.success, answer.message) == (False, 'already paused')
+
+    def ticks_after(n):
+        k = len(probe.messages('/clock'))
+        probe.wait_for_count('/clock', k + n, timeout=10)
+        return len(probe.messages('/clock')), len(probe.messages(EVENTS))
+
+    mark, held = ticks_after(100)  # what was in flight at the pause has arrived
+    end, after = ticks_after(100)
+    assert after == held < n_events, (held, after)  # nothing played meanwhile
+    values = {clock_ns(m) for _, m in probe.messages('/clock')[mark:end]}
+    assert len(values) == 1 and T0 < values.pop() < T0 + 10**9  # /clock holds the pause
+    assert node.running()
+    assert probe.call(Trigger, '/replayer/resume').success
+    assert node.wait(timeout=30) == 0, node.stderr()
+    assert len(probe.wait_for_count(EVENTS, int(0.99 * n_events), timeout=5)) > held
+
+
+def test_an_error_in_the_player_thread_exits_1_in_one_line(tmp_path):
+    """Not a bag error: a bug raised while playing (here injected at the 20th message)
+    must not end in exit 0 nor in a traceback."""
+    code = ('import sys\n'
+            'from eva_ros.runtime import player\n'
+            'emit = player.Player._emit\n'
+            'def broken(self, record):\n'
+            '    if self.stats.messages == 20:\n'
+            "        raise RuntimeError('injected at message 20')\n"
+            '    emit(self, record)\n'
+            'player.Player._emit = broken\n'
+            'from eva_ros.nodes.replayer import main\n'
+            'sys.exit(main(sys.argv[1:]))\n')
+    bag_path = sensor_bag(tmp_path / 'b', seconds=0.2)
+    out = subprocess.run([PY, '-c', code, str(bag_path), '--no-wait', '--rate', '10'],
+                         capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert out.returncode == 1, out.stderr
+    assert errors(out.stderr) == ['replayer: error: playback failed: RuntimeError: injected at '
+                                  'message 20']
+    assert out.stdout.strip().splitlines()[-1].startswith('replayed 20 messages on 3 topics')

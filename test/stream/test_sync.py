@@ -96,6 +96,37 @@ def test_frames_beyond_the_bound_go_farthest_from_the_event_clock_first():
     assert got == {1: 135 * MS, 2: 140 * MS, 3: None}
 
 
+
+@pytest.mark.parametrize(('arrivals', 'kept'), [
+    ((105, 125, 145, 165, 185), (145, 165, 185)),  # in stamp order: the oldest go
+    ((185, 165, 145, 125, 105), (145, 125, 105)),  # reversed: still the first to arrive
+])
+def test_before_the_first_window_the_first_frames_to_arrive_go(arrivals, kept):
+    """No event clock yet to judge frames by: beyond the bound, the first to arrive goes
+    (seen in which windows then get a frame: the others get zeros)."""
+    sync = Synchronizer(max_image_age_ns=10 * MS, max_frames=3)
+    for t in arrivals:
+        sync.push_image(t * MS, image(t / 1000))
+    got = {}
+    for k in range(5):  # [100, 120), [120, 140), ... [180, 200) ms
+        pairs = sync.push_window(window(k, 120 + 20 * k))
+        got.update({p.window.index: p.image_stamp_ns for p in pairs})
+    got.update({p.window.index: p.image_stamp_ns for p in sync.tick(1 << 62)})
+    assert got == {k: (105 + 20 * k) * MS if 105 + 20 * k in kept else None for k in range(5)}
+
+
+def test_of_two_frames_equally_far_from_the_event_clock_the_older_goes():
+    sync = Synchronizer(max_image_age_ns=40 * MS, max_frames=2)
+    sync.push_image(115 * MS, image(0.1))
+    got = {p.window.index: p.image_stamp_ns for p in sync.push_window(window(0, 120))}
+    sync.push_image(140 * MS, image(0.2))  # 20 ms after the event clock (120 ms)...
+    sync.push_image(100 * MS, image(0.3))  # ... and 20 ms before it: this one goes
+    for k, end in ((1, 140), (2, 160)):
+        got.update({p.window.index: p.image_stamp_ns for p in sync.push_window(window(k, end))})
+    got.update({p.window.index: p.image_stamp_ns for p in sync.tick(1 << 62)})
+    # [120, 140): nothing inside, 115 is recent; [140, 160): 140 inside (kept)
+    assert got == {0: 115 * MS, 1: 115 * MS, 2: 140 * MS}
+
 # -- frames stamped far from the event clock (a camera clock off, a glitch) --------------
 HOUR = 3600 * 1000 * MS
 
@@ -178,6 +209,37 @@ def test_frames_an_hour_ahead_before_the_first_window_go_when_it_comes():
     assert sync.clock_ns == 1400 * MS  # the newest window's end
 
 
+def test_after_the_far_frames_go_out_of_order_is_judged_against_the_newest_kept():
+    sync = Synchronizer()
+    for t in (105 * MS, HOUR, 115 * MS):  # 115 after the hour-ahead one: out of order
+        sync.push_image(t, image(0.1))
+    assert sync.stats.frames_out_of_order == 1
+    (pair,) = sync.push_window(window(0, 120))  # the hour-ahead frame goes
+    assert pair.image_stamp_ns == 115 * MS and sync.stats.frames_off_clock == 1
+    sync.push_image(110 * MS, image(0.2))  # before 115, the newest kept: out of order
+    sync.push_image(125 * MS, image(0.3))  # after it: in order
+    assert sync.stats.frames_out_of_order == 2
+
+def test_a_frame_exactly_max_skew_from_the_event_clock_is_kept():
+    """'More than max_skew_ns' from the clock is refused: at the limit it is kept, both
+    when the clock is set and for the frames that came before the first window."""
+    skew = 100 * MS
+    sync = Synchronizer(max_skew_ns=skew)
+    for t in (120 * MS - skew, 120 * MS + skew, 120 * MS + skew + 1):  # before any window
+        sync.push_image(t, image(0.1))
+    sync.push_window(window(0, 120))
+    assert sync.stats.frames_off_clock == 1  # + skew + 1 ns went
+    for t in (120 * MS - skew, 120 * MS + skew, 120 * MS - skew - 1):  # clock 120 ms
+        sync.push_image(t, image(0.1))
+    assert sync.stats.frames_off_clock == 2  # - skew - 1 ns went
+
+
+def test_the_event_clock_is_the_latest_window_end_seen():
+    sync = Synchronizer()
+    sync.push_window(window(0, 120))
+    sync.push_window(window(1, 110))  # a window ending earlier (a stamp estimate moved)
+    assert sync.clock_ns == 120 * MS
+
 def test_the_skew_is_a_parameter():
     sync = Synchronizer(max_skew_ns=100 * MS)
 
@@ -211,8 +273,59 @@ def test_out_of_order_frames_kept_sorted():
     sync.push_image(115 * MS, image(0.5))
     sync.push_image(105 * MS, image(0.1))
     assert sync.stats.frames_out_of_order == 1
+    sync.push_image(110 * MS, image(0.3))  # still before the newest stamp (115): late too
+    assert sync.stats.frames_out_of_order == 2 and sync.stats.frames == 3
     (pair,) = sync.push_window(window(0, 120))
     assert pair.image_stamp_ns == 115 * MS
+    # judged against the newest stamp so far, not the last pushed; a repeat is not late
+    sync = Synchronizer()
+    for t in (105, 115, 110, 115, 118):
+        sync.push_image(t * MS, image(t / 1000))
+    assert sync.stats.frames_out_of_order == 1  # 110 only
+
+
+def test_a_frame_at_the_window_start_is_inside_one_at_its_end_is_not():
+    """A window covers [end - 20 ms, end): a frame stamped at its start is inside it (and
+    preferred to an earlier recent one); one at its end belongs to the next."""
+    sync = Synchronizer(max_image_age_ns=40 * MS)
+    sync.push_image(90 * MS, image(0.1))
+    sync.push_image(100 * MS, image(0.2))  # the start of [100, 120)
+    sync.push_image(120 * MS, image(0.3))  # the end of [100, 120): the start of the next
+    (pair,) = sync.push_window(window(0, 120))
+    assert pair.image_stamp_ns == 100 * MS and sync.stats.inside == 1
+    (pair,) = sync.push_window(window(1, 140))
+    assert pair.image_stamp_ns == 120 * MS and sync.stats.inside == 2
+
+
+def test_a_frame_at_the_window_end_decides_it_at_once():
+    """Frames come in stamp order: once one at (or past) a window's end is there, none
+    inside it can follow, so the window is decided without waiting."""
+    sync = Synchronizer(max_image_age_ns=40 * MS)
+    sync.push_image(90 * MS, image(0.1))
+    assert sync.push_window(window(0, 120)) == []  # a frame inside might still come
+    (pair,) = sync.push_image(120 * MS, image(0.2))
+    assert pair.window.index == 0 and pair.image_stamp_ns == 90 * MS
+
+
+def test_a_frame_exactly_max_image_age_old_is_still_used():
+    sync = Synchronizer(max_image_age_ns=40 * MS)
+    sync.push_image(80 * MS, image(0.1))  # 40 ms before the end of [100, 120)
+    (pair,) = sync.push_window(window(0, 120)) + sync.tick(1 << 62)
+    assert pair.image_stamp_ns == 80 * MS and sync.stats.recent == 1
+    sync = Synchronizer(max_image_age_ns=40 * MS - 1)
+    sync.push_image(80 * MS, image(0.1))
+    (pair,) = sync.push_window(window(0, 120)) + sync.tick(1 << 62)
+    assert pair.image_stamp_ns is None and sync.stats.zeros == 1
+
+
+def test_the_zero_image_cannot_be_written_through_a_pair():
+    """All 'zeros' pairs share one array: a consumer writing into one must not give the
+    next window a non-zero 'zero' image."""
+    sync = Synchronizer(missing='zeros')
+    (pair,) = sync.push_window(window(0, 120)) + sync.tick(1 << 62)
+    assert pair.image_stamp_ns is None and not pair.image.any()
+    with pytest.raises(ValueError, match='read-only'):
+        pair.image[0, 0, 0] = 1.0
 
 
 def test_config_errors():
@@ -220,5 +333,13 @@ def test_config_errors():
         Synchronizer(missing='drop')
     with pytest.raises(ConfigError, match='max_image_age_ns -1 and max_wait_ns'):
         Synchronizer(max_image_age_ns=-1)
+    with pytest.raises(ConfigError, match='max_image_age_ns 40000000 and max_wait_ns -1 must be'):
+        Synchronizer(max_wait_ns=-1)
     with pytest.raises(ConfigError, match='buffer sizes 0, 8 must be >= 1'):
         Synchronizer(max_windows=0)
+    with pytest.raises(ConfigError, match='buffer sizes 16, 0 must be >= 1'):
+        Synchronizer(max_frames=0)
+    # the bounds themselves are fine: no wait, one window, one frame
+    sync = Synchronizer(max_image_age_ns=0, max_wait_ns=0, max_windows=1, max_frames=1)
+    assert sync.push_window(window(0, 120)) == [] and len(sync.tick(120 * MS)) == 1
+    assert Synchronizer(max_image_age_ns=50 * MS, max_skew_ns=50 * MS).max_skew_ns == 50 * MS
