@@ -71,6 +71,7 @@ from eva_ros.topics import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
+BACKEND = ['auto']  # the predictor's backend parameter (--backend)
 PACKET_US = 1024  # 4 packets per TIME_HIGH step: blocks of whole steps repeat exactly
 BLOCK_PACKETS = 4000  # 4.096 s of sensor time, encoded once
 T0 = 1_800_000_000 * 10**9  # header stamps: T0 + sensor time
@@ -395,7 +396,8 @@ def run_model(bench: Bench, name: str, path: Path | None, block, seconds: float,
         with load_backend(path) as probe:
             images = probe.config.uses_rgb
         cmd = [sys.executable, '-m', 'eva_ros.nodes.predictor', '--model', str(path),
-               '--threads', str(threads)] + (['--image-pairing', pairing] if images else [])
+               '--threads', str(threads), '--backend', BACKEND[0]] + (
+                   ['--image-pairing', pairing] if images else [])
     log = (logs / f'predictor_{name}_{pairing}_{camera_delay_ms:g}.log').open('w')
     proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
     sampler = None
@@ -487,12 +489,14 @@ def main(argv=None) -> int:
     p.add_argument('--pairing', nargs='+', default=['wait', 'latest'],
                    choices=('wait', 'latest'), help='image_pairing policies (image models)')
     p.add_argument('--seconds', type=float, default=15.0, help='latency run per model')
+    p.add_argument('--backend', default='auto', help="the predictor's backend (default auto)")
     p.add_argument('--long', type=float, default=60.0, help='CPU / RSS run (s), 0 = none')
     p.add_argument('--long-model', default='fusion-int8', help='model of the long run')
     p.add_argument('--rt', type=int, default=0, metavar='PRIO',
                    help='run this process and the predictor with SCHED_FIFO priority PRIO '
                    '(needs the right; shows what other work on the machine costs)')
     args = p.parse_args(argv)
+    BACKEND[0] = args.backend
     if args.quick:
         args.seconds, args.long = 5.0, 15.0
     if args.rt:
