@@ -181,15 +181,13 @@ def _image_input(p: _Period, hardware_id: str, topic: str) -> Status:
 
 def _model(p: _Period, hardware_id: str) -> Status:
     c, pc, cur = p.cur.counters, p.pc, p.cur
-    lat = cur.latency_ms
-    p50 = float(np.percentile(lat, 50)) if lat.size else float('nan')
-    p99 = float(np.percentile(lat, 99)) if lat.size else float('nan')
+    p50, p99 = _percentile(cur.latency_ms, 50), _percentile(cur.latency_ms, 99)
     values = [
         ('model', cur.model), ('backend', cur.backend), ('window clock', cur.clock_source),
         ('windows/s', f'{p.rate(c.windows, pc.windows):.1f}'),
         ('latency p50 ms', f'{p50:.3f}'), ('latency p99 ms', f'{p99:.3f}'),
-        ('latency from window end p50 ms', _percentile(cur.age_ms, 50)),
-        ('latency from window end p99 ms', _percentile(cur.age_ms, 99)),
+        ('latency from window end p50 ms', _ms(cur.age_ms, 50)),
+        ('latency from window end p99 ms', _ms(cur.age_ms, 99)),
         ('stages p50 ms', ', '.join(
             f'{name} {float(np.percentile(cur.stages_ms[:, i], 50)):.3f}'
             for i, name in enumerate(STAGES)) if len(cur.stages_ms) else '-'),
@@ -224,8 +222,7 @@ def _output_rate(p: _Period, hardware_id: str) -> Status:
     target = cur.windows_per_s
     low, high = target * (1 - RATE_TOLERANCE), target * (1 + RATE_TOLERANCE)
     hz = p.rate(now, before)
-    lat = cur.latency_ms
-    p50 = float(np.percentile(lat, 50)) if lat.size else float('nan')
+    p50 = _percentile(cur.latency_ms, 50)
     values = [
         ('predictions/s', f'{p.rate(c.predictions, pc.predictions):.1f}'),
         ('predictions', str(c.predictions)),
@@ -274,9 +271,14 @@ def _geometry(p: _Period, hardware_id: str) -> Status:
     return _status('camera geometry', hardware_id, values, [], warnings, ok)
 
 
-def _percentile(ms: np.ndarray, q: float) -> str:
+def _percentile(ms: np.ndarray, q: float) -> float:
+    """The q-th percentile, NaN when there is nothing to take it of."""
+    return float(np.percentile(ms, q)) if ms.size else float('nan')
+
+
+def _ms(ms: np.ndarray, q: float) -> str:
     """'%.3f' of the q-th percentile, '-' when there is nothing to take it of."""
-    return f'{float(np.percentile(ms, q)):.3f}' if ms.size else '-'
+    return f'{_percentile(ms, q):.3f}' if ms.size else '-'
 
 
 def _bad(inp: dict) -> int:

@@ -324,6 +324,14 @@ def _contract(cls: type[_ContractT], text: str, name: str) -> _ContractT:
                              f'{exc}') from None
 
 
+def _oldest_first(ring: np.ndarray, written: int) -> np.ndarray:
+    """A copy of the values kept in ``ring`` after ``written`` writes at index
+    ``written % len(ring)``, oldest first."""
+    n = min(written, len(ring))
+    start = written % len(ring) if written > n else 0
+    return np.roll(ring, -start)[:n].copy()
+
+
 def load_model(config: PredictorConfig, log: Callable[[str], None] | None = None) -> Predictor:
     """Load the model named by ``config`` and check window_ms / windows_stacked (and that
     a shipped tracker name holds a ball detector of its modality); ``log`` is given the
@@ -1014,12 +1022,8 @@ class Engine:
     def snapshot(self) -> Snapshot:
         """A consistent copy of the counters (any thread)."""
         with self._lock:
-            n = min(self._latency_n, self.LATENCY_KEPT)
-            start = self._latency_n % self.LATENCY_KEPT if self._latency_n > n else 0
-            lat = np.roll(self._latency, -start)[:n].copy()
-            n_age = min(self._age_n, self.LATENCY_KEPT)
-            start = self._age_n % self.LATENCY_KEPT if self._age_n > n_age else 0
-            age = np.roll(self._age, -start)[:n_age].copy()
+            lat = _oldest_first(self._latency, self._latency_n)
+            age = _oldest_first(self._age, self._age_n)
             stages = self._stages[:min(self._stages_n, self.LATENCY_KEPT)].copy() / 1e6
             counters = dataclasses.replace(self.counters)
             last_packet, last_image = self._last_packet_mono, self._last_image_mono
