@@ -11,6 +11,11 @@ window like a real one), interleaved in rounds in one process so that load from 
 processes hits all alike. Printed: median and p99 ms a call, the speed-up over ONNX
 Runtime (its median over the other's), the load time (ONNX Runtime's session, OpenVINO's
 compilation, torch's checkpoint), and what ``backend 'auto'`` picks and why.
+
+Then the same calls as the node makes them, at 50 Hz (``--paced`` calls each, 19 ms of
+sleep before each): on a machine idle between windows a call finds the graph's weights
+and code out of the caches, and takes several times its back-to-back time; and
+pre-warmed, with a call of its own 2 ms before each (the predictor's ``prewarm_ms``).
 """
 
 from __future__ import annotations
@@ -44,6 +49,26 @@ def interleaved(fns: dict, rounds: int, per_round: int) -> dict[str, np.ndarray]
                 t0 = time.perf_counter()
                 fn()
                 times[name].append(time.perf_counter() - t0)
+    return {k: np.asarray(v) for k, v in times.items()}
+
+
+def paced(fns: dict, calls: int, warm: dict | None = None, gap_s: float = 0.019,
+          lead_s: float = 0.002) -> dict[str, np.ndarray]:
+    """As in the node at 50 Hz: each call after ``gap_s`` of sleep, the runtimes in turn;
+    with ``warm``, its function runs ``lead_s`` before each timed call (the predictor's
+    pre-warm, ``prewarm_ms``). The seconds of every timed call."""
+    times: dict[str, list[float]] = {k: [] for k in fns}
+    for _ in range(calls):
+        for name, fn in fns.items():
+            if warm is None:
+                time.sleep(gap_s)
+            else:
+                time.sleep(gap_s - lead_s)
+                warm[name]()
+                time.sleep(lead_s)
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
     return {k: np.asarray(v) for k, v in times.items()}
 
 
@@ -85,19 +110,27 @@ def bench_model(name: str, args) -> list[str]:
         preds[runtime] = load_backend(target, runtime, threads=1)
         load_s[runtime] = time.perf_counter() - t0
     window = probe_window(preds[runtimes[0]].config)
-    times = interleaved({r: (lambda p=p: p.predict(**window)) for r, p in preds.items()},
-                        args.rounds, args.per_round)
+    fns = {r: (lambda p=p: p.predict(**window)) for r, p in preds.items()}
+    times = interleaved(fns, args.rounds, args.per_round)
+    at_50hz = paced(fns, args.paced) if args.paced else {}
+    warmed = paced(fns, args.paced, {r: p.warm for r, p in preds.items()}) if args.paced else {}
     base = float(np.median(times['onnxruntime']))
     print(f'\n{name} ({path.name})')
-    print(f'  {"runtime":<16} {"median":>9} {"p99":>9} {"vs ONNX Runtime":>16} {"load":>9}')
+    print(f'  {"runtime":<16} {"median":>9} {"p99":>9} {"vs ONNX Runtime":>16} {"load":>9}'
+          + (f' {"50 Hz":>9} {"pre-warmed":>11}' if args.paced else ''))
     rows = []
     for runtime, t in times.items():
         med, p99 = float(np.median(t)), float(np.percentile(t, 99))
         label = preds[runtime].backend
+        pace = ''
+        if args.paced:
+            paced_ms, warmed_ms = (float(np.median(d[runtime])) * 1e3 for d in (at_50hz, warmed))
+            pace = f' {paced_ms:6.3f} ms {warmed_ms:8.3f} ms'
+
         print(f'  {label:<16} {med * 1e3:6.3f} ms {p99 * 1e3:6.3f} ms {base / med:15.2f}x '
-              f'{load_s[runtime] * 1e3:6.0f} ms')
+              f'{load_s[runtime] * 1e3:6.0f} ms{pace}')
         rows.append(f'{name:<12} {label:<16} {med * 1e3:6.3f} {p99 * 1e3:6.3f} '
-                    f'{base / med:6.2f}x')
+                    f'{base / med:6.2f}x' + pace)
     for p in preds.values():
         p.close()
     t0 = time.perf_counter()
@@ -112,13 +145,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--models', nargs='+', default=list(MODELS), choices=MODELS)
     parser.add_argument('--rounds', type=int, default=10)
     parser.add_argument('--per-round', type=int, default=50)
+    parser.add_argument('--paced', type=int, default=50, metavar='N',
+                        help='calls per runtime at 50 Hz (19 ms of sleep before each), plain '
+                        'and pre-warmed 2 ms before; 0 = none')
     args = parser.parse_args(argv)
     print(f'{cpu_flags()}\n{versions()}; one thread, batch 1, the predictor path '
           '(load_backend + predict); times a call')
     if not openvino_available():
         print('openvino is not installed: ONNX Runtime and torch only (pip install openvino)')
     rows = [row for name in args.models for row in bench_model(name, args)]
-    print(f'\nsummary: {"model":<12} {"runtime":<16} median   p99 (ms)  speed-up vs ONNX Runtime')
+    print(f'\nsummary: {"model":<12} {"runtime":<16} median   p99 (ms)  speed-up vs ONNX Runtime'
+          + ('   50 Hz   pre-warmed (medians, ms)' if args.paced else ''))
     for row in rows:
         print(f'         {row}')
     return 0

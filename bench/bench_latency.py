@@ -50,6 +50,7 @@ prints the load average next to the figures.
 from __future__ import annotations
 
 import argparse
+import itertools
 import os
 import struct
 import subprocess
@@ -386,7 +387,7 @@ def latencies(received, sent, last_t, img_sent=None, start=0, wait_ms=None) -> d
 
 def run_model(bench: Bench, name: str, path: Path | None, block, seconds: float, threads: int,
               env: dict, logs: Path, sample: bool = False, pairing: str = 'wait',
-              camera_delay_ms: float = 16.0):
+              camera_delay_ms: float = 16.0, prewarm_ms: float | None = None):
     """One predictor (``path`` None: the bare relay) on ``seconds`` of stream."""
     if path is None:
         images, cmd = False, [sys.executable, str(ROOT / 'bench' / 'relay.py')]
@@ -397,8 +398,9 @@ def run_model(bench: Bench, name: str, path: Path | None, block, seconds: float,
             images = probe.config.uses_rgb
         cmd = [sys.executable, '-m', 'eva_ros.nodes.predictor', '--model', str(path),
                '--threads', str(threads), '--backend', BACKEND[0]] + (
-                   ['--image-pairing', pairing] if images else [])
-    log = (logs / f'predictor_{name}_{pairing}_{camera_delay_ms:g}.log').open('w')
+                   ['--image-pairing', pairing] if images else []) + (
+                   [] if prewarm_ms is None else ['--prewarm-ms', f'{prewarm_ms:g}'])
+    log = (logs / f'predictor_{name}_{pairing}_{camera_delay_ms:g}_{prewarm_ms}.log').open('w')
     proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
     sampler = None
     try:
@@ -488,6 +490,8 @@ def main(argv=None) -> int:
                    help='frame exposure start to publication (image models)')
     p.add_argument('--pairing', nargs='+', default=['wait', 'latest'],
                    choices=('wait', 'latest'), help='image_pairing policies (image models)')
+    p.add_argument('--prewarm-ms', type=float, nargs='+', default=[None],
+                   help="the predictor's prewarm_ms, each value a run (default: its default)")
     p.add_argument('--seconds', type=float, default=15.0, help='latency run per model')
     p.add_argument('--backend', default='auto', help="the predictor's backend (default auto)")
     p.add_argument('--long', type=float, default=60.0, help='CPU / RSS run (s), 0 = none')
@@ -540,12 +544,13 @@ def main(argv=None) -> int:
             runs = ([(pairing, delay) for pairing in args.pairing
                      for delay in args.camera_delay_ms] if images else [('-', 0.0)])
             for threads in args.threads:
-                for pairing, delay in runs:
+                for (pairing, delay), warm in itertools.product(runs, args.prewarm_ms):
                     r = run_model(bench, name, paths[name], block, args.seconds, threads,
                                   env, logs, pairing=pairing if images else 'wait',
-                                  camera_delay_ms=delay)
+                                  camera_delay_ms=delay, prewarm_ms=warm)
                     label = (f'{name} threads={threads}' + (
-                        f' pairing={pairing} camera +{delay:g} ms' if images else ''))
+                        f' pairing={pairing} camera +{delay:g} ms' if images else '')
+                        + ('' if warm is None else f' prewarm {warm:g} ms'))
                     report_latency(label, r, floor, targets)
         if args.long:
             r = run_model(bench, args.long_model, paths[args.long_model], block, args.long,

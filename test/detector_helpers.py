@@ -70,6 +70,10 @@ class ScriptedDetector(Predictor):
         super().__init__(cfg, TargetNorm(), 'script')
         self.script = script
         self.calls = 0
+        self.warms = 0
+
+    def warm(self) -> None:  # the engine's pre-warm: not a window, the script stays put
+        self.warms += 1
 
     def _run(self) -> None:
         self._output[0] = np.asarray(self.script(self.calls), np.float32)

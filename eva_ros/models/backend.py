@@ -152,6 +152,12 @@ class Predictor:
                               f'got {tuple(arr.shape)}')
         np.copyto(buf, arr.reshape(buf.shape), casting='same_kind')
 
+    def warm(self) -> None:
+        """Run the graph once on the inputs of the last :meth:`predict` (zeros before
+        the first), its output unused: its weights and code come back into the caches
+        (the predictor's ``prewarm_ms``)."""
+        self._run()
+
     def _run(self) -> None:
         raise NotImplementedError
 

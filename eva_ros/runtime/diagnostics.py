@@ -193,6 +193,8 @@ def _model(p: _Period, hardware_id: str) -> Status:
             for i, name in enumerate(STAGES)) if len(cur.stages_ms) else '-'),
         ('dropped windows', str(c.dropped_windows)),
         ('inference errors', str(c.inference_errors)),
+        ('pre-warms', str(c.prewarms)),
+        ('pre-warm mean ms', f'{c.prewarm_ns / c.prewarms / 1e6:.3f}' if c.prewarms else '-'),
     ]
     t = cur.tracker
     if t is not None:

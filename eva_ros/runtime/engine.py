@@ -162,6 +162,12 @@ class PredictorConfig:
                              '~1 s); oldest dropped when full', min=1, max=100_000)
     image_queue: int = param(4, 'frames buffered for the worker; oldest dropped when full',
                              min=1, max=1000)
+    prewarm_ms: float = param(1.0, 'run the model once before each window closes, its output '
+                              "unused, so that the window's own inference finds its weights and "
+                              'code in the caches (on a machine idle between windows the first '
+                              'call after ~20 ms takes 2-4x as long): it starts this long plus '
+                              'its own recent duration before the end, in sensor time; '
+                              '0 = never', unit='ms', min=0.0, max=20.0)
     pending_windows: int = param(8, 'closed windows waiting for inference (8: 160 ms); older '
                                  'ones dropped (counted)', min=1, max=1000)
     # -- tracker models only (a ball detector: track-evs, track-fusion, a detector file) --
@@ -443,6 +449,8 @@ class EngineCounters:
     estimates: int = 0  # tracker models: collision estimates published (one per window)
     coasting_windows: int = 0  # tracker models: estimates in state coasting
     unrefined: int = 0  # tracker models: detections the refinement found no ball for
+    prewarms: int = 0  # model runs before a window's end to warm the caches (prewarm_ms)
+    prewarm_ns: int = 0  # their total time
 
 
 @dataclasses.dataclass(frozen=True)
@@ -585,6 +593,10 @@ class Engine:
         self._image_frame_id = ''  # the frames' frame_id (diagnostics)
         self.clock_source = 'ROS clock'
         self._tick_s = min(0.005, self.window_us / 4e6)
+        self._prewarm_us = round(config.prewarm_ms * 1000)
+        self._warmed_index: int | None = None  # the open window already pre-warmed for
+        self._prewarm_took_us = 2000  # recent duration of a pre-warm (us), smoothed
+        self._prewarm_failed = False
 
     def warm_up(self) -> float:
         """Run every stage once on synthetic input; return the seconds it took.
@@ -714,6 +726,7 @@ class Engine:
         for window in self.input.tick(self._tick_clock()):
             pending.append((window, None, self._take_restart(), 0, 0))
         if not pending:
+            self._prewarm()
             return []
         excess = len(pending) - self.config.pending_windows
         with self._lock:
@@ -735,6 +748,39 @@ class Engine:
                 if released is not None:
                     self._keep_stages(released, taken, pushed, start, time.monotonic_ns())
         return out
+
+    def _prewarm(self) -> None:
+        """Once per window: when the stream is within ``prewarm_ms`` plus the pre-warm's
+        own recent duration of the open window's end, run the model on its last inputs
+        (output unused), so that it is done ``prewarm_ms`` before the window closes."""
+        builder = self.input.builder
+        if not self._prewarm_us or builder is None:
+            return
+        lead_us = self._prewarm_us + self._prewarm_took_us
+        index = builder.open_index
+        if index is None or index == self._warmed_index:
+            return
+        left = builder.us_to_close()
+        if left is None or left > lead_us:
+            return
+        self._warmed_index = index
+        t0 = time.monotonic_ns()
+        try:
+            self.model.warm()
+        except Exception as exc:  # the window's own inference will say it, counted
+            self._log_prewarm_failure(exc)
+            return
+        took = time.monotonic_ns() - t0
+        # the lead follows the pre-warm's duration (a slow one moves the next earlier)
+        self._prewarm_took_us += (min(took // 1000, 10_000) - self._prewarm_took_us) // 4
+        with self._lock:
+            self.counters.prewarms += 1
+            self.counters.prewarm_ns += took
+
+    def _log_prewarm_failure(self, exc: Exception) -> None:
+        if not self._prewarm_failed:
+            self._prewarm_failed = True
+            self._log(f'pre-warming the model failed: {type(exc).__name__}: {exc}')
 
     def _keep_stages(self, released: int, taken: int, pushed: int, start: int,
                      done: int) -> None:

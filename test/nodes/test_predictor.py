@@ -97,6 +97,9 @@ def test_node_predicts_50hz_over_a_replayed_bag(tmp_path, spawn, probe, models):
     assert all(math.isfinite(v) and abs(v) < 10 for v in ttc_s)
     assert len(set(ttc_s)) > 1  # one per window, from its input (the blob moves)
     assert values['model'] == 'evs-50Hz' and float(values['latency p50 ms']) > 0
+    # pre-warmed before most windows closed (prewarm_ms, on by default; a step that
+    # takes several packets at once may find its window closed already)
+    assert int(values['pre-warms']) >= len(k) // 2 and float(values['pre-warm mean ms']) > 0
     assert 'tracks' not in values
     # one status per concern, named as diagnostic_updater names its tasks; hardware_id the
     # event camera (the packets' frame_id, size and encoding), not the model

@@ -126,3 +126,58 @@ def test_fusion_model_pairs_images_and_reports_missing_ones(models):
     level, message, _ = diagnostics(None, snap)
     assert snap.missing_images == len(preds) > 0
     assert level == 1 and 'no images on /camera/image_raw' in message
+
+
+# -- pre-warm ------------------------------------------------------------------------------
+def test_prewarm_runs_the_model_once_per_window_before_it_closes_and_changes_nothing(models):
+    msgs = [('packet', packet_bytes(s, q, p)) for s, q, p, _ in evt3_packets(0.3, 2e5, T0)]
+    off, preds_off, _ = run_engine(models['evs'], msgs, prewarm_ms=0.0)
+    assert off.counters.prewarms == 0
+
+    cfg = PredictorConfig(model=str(models['evs']), backend='onnxruntime',
+                          max_window_wait_ms=1000.0).validate()
+    assert cfg.prewarm_ms == 1.0  # on by default
+    model = load_model(cfg)
+    out, left = [], []
+    warm = model.warm
+
+    def recorded_warm():  # where in its window each pre-warm ran (us before its end)
+        left.append((engine.input.builder.open_index, engine.input.builder.us_to_close()))
+        warm()
+
+    model.warm = recorded_warm
+    engine = Engine(cfg, model, out.append, lambda: 0)
+    for _, raw in msgs:
+        engine.offer_packet(raw)
+        engine.step()
+    # the same outputs: a pre-warm's result is never used
+    assert [(p.stamp_ns, p.y, p.z, p.ttc) for p in out] == \
+        [(p.stamp_ns, p.y, p.z, p.ttc) for p in preds_off]
+    indices = [i for i, _ in left]
+    assert len(indices) == len(set(indices))  # at most once per window
+    assert len(left) >= len(out)  # every window that closed was warmed first
+    assert engine.counters.prewarms == len(left) and engine.counters.prewarm_ns > 0
+    # in the window's last part (1 ms plus the pre-warm's own smoothed time, at most
+    # 10 ms), never after its end
+    assert all(0 <= us <= 11_000 for _, us in left), left
+    assert min(us for _, us in left) < 5_000
+
+
+def test_a_failing_prewarm_is_said_once_and_predictions_go_on(models):
+    msgs = [('packet', packet_bytes(s, q, p)) for s, q, p, _ in evt3_packets(0.2, 2e5, T0)]
+    cfg = PredictorConfig(model=str(models['evs']), backend='onnxruntime',
+                          max_window_wait_ms=1000.0).validate()
+    model = load_model(cfg)
+
+    def broken():
+        raise RuntimeError('no memory')
+
+    model.warm = broken
+    out, logs = [], []
+    engine = Engine(cfg, model, out.append, lambda: 0, log=logs.append)
+    for _, raw in msgs:
+        engine.offer_packet(raw)
+        engine.step()
+    assert len(out) >= 8 and engine.counters.inference_errors == 0
+    said = [line for line in logs if 'pre-warm' in line]
+    assert said == ['pre-warming the model failed: RuntimeError: no memory']

@@ -371,3 +371,18 @@ def test_offset_outlier_ignored_and_jump_confirmed():
     assert est.offset_ns is None and est.resets == 2
     with pytest.raises(ConfigError, match='offset alpha 0 is out of'):
         OffsetEstimator(alpha=0)
+
+
+def test_us_to_close_follows_the_stream_on_both_paths():
+    # how soon the open window closes, in sensor time: the engine's pre-warm reads it
+    wb = WindowBuilder(EventTensorConfig(), 320, 320)
+    assert wb.us_to_close() is None  # nothing before the first event
+    wb.push_events(ev((0, 0, 1, 10), (5, 5, 0, 15_000)))
+    assert wb.us_to_close() == 5_000
+    wb.push_events(ev((1, 1, 1, 21_000)))  # closes window 0, opens 1 at 21 ms
+    assert wb.us_to_close() == 19_000
+    events = random_events(np.random.default_rng(2), 500, 40_000, 57_500)
+    dec = StreamDecoder()
+    wb = WindowBuilder(EventTensorConfig(), 320, 320)
+    wb.push_evt3(dec, dec.check('evt3', 320, 320, Evt3Encoder().encode(events)))
+    assert wb.us_to_close() == 60_000 - int(events['t'][-1])
