@@ -3,7 +3,7 @@
     .venv/bin/python bench/bench_latency.py [--quick] [--rate-mev 10] [--threads 1]
                                             [--models evs-int8 fusion-int8]
                                             [--camera-delay-ms 16 35] [--pairing wait latest]
-                                            [--long 60]
+                                            [--prewarm-ms 0 1] [--long 60]
 
 This process plays the sensors: EVT3 event packets (``--rate-mev`` million events per
 second, default 10; one packet per 1.024 ms of sensor time, sensor time = wall time,
@@ -26,6 +26,10 @@ prediction (``~/time_to_collision``, the later of the two outputs):
   ready), without the two DDS hops;
 - **from window end**: from the wall time of the window's end (sensor time = wall time
   here), what a planner waits for the window's answer: packetisation (1 ms) included.
+
+``--prewarm-ms`` runs each model once per value of the predictor's ``prewarm_ms`` (the
+model run once before each window closes, so that the window's own inference finds its
+weights in the caches; the pre-warm's CPU is printed), side by side in the same run.
 
 The floor: a bare rclpy relay (``bench/relay.py``) of the same stream in place of the
 predictor, answering every 20th packet with a small message, run first in the same
@@ -428,6 +432,7 @@ def run_model(bench: Bench, name: str, path: Path | None, block, seconds: float,
                 'inside_p99': bench.diag.get('latency p99 ms', 'nan'),
                 'stages': bench.diag.get('stages p50 ms', '-'),
                 'backend': bench.diag.get('backend', '-'),
+                'prewarm': bench.diag.get('pre-warm mean ms', '-'),
                 'proc': sampler.summary() if sampler else None}
     finally:
         if proc.poll() is None:
@@ -472,6 +477,9 @@ def report_latency(label: str, r: dict, floor_p50: float | None, targets: dict) 
     inside = (f'; inside the node (its /diagnostics, {r["backend"]}) p50 {r["inside_p50"]} / '
               f'p99 {r["inside_p99"]} ms, stages p50 ({r["stages"]}) ms'
               if r['inside_p50'] != 'nan' else '')
+    if r.get('prewarm', '-') != '-':  # one more inference a window: its CPU at 50 Hz
+        ms = float(r['prewarm'])
+        inside += f', pre-warm {ms:.3f} ms a window ({ms * 5:.0f} % of a core)'
     print(f'{label}: from release p50 {p50:.2f} ms{ratio}, p99 {p99:.2f} ms; from window end '
           f'p50 {e50:.2f} ms, p99 {e99:.2f} ms; {rel.size} answers, {r["predictions"]} for '
           f'{r["windows"]:.0f} windows, {r["events_per_s"] / 1e6:.2f} Mev/s sent{inside}'

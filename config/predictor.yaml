@@ -45,8 +45,8 @@
     event_queue: 1000
     # frames buffered for the worker; oldest dropped when full; in [1, 1000]
     image_queue: 4
-    # run the model once before each window closes, its output unused, so that the window's own inference finds its weights and code in the caches (on a machine idle between windows the first call after ~20 ms takes 2-4x as long): it starts this long plus its own recent duration before the end, in sensor time; 0 = never; in [0, 20] ms
-    prewarm_ms: 1.0
+    # run the model once before each window closes, its output unused, so that the window's own inference finds its weights and code in the caches (on a machine idle between windows the first call after ~20 ms takes 2-4x as long): it starts this long plus the longest recent pre-warm before the end, in sensor time; costs one more inference per window; 0 = never (e.g. 1); in [0, 20] ms
+    prewarm_ms: 0.0
     # closed windows waiting for inference (8: 160 ms); older ones dropped (counted); in [1, 1000]
     pending_windows: 8
     # a window's detection goes to the tracker when the detector's visibility probability is at least this (tracker models); in [0, 1]

@@ -22,3 +22,13 @@ def rng():
     import numpy as np
 
     return np.random.default_rng(1234)
+
+
+@pytest.fixture(scope='session')
+def models(tmp_path_factory):
+    """Tiny untrained EVS and Fusion checkpoints (``{'evs': path, 'fusion': path}``), the
+    real networks' inputs and outputs at a fraction of their size: written once a session."""
+    from ros_helpers import tiny_model
+
+    folder = tmp_path_factory.mktemp('models')
+    return {m: tiny_model(folder, m) for m in ('evs', 'fusion')}

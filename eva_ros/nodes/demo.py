@@ -93,16 +93,16 @@ def merged_status(array, node: str = PREDICTOR_NODE) -> dict | None:
     leading '/') in one diagnostic_msgs/DiagnosticArray, as one dict: ``level`` the
     worst, ``message`` those not OK joined worst first (else the output rate's), and
     every key's value; None when the array has none of them."""
-    mine = [s for s in array.status if s.name.startswith(f'{node}: ')]
+    from eva_ros.runtime.diagnostics import merge
+
+    prefix = f'{node}: '
+    mine = [s for s in array.status if s.name.startswith(prefix)]
     if not mine:
         return None
-    bad = sorted((s for s in mine if s.level[0] != 0), key=lambda s: -s.level[0])
-    rate = [s.message for s in mine if s.name.endswith(': output rate')]
-    out = {'level': max(s.level[0] for s in mine),
-           'message': '; '.join(s.message for s in bad) if bad else (rate or [''])[0]}
-    for s in mine:
-        out.update((kv.key, kv.value) for kv in s.values)
-    return out
+    level, message, values = merge(
+        (s.level[0], s.name[len(prefix):], s.message, ((kv.key, kv.value) for kv in s.values))
+        for s in mine)
+    return {'level': level, 'message': message, **dict(values)}
 
 
 class Listener:

@@ -72,7 +72,7 @@ from eva_ros.errors import ConfigError, EvaError, user_error
 from eva_ros.nodes.dds import use_large_shm_segments
 from eva_ros.nodes.declare import declare_parameters, overrides, qos_profile
 from eva_ros.nodes.intake import IntakeGroup, SensorIntake
-from eva_ros.runtime.diagnostics import statuses
+from eva_ros.runtime.diagnostics import Status, statuses
 from eva_ros.runtime.engine import (
     Engine,
     Estimate,
@@ -130,6 +130,16 @@ def build_parser() -> argparse.ArgumentParser:
 def _time_msg(ns: int) -> TimeMsg:
     sec, nanosec = divmod(int(ns), 1_000_000_000)
     return TimeMsg(sec=sec, nanosec=nanosec)
+
+
+def diagnostic_array(parts: list[Status], node: str) -> DiagnosticArray:
+    """The statuses as one diagnostic_msgs/DiagnosticArray, each named '<node>: <concern>'
+    (header not set)."""
+    return DiagnosticArray(status=[
+        DiagnosticStatus(level=bytes([s.level]), name=f'{node}: {s.concern}',
+                         message=s.message, hardware_id=s.hardware_id,
+                         values=[KeyValue(key=k, value=v) for k, v in s.values])
+        for s in parts])
 
 
 class EstimateWriter:
@@ -343,11 +353,7 @@ class PredictorNode(Node):
         cur = self.engine.snapshot()
         parts = statuses(self._prev, cur, self._images_topic, self._events_topic)
         self._prev = cur
-        array = DiagnosticArray(status=[
-            DiagnosticStatus(level=bytes([s.level]), name=f'{self._diag_name}: {s.concern}',
-                             message=s.message, hardware_id=s.hardware_id,
-                             values=[KeyValue(key=k, value=v) for k, v in s.values])
-            for s in parts])
+        array = diagnostic_array(parts, self._diag_name)
         array.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(array)
 

@@ -34,6 +34,7 @@ those not OK, every key), as the demo and the benchmarks print it.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterable
 
 import numpy as np
 
@@ -84,15 +85,29 @@ def statuses(prev: Snapshot | None, cur: Snapshot, images_topic: str = IMAGES.na
 
 def diagnostics(prev: Snapshot | None, cur: Snapshot, images_topic: str = IMAGES.name,
                 events_topic: str = EVENTS.name) -> tuple[int, str, list[tuple[str, str]]]:
-    """(level, message, [(key, value str)]): all :func:`statuses` in one. The level is
-    the worst; the message joins those of the statuses not OK, worst first (else the
-    output rate's); the values are all of them, in concern order."""
-    parts = statuses(prev, cur, images_topic, events_topic)
-    level = max(s.level for s in parts)
-    bad = sorted((s for s in parts if s.level != OK), key=lambda s: -s.level)
-    message = ('; '.join(s.message for s in bad) if bad
-               else next(s.message for s in parts if s.concern == 'output rate'))
-    return level, message, [kv for s in parts for kv in s.values]
+    """(level, message, [(key, value str)]): all :func:`statuses` in one (:func:`merge`)."""
+    return merge((s.level, s.concern, s.message, s.values)
+                 for s in statuses(prev, cur, images_topic, events_topic))
+
+
+def merge(parts: Iterable[tuple[int, str, str, Iterable[tuple[str, str]]]]
+          ) -> tuple[int, str, list[tuple[str, str]]]:
+    """Statuses (level, concern, message, values) in one: the worst level; the messages
+    of those not OK joined worst first, else the output rate's; every value, in order.
+    The node's summary and a listener's view of its /diagnostics (the demo) both use it.
+
+    Raises:
+        ValueError: no status.
+    """
+    parts = [(level, concern, message, list(values))
+             for level, concern, message, values in parts]
+    if not parts:
+        raise ValueError('no status to merge')
+    level = max(p[0] for p in parts)
+    bad = sorted((p for p in parts if p[0] != OK), key=lambda p: -p[0])
+    rate = [p[2] for p in parts if p[1] == 'output rate']
+    message = '; '.join(p[2] for p in bad) if bad else (rate or [''])[0]
+    return level, message, [kv for p in parts for kv in p[3]]
 
 
 class _Period:

@@ -162,12 +162,13 @@ class PredictorConfig:
                              '~1 s); oldest dropped when full', min=1, max=100_000)
     image_queue: int = param(4, 'frames buffered for the worker; oldest dropped when full',
                              min=1, max=1000)
-    prewarm_ms: float = param(1.0, 'run the model once before each window closes, its output '
+    prewarm_ms: float = param(0.0, 'run the model once before each window closes, its output '
                               "unused, so that the window's own inference finds its weights and "
                               'code in the caches (on a machine idle between windows the first '
                               'call after ~20 ms takes 2-4x as long): it starts this long plus '
-                              'its own recent duration before the end, in sensor time; '
-                              '0 = never', unit='ms', min=0.0, max=20.0)
+                              'the longest recent pre-warm before the end, in sensor time; costs '
+                              'one more inference per window; 0 = never (e.g. 1)', unit='ms',
+                              min=0.0, max=20.0)
     pending_windows: int = param(8, 'closed windows waiting for inference (8: 160 ms); older '
                                  'ones dropped (counted)', min=1, max=1000)
     # -- tracker models only (a ball detector: track-evs, track-fusion, a detector file) --
@@ -595,7 +596,8 @@ class Engine:
         self._tick_s = min(0.005, self.window_us / 4e6)
         self._prewarm_us = round(config.prewarm_ms * 1000)
         self._warmed_index: int | None = None  # the open window already pre-warmed for
-        self._prewarm_took_us = 2000  # recent duration of a pre-warm (us), smoothed
+        # durations (us) of the recent pre-warms
+        self._prewarm_took_us: collections.deque[int] = collections.deque([2000], maxlen=8)
         self._prewarm_failed = False
 
     def warm_up(self) -> float:
@@ -750,13 +752,13 @@ class Engine:
         return out
 
     def _prewarm(self) -> None:
-        """Once per window: when the stream is within ``prewarm_ms`` plus the pre-warm's
-        own recent duration of the open window's end, run the model on its last inputs
+        """Once per window: when the stream is within ``prewarm_ms`` plus the longest of
+        the recent pre-warms of the open window's end, run the model on its last inputs
         (output unused), so that it is done ``prewarm_ms`` before the window closes."""
         builder = self.input.builder
         if not self._prewarm_us or builder is None:
             return
-        lead_us = self._prewarm_us + self._prewarm_took_us
+        lead_us = self._prewarm_us + max(self._prewarm_took_us)
         index = builder.open_index
         if index is None or index == self._warmed_index:
             return
@@ -771,8 +773,9 @@ class Engine:
             self._log_prewarm_failure(exc)
             return
         took = time.monotonic_ns() - t0
-        # the lead follows the pre-warm's duration (a slow one moves the next earlier)
-        self._prewarm_took_us += (min(took // 1000, 10_000) - self._prewarm_took_us) // 4
+        # the lead covers the slowest of the recent pre-warms: one still running when
+        # the window closes would delay its inference
+        self._prewarm_took_us.append(min(took // 1000, 10_000))
         with self._lock:
             self.counters.prewarms += 1
             self.counters.prewarm_ns += took

@@ -20,7 +20,6 @@ from ros_helpers import (
     spawn,
     stamp_ns,
     subscribe_outputs,
-    tiny_model,
     write_bag,
 )
 
@@ -29,12 +28,6 @@ from eva_ros.bag.types import typestore
 __all__ = ['probe', 'spawn']
 
 T0 = 1_700_000_000 * 10**9
-
-
-@pytest.fixture(scope='session')
-def models(tmp_path_factory):
-    folder = tmp_path_factory.mktemp('models')
-    return {m: tiny_model(folder, m) for m in ('evs', 'fusion')}
 
 
 # -- the node ---------------------------------------------------------------------------
@@ -97,9 +90,7 @@ def test_node_predicts_50hz_over_a_replayed_bag(tmp_path, spawn, probe, models):
     assert all(math.isfinite(v) and abs(v) < 10 for v in ttc_s)
     assert len(set(ttc_s)) > 1  # one per window, from its input (the blob moves)
     assert values['model'] == 'evs-50Hz' and float(values['latency p50 ms']) > 0
-    # pre-warmed before most windows closed (prewarm_ms, on by default; a step that
-    # takes several packets at once may find its window closed already)
-    assert int(values['pre-warms']) >= len(k) // 2 and float(values['pre-warm mean ms']) > 0
+    assert values['pre-warms'] == '0' and values['pre-warm mean ms'] == '-'  # off by default
     assert 'tracks' not in values
     # one status per concern, named as diagnostic_updater names its tasks; hardware_id the
     # event camera (the packets' frame_id, size and encoding), not the model
@@ -166,7 +157,7 @@ def test_tracker_model_publishes_collision_estimates(tmp_path, spawn, probe):
     subscribe_outputs(probe)
     probe.subscribe('/predictor/collision_estimate', CollisionEstimate, output_qos())
     node = spawn('eva_ros.nodes.predictor', '--model', str(detector.with_suffix('.onnx')),
-                 name='predictor')
+                 '--prewarm-ms', '1', name='predictor')
     probe.wait_for_publisher('/predictor/collision_estimate', timeout=30)
     probe.wait_for_publisher('/predictor/collision_point', timeout=10)
     types = dict(probe.node.get_topic_names_and_types())
@@ -200,6 +191,10 @@ def test_tracker_model_publishes_collision_estimates(tmp_path, spawn, probe):
     assert int(values['tracks']) >= 1 and int(values['track updates']) >= 1
     assert 'rejected detections' in values and 'coasting windows' in values
     assert int(values['predictions']) == len(points)
+    # the detector pre-warmed before most windows closed (a step that takes several
+    # packets at once may find its window closed already)
+    assert int(values['pre-warms']) >= len(estimates) // 2
+    assert float(values['pre-warm mean ms']) > 0
     assert node.stop() == 0 and 'Traceback' not in node.stderr()
 
 

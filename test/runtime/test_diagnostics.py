@@ -6,7 +6,7 @@ from __future__ import annotations
 import dataclasses
 
 import pytest
-from ros_helpers import event_packet, evt3_packets, image_msg, tiny_model
+from ros_helpers import event_packet, evt3_packets, image_msg
 
 from eva_ros.bag.types import typestore
 from eva_ros.runtime.diagnostics import ERROR, OK, WARN, diagnostics, statuses
@@ -14,12 +14,6 @@ from eva_ros.runtime.engine import Engine, PredictorConfig, load_model
 
 T0 = 1_700_000_000 * 10**9
 PACKET = 'event_camera_msgs/msg/EventPacket'
-
-
-@pytest.fixture(scope='module')
-def models(tmp_path_factory):
-    folder = tmp_path_factory.mktemp('models')
-    return {m: tiny_model(folder, m) for m in ('evs', 'fusion')}
 
 
 def engine_for(model_path, **kw) -> Engine:
@@ -141,3 +135,21 @@ def test_where_each_window_s_latency_goes(models):
     assert list(stages) == ['queue', 'input', 'waiting', 'model', 'publish']
     assert all(float(v) >= 0 for v in stages.values()) and float(stages['model']) > 0
     assert len(engine.snapshot().stages_ms) == engine.counters.predictions
+
+
+def test_a_listener_merges_the_published_array_as_the_node_merges_its_statuses(models):
+    # the demo reads /diagnostics (one DiagnosticArray of the node's statuses) back into
+    # the node's own summary: the same merge on both sides
+    from eva_ros.nodes.demo import merged_status
+    from eva_ros.nodes.predictor import diagnostic_array
+
+    engine = engine_for(models['evs'])
+    feed_events(engine)
+    snap = engine.snapshot()
+    for kw in ({}, {'inference_errors': 3, 'dropped_packets': 2}, {'predictions': 20}):
+        cur = later(snap, 1.0, **{'predictions': 50, 'windows': 50, **kw})
+        parts = statuses(snap, cur)
+        level, message, values = diagnostics(snap, cur)
+        merged = merged_status(diagnostic_array(parts, 'drone1/predictor'), 'drone1/predictor')
+        assert merged == {'level': level, 'message': message, **dict(values)}
+        assert merged_status(diagnostic_array(parts, 'other'), 'drone1/predictor') is None

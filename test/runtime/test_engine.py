@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from ros_helpers import event_packet as _event_packet
-from ros_helpers import evt3_packets, image_msg, sensor_messages, tiny_model
+from ros_helpers import evt3_packets, image_msg, sensor_messages
 
 from eva_ros.bag.types import typestore
 from eva_ros.errors import ConfigError, ModelLoadError
@@ -14,12 +14,6 @@ from eva_ros.runtime.engine import Engine, PredictorConfig, load_model, resolve_
 
 T0 = 1_700_000_000 * 10**9
 PACKET = 'event_camera_msgs/msg/EventPacket'
-
-
-@pytest.fixture(scope='session')
-def models(tmp_path_factory):
-    folder = tmp_path_factory.mktemp('models')
-    return {m: tiny_model(folder, m) for m in ('evs', 'fusion')}
 
 
 def packet_bytes(stamp, seq, payload, encoding='evt3'):
@@ -134,9 +128,9 @@ def test_prewarm_runs_the_model_once_per_window_before_it_closes_and_changes_not
     off, preds_off, _ = run_engine(models['evs'], msgs, prewarm_ms=0.0)
     assert off.counters.prewarms == 0
 
+    assert PredictorConfig().prewarm_ms == 0.0  # off by default: it costs an inference
     cfg = PredictorConfig(model=str(models['evs']), backend='onnxruntime',
-                          max_window_wait_ms=1000.0).validate()
-    assert cfg.prewarm_ms == 1.0  # on by default
+                          max_window_wait_ms=1000.0, prewarm_ms=1.0).validate()
     model = load_model(cfg)
     out, left = [], []
     warm = model.warm
@@ -157,8 +151,8 @@ def test_prewarm_runs_the_model_once_per_window_before_it_closes_and_changes_not
     assert len(indices) == len(set(indices))  # at most once per window
     assert len(left) >= len(out)  # every window that closed was warmed first
     assert engine.counters.prewarms == len(left) and engine.counters.prewarm_ns > 0
-    # in the window's last part (1 ms plus the pre-warm's own smoothed time, at most
-    # 10 ms), never after its end
+    # in the window's last part (1 ms plus the longest recent pre-warm, at most 10 ms),
+    # never after its end
     assert all(0 <= us <= 11_000 for _, us in left), left
     assert min(us for _, us in left) < 5_000
 
@@ -166,7 +160,7 @@ def test_prewarm_runs_the_model_once_per_window_before_it_closes_and_changes_not
 def test_a_failing_prewarm_is_said_once_and_predictions_go_on(models):
     msgs = [('packet', packet_bytes(s, q, p)) for s, q, p, _ in evt3_packets(0.2, 2e5, T0)]
     cfg = PredictorConfig(model=str(models['evs']), backend='onnxruntime',
-                          max_window_wait_ms=1000.0).validate()
+                          max_window_wait_ms=1000.0, prewarm_ms=1.0).validate()
     model = load_model(cfg)
 
     def broken():
