@@ -4,7 +4,8 @@
 # events + RGB) and the paper's EVS, RGB and Fusion (and the 25 Hz EVS for the frame-rate
 # comparison), export ONNX and int8, evaluate on test1 and test2.
 #
-#   tools/train_shipped.sh [simulate|dataset|train|export|evaluate|compress|compress-report|all]
+#   tools/train_shipped.sh [simulate|dataset|train|export|evaluate|compress|compress-report|
+#                           calibrate|all]
 #   (default: all = simulate, dataset, train, export, evaluate)
 #
 # Sized for a 2-core CPU machine: ~15 min of simulation and caching, ~26 min of training
@@ -140,6 +141,23 @@ compress() {
   compress_report
 }
 
+calibrate() {
+  # The tracker's output_sigma_scale (TrackerConfig; docs/tracker.md): fitted on held-out
+  # throws, val and a calibration set of 60 more in the same ten rooms (recordings 300-359
+  # of the same master seed: new throws, half Bayer, half rgb8); test1 and test2 only shown.
+  $EVA simulate --out "$DATA/sim_calib" --seed 0 --first 300 -n 30 --total 360 --rooms 10 \
+    --jobs "$JOBS" --max-duration 1.3 --rgb-encoding bayer_rggb8 --no-progress
+  $EVA simulate --out "$DATA/sim_calib" --seed 0 --first 330 -n 30 --total 360 --rooms 10 \
+    --jobs "$JOBS" --max-duration 1.3 --rgb-encoding rgb8 --no-progress
+  "$PY" -c 'import json, os, sys; d = sys.argv[1]; json.dump({"val": sorted(
+    n for n in os.listdir(d + "/sim_calib") if n.startswith("throw_"))},
+    open(d + "/splits_calib.json", "w"))' "$DATA"
+  $EVA dataset "$DATA/sim_calib" --splits "$DATA/splits_calib.json" --out "$DATA/cache_calib" \
+    --jobs "$JOBS" --no-progress
+  "$PY" tools/calibrate_tracker.py --detector "$OUT/evs_det.pt" --fit "$DATA/cache:val" \
+    --fit "$DATA/cache_calib:val" --check "$DATA/cache:test1" --check "$DATA/cache:test2"
+}
+
 compress_report() {
   local r="$DATA/runs"
   $EVA compress-report --data "$DATA/cache" --split test1 --out-dir docs --name compress_test1 \
@@ -158,6 +176,8 @@ case "$stage" in
   evaluate) evaluate ;;
   compress) compress ;;
   compress-report) compress_report ;;
+  calibrate) calibrate ;;
   all) simulate; dataset; train; export_models; evaluate ;;
-  *) echo "usage: $0 [simulate|dataset|train|export|evaluate|compress|compress-report|all]" >&2; exit 2 ;;
+  *) echo "usage: $0 [simulate|dataset|train|export|evaluate|compress|compress-report|calibrate|all]" >&2
+     exit 2 ;;
 esac

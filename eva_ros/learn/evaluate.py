@@ -529,7 +529,9 @@ class TrackResult:
     ``cov_yz`` (N, 2, 2) m^2 and ``ttc_std`` (N,) s, NaN without a track; ``tracked``
     (N,) bool, the prediction came from a track (else the prior); ``detected`` (N,) bool,
     the window's detection went to the tracker; ``stats`` the trackers' counters summed
-    over the recordings (:class:`~eva_ros.track.tracker.TrackerStats`)."""
+    over the recordings (:class:`~eva_ros.track.tracker.TrackerStats`); ``updates`` and
+    ``since_update`` (N,) int, the track's detections taken so far and the windows since
+    the last one (0 without a track)."""
 
     pred: np.ndarray
     cov_yz: np.ndarray
@@ -537,6 +539,8 @@ class TrackResult:
     tracked: np.ndarray
     detected: np.ndarray
     stats: object
+    updates: np.ndarray | None = None
+    since_update: np.ndarray | None = None
 
     def __str__(self) -> str:
         s, n = self.stats, max(len(self.tracked), 1)
@@ -591,6 +595,7 @@ def track_cache(cache, rows: np.ndarray, detect: DetectFn, prior: Sequence[float
     pred = np.tile(np.asarray(prior, np.float64), (m, 1))
     cov, std = np.full((m, 2, 2), np.nan), np.full(m, np.nan)
     tracked, detected = np.zeros(m, bool), np.zeros(m, bool)
+    updates, since = np.zeros(m, np.int64), np.zeros(m, np.int64)
     total = TrackerStats()
     half_s = 0.5e-6 * cache.params.window_us
     i = 0
@@ -608,13 +613,15 @@ def track_cache(cache, rows: np.ndarray, detect: DetectFn, prior: Sequence[float
             if est.state != NO_BALL and math.isfinite(est.y_m + est.z_m + est.ttc_s):
                 pred[i] = est.y_m, est.z_m, est.ttc_s
                 cov[i], std[i], tracked[i] = est.cov_yz, est.ttc_std_s, True
+                updates[i], since[i] = est.n_updates, est.windows_since_update
             i += 1
         s = tracker.stats
         for f in dataclasses.fields(total):
             setattr(total, f.name, getattr(total, f.name) + getattr(s, f.name))
     where = {int(r): j for j, r in enumerate(all_rows)}
     sel = np.array([where[int(r)] for r in rows], np.int64)
-    return TrackResult(pred[sel], cov[sel], std[sel], tracked[sel], detected[sel], total)
+    return TrackResult(pred[sel], cov[sel], std[sel], tracked[sel], detected[sel], total,
+                       updates[sel], since[sel])
 
 
 def training_prior(cache) -> tuple[float, float, float]:

@@ -50,6 +50,21 @@ def _digest(path: str) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
+def _features_digest(path: str) -> str:
+    """What a feature model's outputs depend on: its weights (the digest its checkpoint
+    verifies on load) and its target normalisation; not the rest of its metadata (e.g.
+    the training camera written into a detector later)."""
+    from eva_ros.models.checkpoint import load_checkpoint
+
+    ckpt = load_checkpoint(path)
+    norm = ckpt.norm
+    return hashlib.sha256(
+        f'{ckpt.weights_sha256} {list(norm.low)} {list(norm.high)}'.encode()).hexdigest()
+
+
+_FEATURE_MODELS = (('embed_model', EMBED_MODEL), ('detector', DETECTOR))
+
+
 def window_features(cache, rows: np.ndarray, embed_model: str = EMBED_MODEL,
                     detector: str = DETECTOR, refine: bool = True,
                     batch: int = 256) -> np.ndarray:
@@ -195,7 +210,7 @@ def train(cache, features: np.ndarray, rows: np.ndarray, epochs: int = 300,
     return {'format': FORMAT, 'format_version': FORMAT_VERSION, 'hidden': hidden,
             'features': int(features.shape[1]), 'state_dict': best_state,
             'low': list(norm.low), 'high': list(norm.high), 'best_epoch': best_epoch,
-            'embed_model_sha256': _digest(EMBED_MODEL), 'detector_sha256': _digest(DETECTOR)}
+            **{f'{key}_features_sha256': _features_digest(file) for key, file in _FEATURE_MODELS}}
 
 
 def save(ckpt: dict, path: str) -> None:
@@ -221,8 +236,12 @@ def load(path: str) -> dict:
                              f'{type(exc).__name__}') from None
     if not isinstance(raw, dict) or raw.get('format') != FORMAT:
         raise ModelLoadError(f'{path!r} is not an eva_ros sequence checkpoint')
-    for key, file in (('embed_model_sha256', EMBED_MODEL), ('detector_sha256', DETECTOR)):
-        if raw.get(key) != _digest(file):
+    for key, file in _FEATURE_MODELS:
+        # the weights and normalisation its features came from (older checkpoints: the
+        # whole file)
+        same = (raw[f'{key}_features_sha256'] == _features_digest(file)
+                if f'{key}_features_sha256' in raw else raw.get(f'{key}_sha256') == _digest(file))
+        if not same:
             raise ModelLoadError(f'sequence checkpoint {path!r} was trained on other features '
                                  f'({file} has changed since): retrain it')
     return raw

@@ -136,13 +136,15 @@ class TrackerConfig:
     """Flight time (s) per RK4 step of the crossing (1 to 8 steps: errors < 0.15 mm and
     0.03 ms on flights of up to 1 s, test/track/test_flight.py)."""
 
-    output_sigma_scale: tuple[float, float, float] = (0.50, 0.37, 0.41)
+    output_sigma_scale: tuple[float, float, float] = (0.47, 0.32, 0.42)
     """Factors on the reported standard deviations of y, z and TTC (the collision
-    point's covariance scaled as diag(sy, sz) C diag(sy, sz)): a calibration, measured
-    on the val split (the shipped events-only detector, refined detections; windows
-    beyond 0.5 m with a track), where the unscaled 1-sigma intervals held 88 %, 88 % and
-    94 % of the true values: each factor is the 68.3 % quantile of |error| / SD there.
-    (1, 1, 1): the filter's own uncertainty. docs/tracker.md."""
+    point's covariance scaled as diag(sy, sz) C diag(sy, sz)): a calibration, fitted on
+    held-out throws (the val split and a calibration set of 60 more throws in the same
+    rooms, 70 recordings with a track; the shipped events-only detector, refined
+    detections; windows beyond 0.5 m with a track), where the unscaled 1-sigma intervals
+    held 91 %, 88 % and 91 % of the true values: each factor is the 68.3 % quantile of
+    |error| / SD there (tools/calibrate_tracker.py). (1, 1, 1): the filter's own
+    uncertainty. docs/tracker.md."""
 
     def validate(self) -> None:
         """Raise ConfigError naming the first value out of range."""

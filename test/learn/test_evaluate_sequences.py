@@ -220,6 +220,16 @@ def test_tracker_with_a_perfect_detector_finds_the_worked_answers(throws):
     # throw A is in view from its first window, B leaves the view at x ~ 1.45 m
     assert res.tracked[rec == 0].all() and not res.tracked[rec == 1].all()
     assert res.detected.sum() == np.asarray(cache.visible[rows]).sum()
+    # the track's state per window: detections taken so far (one track per throw here,
+    # every detection taken), windows since the last one, 0 without a track
+    assert (res.updates[~res.tracked] == 0).all() and (res.since_update[~res.tracked] == 0).all()
+    for r in np.unique(rec):
+        idx = np.flatnonzero((rec == r) & res.tracked)
+        det = res.detected[idx]
+        np.testing.assert_array_equal(res.updates[idx], np.cumsum(det))
+        last = np.maximum.accumulate(np.where(det, np.arange(len(idx)), 0))
+        np.testing.assert_array_equal(res.since_update[idx], np.arange(len(idx)) - last)
+    assert res.since_update[rec == 1].max() >= 5  # B coasts out of view
     # without a track: the prior, exactly
     np.testing.assert_array_equal(res.pred[~res.tracked], np.tile(prior, ((~res.tracked).sum(),
                                                                           1)))

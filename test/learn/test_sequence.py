@@ -56,10 +56,20 @@ def test_save_load_and_refusals(tmp_path, trained):
     path = tmp_path / 'seq.pt'
     sequence.save(ckpt, str(path))
     assert sequence.load(str(path))['best_epoch'] == ckpt['best_epoch']
-    other = dict(ckpt, detector_sha256='0' * 64)
+    other = dict(ckpt, detector_features_sha256='0' * 64)
     torch.save(other, tmp_path / 'other.pt')
-    with pytest.raises(ModelLoadError, match='trained on other features'):
+    with pytest.raises(ModelLoadError, match=r'trained on other features \(eva_ros/models/'
+                       r'shipped/evs_det.pt has changed since\): retrain it'):
         sequence.load(str(tmp_path / 'other.pt'))
+    # a checkpoint of the previous format names the feature models' files by digest
+    old = {k: v for k, v in ckpt.items() if not k.endswith('_features_sha256')}
+    old.update(embed_model_sha256=sequence._digest(sequence.EMBED_MODEL),
+               detector_sha256=sequence._digest(sequence.DETECTOR))
+    torch.save(old, tmp_path / 'old.pt')
+    assert sequence.load(str(tmp_path / 'old.pt'))['best_epoch'] == ckpt['best_epoch']
+    torch.save(dict(old, detector_sha256='0' * 64), tmp_path / 'old_other.pt')
+    with pytest.raises(ModelLoadError, match='trained on other features'):
+        sequence.load(str(tmp_path / 'old_other.pt'))
     torch.save({'format': 'x'}, tmp_path / 'x.pt')
     with pytest.raises(ModelLoadError, match='not an eva_ros sequence checkpoint'):
         sequence.load(str(tmp_path / 'x.pt'))
@@ -76,3 +86,16 @@ def test_a_column_of_evaluate(tmp_path, cache, trained):
     assert {r['model'] for r in rows} >= {'Seq', 'Baseline'}
     md = (tmp_path / 'out' / 'e.md').read_text()
     assert 'Seq = `seq.pt` (eva_ros.learn.sequence' in md
+
+
+def test_the_features_digest_follows_weights_and_normalisation_not_metadata(tmp_path):
+    # the shipped detector got its training camera written in later, same weights: the
+    # GRU trained on its outputs still holds; other weights or targets do not
+    raw = torch.load(sequence.DETECTOR, map_location='cpu', weights_only=True)
+    shipped = sequence._features_digest(sequence.DETECTOR)
+    meta = dict(raw, info={**raw['info'], 'note': 'camera recorded later'})
+    torch.save(meta, tmp_path / 'meta.pt')
+    assert sequence._features_digest(str(tmp_path / 'meta.pt')) == shipped
+    norm = dict(raw, normalisation={**raw['normalisation'], 'high': [2.0, 2.0, 3.0]})
+    torch.save(norm, tmp_path / 'norm.pt')
+    assert sequence._features_digest(str(tmp_path / 'norm.pt')) != shipped
