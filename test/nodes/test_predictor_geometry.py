@@ -104,11 +104,13 @@ def geometry_bag(path):
 def first_estimate(detector_onnx, camera):
     """(y, z, TTC) of the first estimate of a track started by DETECTION through
     ``camera`` (None: the parameters'): the tracker of the node's config, its one
-    detection at the window's middle, TTC from its end (10 ms later)."""
+    detection at the window's middle, TTC from its end (10 ms later). One backend here
+    and in the node: ``auto`` picks by a timing probe, and runtimes differ in the last
+    digits, more than the comparisons allow."""
     from eva_ros.runtime.engine import PredictorConfig, load_model, make_tracker
     from eva_ros.track.tracker import BallDetection
 
-    cfg = PredictorConfig(model=str(detector_onnx)).validate()
+    cfg = PredictorConfig(model=str(detector_onnx), backend='onnxruntime').validate()
     model = load_model(cfg)
     out = model.predict(events=np.zeros((1, 80, 80), np.float32))
     tracker = make_tracker(cfg, model.config)
@@ -125,8 +127,8 @@ def replay(tmp_path, spawn, probe, detector, bag, *args):
 
     subscribe_outputs(probe)
     probe.subscribe('/predictor/collision_estimate', CollisionEstimate, output_qos())
-    node = spawn('eva_ros.nodes.predictor', '--model', str(detector), *args,
-                 '--ros-args', '-p', 'refine_events:=false', name='predictor')
+    node = spawn('eva_ros.nodes.predictor', '--model', str(detector), '--backend', 'onnxruntime',
+                 *args, '--ros-args', '-p', 'refine_events:=false', name='predictor')
     probe.wait_for_publisher('/predictor/collision_estimate', timeout=30)
     probe.wait(lambda: '/event_camera/events' in node_subscriptions(probe), 10,
                "the predictor's subscriptions discovered")
