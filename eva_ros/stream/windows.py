@@ -51,6 +51,7 @@ from eva_ros.stream.evt3 import (
     LUT_OUT_CROP,
     LUT_OUT_SENSOR,
     LUT_SIZE,
+    Evt3Decoder,
     Words,
     bin_kernel,
     bin_table,
@@ -365,9 +366,10 @@ class WindowBuilder:
         self._open(None)  # the open window's bounds, in _info where the kernels read them
         self.first_t_us: int | None = None
         """Sensor time (us) of the first event of the last push (None: no event)."""
-        self.last_t_us: int | None = None
-        """Sensor time (us) the stream has reached: its decoder's time after the last EVT3
-        push, the last event of an event push (None: no event yet)."""
+        # what tells the sensor time the stream has reached, read only when asked
+        # (us_to_close), not on every packet: the EVT3 decoder of the last push (its time
+        # after it), or the event times of the last event push (the last one)
+        self._time_source: Evt3Decoder | np.ndarray | None = None
         self.restart_split = 0
         """When reset_flag: how many windows of the last push precede the restart."""
         self.restart_t_us = 0
@@ -475,8 +477,7 @@ class WindowBuilder:
             pos, status = bin_kernel(words, pos, state, self._table, self._hist, info)
         first = info.item(INFO_FIRST_T)
         self.first_t_us = first if first >= 0 else None
-        if self._index is not None:
-            self.last_t_us = evt3.time_us
+        self._time_source = evt3
         return out
 
     def push_events(self, events: np.ndarray) -> list[RawWindow]:
@@ -494,16 +495,18 @@ class WindowBuilder:
         first = info.item(INFO_FIRST_T)
         self.first_t_us = first if first >= 0 else None
         if len(t):
-            self.last_t_us = int(t[-1])
+            self._time_source = t
         return out
 
     def us_to_close(self) -> int | None:
         """Sensor time (us) from where the stream has reached to the end of the open
         window (None before the first event): how soon, in sensor time, the next window
         closes."""
-        if self._index is None or self.last_t_us is None:
+        src = self._time_source
+        if self._index is None or src is None:
             return None
-        return int(self._info.item(INFO_T_END)) - self.last_t_us
+        reached = int(src[-1]) if isinstance(src, np.ndarray) else src.time_us
+        return int(self._info.item(INFO_T_END)) - reached
 
     def close_until(self, t_us: int) -> list[RawWindow]:
         """Close every window that ends at or before sensor time ``t_us`` (us).
