@@ -432,3 +432,30 @@ def sensor_bag(path, seconds=1.0, storage='mcap', version=9, seed=7):
 def stamp_ns(msg) -> int:
     """A stamped message's header stamp, in ns."""
     return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+
+
+def push_record(inp, record, events_topic: str = '/event_camera/events') -> list:
+    """One bag record through an EventInput as the predictor reads it (an EventPacket on
+    ``events_topic``, else an Image); the windows it closed."""
+    from eva_ros.stream.cdr import read_event_packet, read_image
+
+    if record.topic == events_topic:
+        f = read_event_packet(record.data)
+        return inp.push_packet(f.stamp_ns, f.seq, f.width, f.height, f.encoding, f.time_base,
+                               f.is_bigendian, f.events)
+    i = read_image(record.data)
+    return inp.push_image(i.stamp_ns, i.encoding, i.width, i.height, i.step, i.is_bigendian,
+                          i.data)
+
+
+def bag_windows(path, inp, events_topic: str = '/event_camera/events',
+                images_topic: str = '/camera/image_raw') -> list:
+    """Every window of the bag at ``path`` through ``inp`` (an EventInput): its event
+    packets and frames in recorded order, flushed at the end (the offline path)."""
+    from eva_ros.bag.reader import Bag
+
+    windows = []
+    with Bag(path) as bag:
+        for r in bag.records([events_topic, images_topic]):
+            windows += push_record(inp, r, events_topic)
+    return windows + inp.flush()

@@ -129,25 +129,14 @@ BAGS = Path(__file__).resolve().parents[2] / 'bags'
 def bag_windows(cfg: ModelConfig, name: str) -> dict[str, np.ndarray]:
     """{input name: (N, C, 80, 80)} of every window of a bundled bag, as the predictor
     makes them (EventInput over the recorded messages, in order)."""
-    from eva_ros.bag.reader import Bag
+    from ros_helpers import bag_windows as windows_of
+
     from eva_ros.runtime.engine import input_configs
-    from eva_ros.stream.cdr import read_event_packet, read_image
     from eva_ros.stream.input import EventInput, InputParams
 
     events_cfg, image_cfg = input_configs(cfg)
     inp = EventInput(events_cfg, image_cfg, InputParams(use_images=cfg.uses_rgb))
-    windows = []
-    with Bag(BAGS / name) as bag:
-        for r in bag.records(['/event_camera/events', '/camera/image_raw']):
-            if r.topic == '/event_camera/events':
-                f = read_event_packet(r.data)
-                windows += inp.push_packet(f.stamp_ns, f.seq, f.width, f.height, f.encoding,
-                                           f.time_base, f.is_bigendian, f.events)
-            else:
-                i = read_image(r.data)
-                windows += inp.push_image(i.stamp_ns, i.encoding, i.width, i.height, i.step,
-                                          i.is_bigendian, i.data)
-    windows += inp.flush()
+    windows = windows_of(BAGS / name, inp)
     out = {'events': np.stack([w.frame for w in windows])}
     if cfg.uses_rgb:
         out['rgb'] = np.stack([w.rgb for w in windows])

@@ -13,6 +13,7 @@ import pytest
 from ros_helpers import (
     ROOT,
     SENSOR_TOPICS,
+    bag_windows,
     diag_messages,
     diag_values,
     event_packet,
@@ -50,9 +51,7 @@ def models():
 def offline_predictions(bag_path: Path, model_path: Path) -> dict[int, tuple]:
     """The offline path (as the dataset builder and the evaluation): the bag's messages
     in order through EventInput, the model on every window; {stamp ns: (y, z, ttc)}."""
-    from eva_ros.bag.reader import Bag
     from eva_ros.runtime.engine import PredictorConfig, input_configs, load_model
-    from eva_ros.stream.cdr import read_event_packet, read_image
     from eva_ros.stream.input import EventInput, InputParams
 
     cfg = PredictorConfig(model=str(model_path), backend='onnxruntime').validate()
@@ -60,18 +59,7 @@ def offline_predictions(bag_path: Path, model_path: Path) -> dict[int, tuple]:
     event_cfg, image_cfg = input_configs(model.config)
     inp = EventInput(event_cfg, image_cfg, InputParams(
         use_images=model.config.uses_rgb, max_image_age_ns=round(cfg.max_image_age_ms * 1e6)))
-    windows = []
-    with Bag(bag_path) as bag:
-        for r in bag.records([EVENTS, '/camera/image_raw']):
-            if r.topic == EVENTS:
-                f = read_event_packet(r.data)
-                windows += inp.push_packet(f.stamp_ns, f.seq, f.width, f.height, f.encoding,
-                                           f.time_base, f.is_bigendian, f.events)
-            else:
-                f = read_image(r.data)
-                windows += inp.push_image(f.stamp_ns, f.encoding, f.width, f.height, f.step,
-                                          f.is_bigendian, f.data)
-    windows += inp.flush()
+    windows = bag_windows(bag_path, inp, EVENTS)
     return {w.stamp_ns: model.predict(events=w.frame, rgb=w.rgb) for w in windows}
 
 

@@ -280,9 +280,8 @@ def test_a_looping_bag_gives_windows_on_the_grid_after_each_loop(tmp_path):
     after each loop (recorded stamps back to T0, seq back to 0) the windows end on the
     T0 + k * 20 ms grid again, each with the frame stamped inside it, and the first of a
     pass stacks nothing of the pass before."""
-    from ros_helpers import SENSOR_TOPICS, sensor_messages, write_bag
+    from ros_helpers import SENSOR_TOPICS, push_record, sensor_messages, write_bag
 
-    from eva_ros.stream.cdr import read_event_packet, read_image
     from eva_ros.stream.input import EventInput, InputParams
     from eva_ros.stream.windows import EventTensorConfig
 
@@ -291,14 +290,7 @@ def test_a_looping_bag_gives_windows_on_the_grid_after_each_loop(tmp_path):
     windows = []
 
     def publish(record):
-        if record.topic == '/event_camera/events':
-            f = read_event_packet(record.data)
-            windows.extend(inp.push_packet(f.stamp_ns, f.seq, f.width, f.height, f.encoding,
-                                           f.time_base, f.is_bigendian, f.events))
-        else:
-            i = read_image(record.data)
-            windows.extend(inp.push_image(i.stamp_ns, i.encoding, i.width, i.height, i.step,
-                                          i.is_bigendian, i.data))
+        windows.extend(push_record(inp, record))
 
     with Bag(path) as bag:
         fake = FakeTime()
