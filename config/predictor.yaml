@@ -57,6 +57,8 @@
     refine_events: true
     # longest time a track goes on without a detection (tracker models); in [0.02, 10] s
     max_coast_s: 1.0
+    # probability that a new track's ball is still in the thrower's hand (tracker models): during the wind-up the track's state is in_hand, with no prediction, until free flight is the likelier; 0: every track is free flight from its first detection; in [0, 0.99]
+    hand_prior: 0.8
     # event sensor width (tracker models; must equal the detector's); in [1, 2048] px
     camera_width: 320
     # event sensor height (tracker models; must equal the detector's); in [1, 2048] px

@@ -493,7 +493,9 @@ def visibility_tables(cache_dir: Path, throws: Sequence[ThrowFacts]) -> list[str
     names = [r['name'] for r in cache.recordings]
     missing = sorted(set(names) - set(by_name))
     rec = np.asarray(cache.recording, np.int64)
-    known = np.array([n in by_name for n in names] or [False])[rec]
+    # windows in flight (the cache's samples): the hold and wind-up before the release left out
+    known = np.array([n in by_name for n in names] or [False])[rec] & \
+        np.asarray(cache.in_flight, bool)
     facts = [by_name.get(n) for n in names]
     ttc = np.asarray(cache.targets, np.float64)[:, 2]
     visible = np.asarray(cache.visible, bool)

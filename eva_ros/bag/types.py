@@ -44,6 +44,7 @@ std_msgs/Header header
 uint8 NO_BALL=0
 uint8 TRACKING=1
 uint8 COASTING=2
+uint8 IN_HAND=3
 uint8 state
 geometry_msgs/Point point
 float64[4] point_covariance

@@ -224,8 +224,8 @@ def predict_cache(cache, rows: np.ndarray, params: BaselineParams | None = None,
                   calibrate: bool = True) -> tuple[np.ndarray, BaselineStats]:
     """Baseline predictions (N, 3) for cache ``rows`` (newest windows), causal per recording.
 
-    Every recording is run from its first cached window, so the fit has the same
-    history a live run would; only ``rows`` are returned. Default parameters take the
+    Every recording is run from its first cached window in flight (the release), so the
+    fit has the history of the throw; only ``rows`` are returned. Default parameters take the
     fallback ``prior`` from the median training target; with ``calibrate``, the size
     gain is first fitted on training windows (:func:`calibrate_size_gain`).
     """
@@ -246,14 +246,16 @@ def predict_cache(cache, rows: np.ndarray, params: BaselineParams | None = None,
 
 
 def _run(cache, recordings: np.ndarray, params: BaselineParams, stats: BaselineStats):
-    """(rows, predictions) of every cached window of the given recordings."""
+    """(rows, predictions) of every cached window in flight of the given recordings (from
+    the release on: the baseline has no model of the thrower's hand)."""
     from eva_ros.stream.windows import binning
 
     rec_all = np.asarray(cache.recording)
+    flying = np.asarray(cache.in_flight, bool)
     rows_out, preds = [], []
     w_us = cache.params.window_us
     for rec in sorted({int(r) for r in recordings}):
-        rows = np.flatnonzero(rec_all == rec)
+        rows = np.flatnonzero((rec_all == rec) & flying)
         rows = rows[np.argsort(np.asarray(cache.window[rows]), kind='stable')]
         meta = cache.recordings[rec].get('meta', {})
         cam = CameraModel.from_meta(meta)

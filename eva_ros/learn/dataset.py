@@ -27,7 +27,15 @@ folder of ``.npy`` arrays, one row per window (all recordings concatenated):
 ``ball_radius.npy``   float32 (N,)            its apparent radius f * 0.075 m / depth
                                               (px, f = (fx + fy) / 2); NaN where not
                                               ``ball_visible``
+``in_flight.npy``     bool (N,)               the window starts after the ball left the
+                                              hand (True where the release is unknown);
+                                              False: the thrower's hold and wind-up
 ====================  ======================  ========================================
+
+Training and evaluation take the windows in flight (:meth:`Cache.samples`): before the
+release the collision is not yet decided. The windows before it (from version 3) are
+there for the models that keep a state across windows: the tracker runs every window of a
+recording, as the node does, so it meets the wind-up before the throw.
 
 The ``ball_*`` arrays (:data:`BALL_ARRAYS`, from version 2; an older cache lacks them,
 :attr:`Cache.has_ball_targets`) are computed by :func:`ball_targets` from the Vicon poses
@@ -69,7 +77,7 @@ from eva_ros.errors import ConfigError, EvaError, user_error
 from eva_ros.topics import EVENTS, IMAGES, SCENARIO
 
 CACHE_FORMAT = 'eva_ros.cache'
-CACHE_VERSION = 2
+CACHE_VERSION = 3
 SIZE = 80
 ARRAYS = {
     'events': (np.float16, (SIZE, SIZE)),
@@ -84,6 +92,7 @@ ARRAYS = {
     'ball_visible': (np.bool_, ()),
     'ball_uv': (np.float32, (2,)),
     'ball_radius': (np.float32, ()),
+    'in_flight': (np.bool_, ()),
 }
 BALL_ARRAYS = ('ball_visible', 'ball_uv', 'ball_radius')
 """The ball detector's targets, in caches from version 2 on."""
@@ -131,6 +140,7 @@ class Window:
     ball_visible: bool = False
     ball_uv: tuple[float, float] = (math.nan, math.nan)
     ball_radius: float = math.nan
+    in_flight: bool = True  # the window starts after the release (True if unknown)
 
 
 @dataclass
@@ -169,9 +179,13 @@ class Cache:
         self.has_ball_targets: bool = manifest.get('version', 0) >= 2
         """Whether the cache holds the ball detector's targets (:data:`BALL_ARRAYS`; a
         version 1 cache does not, those attributes are None)."""
+        version = manifest.get('version', 0)
         for name in ARRAYS:
             if name in BALL_ARRAYS and not self.has_ball_targets:
                 setattr(self, name, None)
+                continue
+            if name == 'in_flight' and version < 3:  # before version 3: flight windows only
+                self.in_flight = np.ones(len(self.targets), bool)
                 continue
             setattr(self, name, np.load(self.folder / f'{name}.npy', mmap_mode='r'))
         self.split_of = np.array([r['split'] for r in self.recordings] or [''], dtype=object)
@@ -184,21 +198,24 @@ class Cache:
         return BuildParams(**self.manifest['params'])
 
     def samples(self, splits: str | Iterable[str], windows_stacked: int = 1) -> np.ndarray:
-        """int64 (M, k) row indices, oldest first, of the samples in ``splits``.
+        """int64 (M, k) row indices, oldest first, of the samples in ``splits``: windows
+        in flight (``in_flight``; the hold and wind-up before the release are left out).
 
         With k = 2 a sample is two consecutive windows (grid index i - 1 and i) of one
-        recording; the target is the one of the newest window.
+        recording, both in flight; the target is the one of the newest window.
         """
         splits = {splits} if isinstance(splits, str) else set(splits)
         wanted = np.isin(self.split_of[np.asarray(self.recording)] if len(self) else [],
                          list(splits))
-        rows = np.flatnonzero(wanted)
+        flying = np.asarray(self.in_flight, bool)
+        rows = np.flatnonzero(wanted & flying) if len(self) else np.zeros(0, np.int64)
         if windows_stacked == 1:
             return rows[:, None]
         rec, win = np.asarray(self.recording), np.asarray(self.window)
         prev = rows - 1
-        ok = (prev >= 0) & (rec[np.maximum(prev, 0)] == rec[rows]) & \
-            (win[np.maximum(prev, 0)] == win[rows] - 1)
+        before = np.maximum(prev, 0)
+        ok = (prev >= 0) & (rec[before] == rec[rows]) & (win[before] == win[rows] - 1) & \
+            flying[before]
         return np.stack([prev[ok], rows[ok]], axis=1)
 
     def gather(self, idx: np.ndarray) -> dict[str, np.ndarray]:
@@ -310,9 +327,11 @@ class _Writer:
             f.write(_npy_header(dtype, (0, *shape)))
             self.files[name] = f
         self.n = 0
+        self.n_flight = 0
 
-    def add(self, rec_index: int, windows: Iterable[Window]) -> int:
-        count = 0
+    def add(self, rec_index: int, windows: Iterable[Window]) -> tuple[int, int]:
+        """Write ``windows``; (windows written, of them in flight)."""
+        count = flight = 0
         for w in windows:
             ev = np.asarray(w.events, np.float32).reshape(SIZE, SIZE)
             has = w.rgb is not None
@@ -322,12 +341,14 @@ class _Writer:
                    'distance': w.distance, 'recording': rec_index, 'window': w.window,
                    't_end_ns': w.t_end_ns, 'visible': w.visible,
                    'ball_visible': w.ball_visible, 'ball_uv': w.ball_uv,
-                   'ball_radius': w.ball_radius}
+                   'ball_radius': w.ball_radius, 'in_flight': w.in_flight}
             for name, (dtype, _) in ARRAYS.items():
                 self.files[name].write(np.asarray(row[name], dtype).tobytes())
             count += 1
+            flight += bool(w.in_flight)
         self.n += count
-        return count
+        self.n_flight += flight
+        return count, flight
 
     def finish(self):
         for name, (dtype, shape) in ARRAYS.items():
@@ -402,18 +423,20 @@ def build_cache(recordings: list[Recording], out: str | os.PathLike,
     try:
         for i, (rec, (windows, meta)) in enumerate(zip(recordings, results)):
             rec.meta.update(meta)
-            n = writer.add(i, windows)
+            n, flight = writer.add(i, windows)
             entries.append({'name': rec.name, 'split': rec.split, 'path': str(rec.path),
-                            'windows': n, 'meta': rec.meta, 'files': prints[rec.name]})
+                            'windows': flight, 'windows_before_release': n - flight,
+                            'meta': rec.meta, 'files': prints[rec.name]})
             bar.update(1)
-            bar.set_postfix(windows=writer.n)
+            bar.set_postfix(windows=writer.n_flight)
     finally:
         if pool is not None:
             pool.shutdown(cancel_futures=True)
         bar.close()
     writer.finish()
     manifest = {'format': CACHE_FORMAT, 'version': CACHE_VERSION, 'hash': digest,
-                'params': asdict(params), 'windows': writer.n,
+                'params': asdict(params), 'windows': writer.n_flight,
+                'windows_before_release': writer.n - writer.n_flight,
                 'splits': {s: sum(e['windows'] for e in entries if e['split'] == s)
                            for s in SPLITS},
                 'build_seconds': round(time.monotonic() - t0, 1), 'recordings': entries}
@@ -459,9 +482,9 @@ def bag_windows(rec: Recording, params: BuildParams) -> Iterator[Window]:
     """Labelled windows of one bag: the input pipeline (decode, window, pair) and the
     labels module (collision point and time from the Vicon poses).
 
-    Kept: windows whose TTC is in (min_ttc_s, max_ttc_s] and, for simulated bags
-    (with /eva/scenario), which start after the ball left the hand. The recording's
-    sensor sizes and event camera go into ``rec.meta``.
+    Kept: windows whose TTC is in (min_ttc_s, max_ttc_s]; for simulated bags (with
+    /eva/scenario), ``in_flight`` says which start after the ball left the hand. The
+    recording's sensor sizes and event camera go into ``rec.meta``.
 
     Raises:
         BagError: the bag cannot be read, lacks an event topic or the poses.
@@ -521,13 +544,12 @@ def bag_windows(rec: Recording, params: BuildParams) -> Iterator[Window]:
         ttc = float(target[2])
         if not params.min_ttc_s < ttc <= params.max_ttc_s:
             continue
-        if release is not None and w.stamp_ns - w.duration_ns < release:
-            continue
         yield Window(events=w.frame[-1], rgb=None if w.rgb_stamp_ns is None else w.rgb[-3:],
                      target=(float(target[0]), float(target[1]), ttc), distance=float(dist),
                      window=int(w.index), t_end_ns=int(w.stamp_ns), visible=bool(vis),
                      ball_visible=bool(b_vis), ball_uv=(float(b_uv[0]), float(b_uv[1])),
-                     ball_radius=float(b_r))
+                     ball_radius=float(b_r),
+                     in_flight=release is None or w.stamp_ns - w.duration_ns >= release)
 
 
 def _ball_visible(camera: dict | None, t_ns, tb, ball, td, drone) -> np.ndarray:
@@ -671,7 +693,8 @@ def main(argv: list[str] | None = None) -> int:
         m = json.loads((out / 'manifest.json').read_text())
         state = 'built' if built else 'up to date, nothing to do:'
         print(f'{out} {state} {m["windows"]} windows from {len(m["recordings"])} recordings '
-              f'({", ".join(f"{k} {v}" for k, v in m["splits"].items() if v)}); '
+              f'({", ".join(f"{k} {v}" for k, v in m["splits"].items() if v)}), '
+              f'and {m.get("windows_before_release", 0)} before the release; '
               f'hash {m["hash"][:12]}')
     except EvaError as exc:
         return user_error('eva_ros dataset', exc)

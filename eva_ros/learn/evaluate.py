@@ -1002,7 +1002,9 @@ def _evaluate(cache, split, models, predictors, baseline, out, name, log, pose_h
     recs = sorted({int(r) for r in rec})
     first = {int(r): i for i, r in reversed(list(enumerate(rec)))}
     infos = {r: throw_info(cache.recordings[r], true[first[r]], pose_hz) for r in recs}
-    seen = seen_counts(cache.recording, cache.window, cache.visible)[rows]
+    # sightings in flight: the wind-up before the release tells nothing of the throw
+    seen = seen_counts(cache.recording, cache.window,
+                       np.asarray(cache.visible, bool) & np.asarray(cache.in_flight, bool))[rows]
     facts = _Facts(true, distance, visible, seen,
                    np.array([infos[int(r)].category for r in rec]),
                    np.array([infos[int(r)].apex_m for r in rec], np.float64),

@@ -109,12 +109,14 @@ def window_features(cache, rows: np.ndarray, embed_model: str = EMBED_MODEL,
 
 
 def recordings_of(cache, rows: np.ndarray) -> list[np.ndarray]:
-    """Per recording of ``rows``: all its cached rows, in window order."""
+    """Per recording of ``rows``: all its cached rows in flight (from the release on: the
+    windows the model is trained and run on), in window order."""
     rec = np.asarray(cache.recording)
     win = np.asarray(cache.window)
+    flying = np.asarray(cache.in_flight, bool)
     out = []
     for r in sorted({int(v) for v in rec[np.asarray(rows, np.int64)]}):
-        mine = np.flatnonzero(rec == r)
+        mine = np.flatnonzero((rec == r) & flying)
         out.append(mine[np.argsort(win[mine], kind='stable')])
     return out
 

@@ -198,7 +198,8 @@ class Listener:
 
     def resume_when_matched(self, replayer: subprocess.Popen, deadline: float) -> bool:
         """Wait until the sensor topics have a publisher here, then call the replayer's
-        ~/resume; False if it died or the deadline passed."""
+        ~/resume; False if it died (before the call, or with an error) or the deadline
+        passed."""
         from std_srvs.srv import Trigger
 
         client = self.node.create_client(Trigger, f'/{REPLAYER_NODE}/resume')
@@ -209,7 +210,11 @@ class Listener:
             time.sleep(0.02)
         future = client.call_async(Trigger.Request())
         while not future.done():
-            if replayer.poll() is not None or time.monotonic() > deadline:
+            if replayer.poll() is not None:
+                # started paused, it plays only once resumed: a clean exit before the
+                # answer reached here (a short bag on a loaded machine) is a resume too
+                return replayer.returncode == 0
+            if time.monotonic() > deadline:
                 return False
             time.sleep(0.01)
         return True

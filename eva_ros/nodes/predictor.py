@@ -99,7 +99,7 @@ from eva_ros.topics import (
     TIME_TO_COLLISION,
 )
 from eva_ros.track.frames import StaticTransform
-from eva_ros.track.tracker import COASTING, NO_BALL, TRACKING
+from eva_ros.track.tracker import COASTING, IN_HAND, NO_BALL, TRACKING
 
 PARAMS = declarations(PredictorConfig)
 DEBUG_IMAGE_PERIOD_S = 0.1
@@ -154,7 +154,7 @@ class EstimateWriter:
     """
 
     STATES = {NO_BALL: CollisionEstimate.NO_BALL, TRACKING: CollisionEstimate.TRACKING,
-              COASTING: CollisionEstimate.COASTING}
+              COASTING: CollisionEstimate.COASTING, IN_HAND: CollisionEstimate.IN_HAND}
     """The tracker's states (eva_ros.track.tracker) as the message's constants."""
 
     _BODY = struct.Struct('<3d4d2d2I')

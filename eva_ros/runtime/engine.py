@@ -188,6 +188,11 @@ class PredictorConfig:
     # drone's plane, so a track must coast for up to ~0.8 s.
     max_coast_s: float = param(1.0, 'longest time a track goes on without a detection '
                                '(tracker models)', unit='s', min=0.02, max=10.0)
+    hand_prior: float = param(0.8, "probability that a new track's ball is still in the "
+                              "thrower's hand (tracker models): during the wind-up the "
+                              "track's state is in_hand, with no prediction, until free "
+                              'flight is the likelier; 0: every track is free flight from '
+                              'its first detection', min=0.0, max=0.99)
     camera_width: int = param(_CAMERA.width, 'event sensor width (tracker models; must '
                               "equal the detector's)", unit='px', min=1, max=2048)
     camera_height: int = param(_CAMERA.height, 'event sensor height (tracker models; must '
@@ -362,8 +367,8 @@ def load_model(config: PredictorConfig, log: Callable[[str], None] | None = None
 
 def make_tracker(config: PredictorConfig, model_config: ModelConfig) -> BallTracker:
     """The ball tracker of a detector ``model_config``: the camera of the ``camera_*``
-    parameters, ``max_coast_s`` from them, the other TrackerConfig values at their
-    defaults.
+    parameters, ``max_coast_s`` and ``hand_prior`` from them, the other TrackerConfig
+    values at their defaults.
 
     The camera is checked against what the detector records of the geometry it was
     trained for: the event sensor's width and height (``event_width``,
@@ -381,7 +386,8 @@ def make_tracker(config: PredictorConfig, model_config: ModelConfig) -> BallTrac
         raise ModelLoadError(f'model {model_config.name} detects the ball on a '
                              f'{trained[0]}x{trained[1]} event sensor, camera_width x '
                              f'camera_height is {cam.width}x{cam.height}')
-    return BallTracker(TrackerConfig(max_coast_s=config.max_coast_s), cam)
+    return BallTracker(TrackerConfig(max_coast_s=config.max_coast_s,
+                                     hand_prior=config.hand_prior), cam)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -410,12 +416,13 @@ class Estimate:
     carries it (msg_docs/README.md): published for every window, no ball included.
 
     ``state`` is one of :data:`eva_ros.track.tracker.TRACK_STATES` (``'no_ball'``,
-    ``'tracking'``, ``'coasting'``); ``y``, ``z`` (m, drone frame), ``cov_yz`` (m^2,
-    row-major (yy, yz, zy, zz)), ``ttc`` and ``ttc_std`` (s, from ``stamp_ns``, the
-    window's end) are NaN when there is no ball. ``updates``: detections taken in by
-    the track (0 without one); ``windows_since_update``: 0 when tracking.
-    ``visible_p``: the detector's probability that the ball is in view in this window
-    (a detection when at least ``detect_threshold``).
+    ``'tracking'``, ``'coasting'``, ``'in_hand'``); ``y``, ``z`` (m, drone frame),
+    ``cov_yz`` (m^2, row-major (yy, yz, zy, zz)), ``ttc`` and ``ttc_std`` (s, from
+    ``stamp_ns``, the window's end) are NaN when there is no ball or it is in the hand.
+    ``updates``: detections taken in by the track (0 without one);
+    ``windows_since_update``: 0 when tracking. ``visible_p``: the detector's probability
+    that the ball is in view in this window (a detection when at least
+    ``detect_threshold``).
     """
 
     stamp_ns: int
@@ -923,7 +930,7 @@ class Engine:
         sensor time, TTC from its end), the estimate published, and a prediction while
         there is a track. Reset first on a stream restart or when the window grid went
         back (sensor time went back: a looping bag, a restarted camera)."""
-        from eva_ros.track.tracker import NO_BALL, TRACKING, BallDetection
+        from eva_ros.track.tracker import COASTING, TRACKING, BallDetection
 
         tracker = self.tracker
         assert tracker is not None and self.geometry is not None
@@ -969,12 +976,12 @@ class Engine:
                        track.ttc_s, track.ttc_std_s, track.n_updates,
                        track.windows_since_update, window.index, window.t_end_us, p_visible)
         pred = None
-        if track.state != NO_BALL:
+        if track.state in (TRACKING, COASTING):  # not without a track, nor in the hand
             pred = Prediction(window.stamp_ns, track.y_m, track.z_m, track.ttc_s, window.index,
                               window.t_end_us, window.n_events, window.rgb_stamp_ns, latency)
         if not self._emit(pred, est):
             return None
-        self._count(window, pred, latency, coasting=track.state not in (NO_BALL, TRACKING))
+        self._count(window, pred, latency, coasting=track.state == COASTING)
         if self.config.publish_debug_image:
             self._keep_view(window, pred, det)
         return pred

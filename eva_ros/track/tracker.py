@@ -13,29 +13,41 @@ noise: white acceleration of spectral density ``accel_noise`` (m^2/s^3) on every
 error ``dk |v|^2`` along the velocity, spectral density ``(drag_k_std |v|^2)^2 *
 drag_noise_s``. Transition Jacobian: second order in dt of the drag's linearisation.
 
-**Measurement** per window: the ball's centre ``(u, v)`` in sensor px (full
-resolution, sub-pixel) and its apparent radius ``r`` (px), each with a standard
-deviation, through :class:`~eva_ros.track.camera.CameraModel`: the centre is the
-pinhole projection of the 3-D position, ``r = f R_ball / Z`` with Z the depth along
-the optical axis and ``f = (fx + fy) / 2`` (as the detector's targets,
-eva_ros.learn.dataset, taken at the window's middle: step with ``t_s`` = the middle and
-``t_ref_s`` = the end, the stamp TTC is counted from). Depth comes from size; the rate
-of expansion of r informs the velocity along the line of sight, hence the TTC. Updates
-are gated (a detection whose squared Mahalanobis distance, 3 dof, exceeds
-``gate_chi2`` is rejected and counted) and iterated (relinearised at their own result
-while that matters: precise detections after a new track's vague prior).
+**Measurement** per window: the ball's centre ``(u, v)`` in sensor px (full resolution,
+sub-pixel) and its apparent radius ``r`` (px), each with a standard deviation, through
+:class:`~eva_ros.track.camera.CameraModel`: the centre is the pinhole projection of the
+3-D position, ``r = f R_ball / Z`` with Z the depth along the optical axis and ``f = (fx
++ fy) / 2`` (as the detector's targets, eva_ros.learn.dataset, taken at the window's
+middle: step with ``t_s`` = the middle and ``t_ref_s`` = the end, the stamp TTC is
+counted from). Depth comes from size; the rate of expansion of r informs the velocity
+along the line of sight, hence the TTC. Updates are gated (a detection whose squared
+Mahalanobis distance, 3 dof, exceeds ``gate_chi2`` under every model is rejected and
+counted) and iterated (relinearised at their own result while that matters: precise
+detections after a new track's vague prior).
 
-**Track states**: ``'no_ball'`` (no track), ``'tracking'`` (updated in this window),
-``'coasting'`` (not updated in this window: the ball out of view, not detected or gated
-out; predict only, the covariance grows). A detection without a track starts one:
-position from the detection (depth from size, its covariance through the inverse
-projection), velocity prior ``init_speed_mps`` towards the drone origin with a large
-isotropic spread. A track ends when the ball has passed the drone's plane (``x <
--pass_margin_m``), after coasting longer than ``max_coast_s``, when the position's
-uncertainty exceeds ``max_position_std_m``, or after ``max_rejects`` gated-out detections
-in a row (then the last one starts a new track); :meth:`BallTracker.reset` ends it on a
-stream restart, and so does a stamp that goes backwards (counted in
-``TrackerStats.restarts``).
+**The thrower's hand**: before the release the ball is carried and accelerated by the
+hand, which free flight cannot explain. Beside the free flight runs a second model, the
+hand (no gravity, white acceleration of spectral density ``hand_accel_noise``), as an
+interacting multiple model: each step the hand lets go with probability ``1 - exp(-dt /
+hand_release_s)`` (a ball in flight never returns), the free flight's prior is mixed
+from both by those probabilities, each model takes the detection, and the hand's
+probability follows the two innovations' likelihoods. A new track is in the hand with
+probability ``hand_prior`` (0: no hand model). Once that probability is below
+``hand_drop_p`` the hand model is dropped for the rest of the track. Collision
+predictions always come from the free flight's state.
+
+**Track states**: ``'no_ball'`` (no track), ``'in_hand'`` (a track whose hand
+probability is above ``hand_threshold``: no prediction, the throw is not decided yet),
+``'tracking'`` (updated in this window), ``'coasting'`` (not updated in this window: the
+ball out of view, not detected or gated out; predict only, the covariance grows). A
+detection without a track starts one: position from the detection (depth from size, its
+covariance through the inverse projection), velocity prior ``init_speed_mps`` towards
+the drone origin with a large isotropic spread. A track ends when the ball has passed
+the drone's plane (``x < -pass_margin_m``), after coasting longer than ``max_coast_s``,
+when the position's uncertainty exceeds ``max_position_std_m``, or after ``max_rejects``
+gated-out detections in a row (then the last one starts a new track);
+:meth:`BallTracker.reset` ends it on a stream restart, and so does a stamp that goes
+backwards (counted in ``TrackerStats.restarts``).
 
 **Prediction** by the label rule: the state is flown on (with drag) to its crossing of
 x = 0 (:func:`~eva_ros.track.flight.crossing`): collision point (y, z) and TTC; when it
@@ -64,7 +76,8 @@ from eva_ros.track.camera import CameraModel
 NO_BALL = 'no_ball'
 TRACKING = 'tracking'
 COASTING = 'coasting'
-TRACK_STATES = (NO_BALL, TRACKING, COASTING)
+IN_HAND = 'in_hand'
+TRACK_STATES = (NO_BALL, TRACKING, COASTING, IN_HAND)
 """Values of :attr:`TrackEstimate.state` (module doc)."""
 
 CROSSING = 'crossing'
@@ -136,15 +149,37 @@ class TrackerConfig:
     """Flight time (s) per RK4 step of the crossing (1 to 8 steps: errors < 0.15 mm and
     0.03 ms on flights of up to 1 s, test/track/test_flight.py)."""
 
-    output_sigma_scale: tuple[float, float, float] = (0.47, 0.32, 0.42)
+    output_sigma_scale: tuple[float, float, float] = (0.42, 0.48, 0.38)
     """Factors on the reported standard deviations of y, z and TTC (the collision
     point's covariance scaled as diag(sy, sz) C diag(sy, sz)): a calibration, fitted on
     held-out throws (the val split and a calibration set of 60 more throws in the same
-    rooms, 70 recordings with a track; the shipped events-only detector, refined
-    detections; windows beyond 0.5 m with a track), where the unscaled 1-sigma intervals
-    held 91 %, 88 % and 91 % of the true values: each factor is the 68.3 % quantile of
-    |error| / SD there (tools/calibrate_tracker.py). (1, 1, 1): the filter's own
-    uncertainty. docs/tracker.md."""
+    rooms, 70 recordings with a track, wind-ups included; the shipped events-only
+    detector, refined detections; windows in flight beyond 0.5 m with a prediction),
+    where the unscaled 1-sigma intervals held 91 %, 85 % and 90 % of the true values:
+    each factor is the 68.3 % quantile of |error| / SD there (tools/calibrate_tracker.py).
+    (1, 1, 1): the filter's own uncertainty. docs/tracker.md."""
+
+    hand_prior: float = 0.8
+    """Probability that a new track's ball is still in the thrower's hand (the wind-up:
+    accelerated by the hand, not yet in free flight). 0: no hand model, every track is
+    taken as free flight from its first detection. The four hand_* values that follow
+    the speed were chosen on held-out throws (val and the calibration set, their
+    wind-ups included; docs/tracker.md)."""
+    hand_accel_noise: float = 60.0
+    """Spectral density (m^2/s^3) of the hand's white acceleration (no gravity: the hand
+    carries the ball): a wind-up reaches 3-8 m/s in 0.12-0.25 s."""
+    hand_speed_std_mps: float = 2.0
+    """Prior spread (m/s) of the velocity of a ball in the hand, each axis, about rest."""
+    hand_release_s: float = 0.6
+    """Mean time (s) a ball in the hand stays there: the chance of the release in a step
+    of dt is 1 - exp(-dt / hand_release_s). A ball in free flight never goes back."""
+    hand_threshold: float = 0.5
+    """State ``'in_hand'`` (no collision prediction) while the hand's probability is
+    above this (0.5: the likelier of the two)."""
+    hand_drop_p: float = 1e-3
+    """The hand model is dropped for the rest of the track once its probability falls
+    below this: from then on the track is the free-flight filter alone (as with
+    ``hand_prior`` 0)."""
 
     def validate(self) -> None:
         """Raise ConfigError naming the first value out of range."""
@@ -166,6 +201,14 @@ class TrackerConfig:
         if isinstance(self.max_rejects, bool) or not isinstance(self.max_rejects, int) \
                 or self.max_rejects < 1:
             raise ConfigError(f'max_rejects {self.max_rejects!r} must be an integer >= 1')
+        for name in ('hand_prior', 'hand_threshold', 'hand_drop_p'):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and 0.0 <= value < 1.0):
+                raise ConfigError(f'{name} {value!r} must be a number in [0, 1)')
+        for name in ('hand_accel_noise', 'hand_release_s', 'hand_speed_std_mps'):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ConfigError(f'{name} {value!r} must be a positive number')
 
 
 @dataclass(frozen=True)
@@ -308,6 +351,10 @@ class BallTracker:
         self._since_update = 0
         self._t_update = math.nan
         self._rejects = 0
+        # the hand model (TrackerConfig.hand_prior): its state, covariance, probability
+        self._xh = np.zeros(6)
+        self._ph = np.zeros((6, 6))
+        self._mu_h = 0.0
 
     def _use_camera(self, camera: CameraModel) -> None:
         self.camera = camera
@@ -332,10 +379,18 @@ class BallTracker:
 
     @property
     def state(self) -> str:
-        """``'no_ball'``, ``'tracking'`` or ``'coasting'`` after the last step."""
+        """``'no_ball'``, ``'in_hand'``, ``'tracking'`` or ``'coasting'`` after the last step."""
         if not self._active:
             return NO_BALL
+        if self._mu_h > self.config.hand_threshold:
+            return IN_HAND
         return TRACKING if self._since_update == 0 else COASTING
+
+    @property
+    def hand_probability(self) -> float:
+        """Probability that the tracked ball is still in the hand (0 without a track, or
+        once the hand model was dropped)."""
+        return self._mu_h if self._active else 0.0
 
     @property
     def mean(self) -> np.ndarray:
@@ -440,6 +495,12 @@ class BallTracker:
         p[:3, :3] = (g * (sig * sig)) @ g.T
         p[3:, 3:] = np.eye(3) * cfg.init_speed_std_mps**2
         self._x, self._p, self._t = x, p, t_s
+        self._mu_h = float(cfg.hand_prior)
+        if self._mu_h > 0.0:  # the same position, the velocity about rest
+            self._xh = x.copy()
+            self._xh[3:] = 0.0
+            self._ph = p.copy()
+            self._ph[3:, 3:] = np.eye(3) * cfg.hand_speed_std_mps**2
         self._active = True
         self._n_updates = 1
         self._since_update = 0
@@ -448,8 +509,47 @@ class BallTracker:
         self._stats.tracks += 1
 
     def _predict(self, t_s: float) -> None:
-        """Mean by RK4 over dt; covariance through Phi = d(state)/d(state) to second
-        order in dt of the drag's Jacobian, plus the process noise (module doc).
+        """Both models to ``t_s``: the hand's probability after the chance of a release
+        in dt, the free flight's prior mixed with the hand's (an IMM's interaction step,
+        module doc), then each flown by its own model."""
+        dt = t_s - self._t
+        if dt == 0.0:
+            return
+        if self._mu_h > 0.0:
+            cfg = self.config
+            release = self._mu_h * -math.expm1(-abs(dt) / cfg.hand_release_s)
+            free = 1.0 - self._mu_h  # the free flight's probability, before mixing
+            c_free = free + release
+            w = release / c_free  # of the hand in the free flight's prior
+            x0 = (1.0 - w) * self._x + w * self._xh
+            d_f, d_h = self._x - x0, self._xh - x0
+            self._p = ((1.0 - w) * (self._p + np.outer(d_f, d_f))
+                       + w * (self._ph + np.outer(d_h, d_h)))
+            self._x = x0
+            self._mu_h = 1.0 - c_free
+            self._xh, self._ph = self._predict_hand(self._xh, self._ph, dt)
+        self._predict_free(dt)
+        self._t = t_s
+
+    def _predict_hand(self, x: np.ndarray, p: np.ndarray, dt: float
+                      ) -> tuple[np.ndarray, np.ndarray]:
+        """The hand's model: constant velocity, white acceleration of spectral density
+        ``hand_accel_noise`` (no gravity, no drag: the hand carries the ball)."""
+        q_a = self.config.hand_accel_noise
+        a = abs(dt)
+        x = x.copy()
+        x[:3] += dt * x[3:]
+        phi = _EYE6.copy()
+        phi[:3, 3:] = dt * _EYE3
+        q = np.empty((6, 6))
+        q[:3, :3] = (q_a * a * a * a / 3) * _EYE3
+        q[:3, 3:] = q[3:, :3] = (q_a * a * a / 2) * _EYE3
+        q[3:, 3:] = (q_a * a) * _EYE3
+        return x, phi @ p @ phi.T + q
+
+    def _predict_free(self, dt: float) -> None:
+        """Free flight: mean by RK4 over dt; covariance through Phi = d(state)/d(state) to
+        second order in dt of the drag's Jacobian, plus the process noise (module doc).
 
         With J = d(-k |v| v)/dv = -k (|v| I + v v^T / |v|) and J^2 = k^2 (|v|^2 I +
         3 v v^T), every 3 x 3 block is a I + b v v^T:
@@ -457,9 +557,6 @@ class BallTracker:
         M = accel_noise I + drag_k_std^2 |v|^2 drag_noise_s v v^T, Q = [[dt^3/3 M,
         dt^2/2 M], [dt^2/2 M, dt M]].
         """
-        dt = t_s - self._t
-        if dt == 0.0:
-            return
         cfg = self.config
         k, g = cfg.drag_k, cfg.gravity
         x = self._x.tolist()
@@ -486,7 +583,6 @@ class BallTracker:
         q[3:, 3:] = blocks[4]
         self._x = np.array(_rk4(x, dt, k, g))
         self._p = phi @ self._p @ phi.T + q
-        self._t = t_s
 
     def _observe(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray, float] | None:
         """h (3,) = (u, v, r) px of a ball at pos (base_link, m), dh/dpos (3, 3) and its
@@ -505,7 +601,39 @@ class BallTracker:
         return both[0], both[1:] @ self._rot_t, depth
 
     def _update(self, z: np.ndarray, sig: np.ndarray) -> bool:
-        """Gated, iterated EKF update; True if the detection was taken in.
+        """Gated update of the free flight (and of the hand, while it is modelled); True
+        if the detection was taken in. With the hand: the detection is gated out only
+        when both models gate it out; each model is corrected, and the hand's
+        probability follows the two innovations' likelihoods."""
+        gate = self.config.gate_chi2
+        if self._mu_h <= 0.0:
+            out = self._correct(self._x, self._p, z, sig, gate)
+            if out is None:
+                return False
+            self._x, self._p = out[0], out[1]
+            return True
+        free = self._correct(self._x, self._p, z, sig, math.inf, with_likelihood=True)
+        hand = self._correct(self._xh, self._ph, z, sig, math.inf, with_likelihood=True)
+        if free is None or hand is None or min(free[2], hand[2]) > gate:
+            return False
+        # log-likelihoods -(nis + log det S) / 2, relative to the better one
+        lf, lh = -0.5 * (free[2] + free[3]), -0.5 * (hand[2] + hand[3])
+        top = max(lf, lh)
+        wf, wh = (1.0 - self._mu_h) * math.exp(lf - top), self._mu_h * math.exp(lh - top)
+        self._mu_h = wh / (wf + wh)
+        self._x, self._p = free[0], free[1]
+        self._xh, self._ph = hand[0], hand[1]
+        if self._mu_h < self.config.hand_drop_p:
+            self._mu_h = 0.0
+        return True
+
+    def _correct(self, x_pred: np.ndarray, p_pred: np.ndarray, z: np.ndarray,
+                 sig: np.ndarray, gate: float, with_likelihood: bool = False
+                 ) -> tuple[np.ndarray, np.ndarray, float, float] | None:
+        """Gated, iterated EKF correction of (x_pred, p_pred) by one detection: (x, p,
+        the innovation's squared Mahalanobis distance, log det of its covariance (NaN
+        unless ``with_likelihood``)); None if the ball cannot be projected or the
+        distance exceeds ``gate``.
 
         The gate is on the innovation at the prediction. The update is relinearised at
         its own result (Gauss-Newton on the posterior, at most _MAX_ITER times) while the
@@ -513,21 +641,25 @@ class BallTracker:
         above a tenth of the smallest sigma: precise detections after a poor prior
         (a new track's velocity) would otherwise leave the estimate many sigmas off.
         """
-        x_pred, p_pred = self._x, self._p
         obs = self._observe(x_pred[:3])
         if obs is None:
-            return False
+            return None
         r_meas = np.diag(sig * sig)
+        nis = log_det = math.nan
         limit = 0.1 * float(sig.min()) / max(self.camera.fx, self.camera.fy)
         x_i = x_pred
         for it in range(_MAX_ITER):
             h, hp, depth = obs
             pht = p_pred[:, :3] @ hp.T  # (6, 3)
-            s_inv = _inv3(hp @ pht[:3] + r_meas)
+            s_mat = hp @ pht[:3] + r_meas
+            s_inv = _inv3(s_mat)
             nu = z - h
             if it == 0:
-                if float(nu @ s_inv @ nu) > self.config.gate_chi2:
-                    return False
+                nis = float(nu @ s_inv @ nu)
+                if nis > gate:
+                    return None
+                if with_likelihood:
+                    log_det = math.log(max(float(np.linalg.det(s_mat)), 1e-300))
             else:
                 nu -= hp @ (x_pred[:3] - x_i[:3])
             gain = pht @ s_inv
@@ -540,10 +672,8 @@ class BallTracker:
             if step is None:
                 break
             obs = step
-        self._x = x_i
         p = p_pred - gain @ pht.T
-        self._p = 0.5 * (p + p.T)
-        return True
+        return x_i, 0.5 * (p + p.T), nis, log_det
 
     def _end_if_done(self) -> None:
         cfg, st = self.config, self._stats
@@ -608,16 +738,20 @@ class BallTracker:
         return (CROSSING if crosses else CLOSEST), y0, z0, t0, cov_yz, math.sqrt(var_t)
 
     def _estimate(self, t_ref: float) -> TrackEstimate:
-        if not self._active:
+        state = self.state
+        if state in (NO_BALL, IN_HAND):  # nothing to predict: no track, or no throw yet
             nan = math.nan
             cov = np.full((2, 2), nan)
             cov.flags.writeable = False
-            return TrackEstimate(NO_BALL, t_ref, nan, nan, nan, cov, nan, '', 0, 0)
+            if state == NO_BALL:
+                return TrackEstimate(NO_BALL, t_ref, nan, nan, nan, cov, nan, '', 0, 0)
+            return TrackEstimate(IN_HAND, t_ref, nan, nan, nan, cov, nan, '',
+                                 self._n_updates, self._since_update)
         case, y, z, t_c, cov, t_std = self._collision()
         sy, sz, st = self.config.output_sigma_scale
         if (sy, sz, st) != (1.0, 1.0, 1.0):
             cov = cov * np.array([[sy * sy, sy * sz], [sy * sz, sz * sz]])
             t_std *= st
         cov.flags.writeable = False
-        return TrackEstimate(self.state, t_ref, y, z, t_c - (t_ref - self._t), cov, t_std,
+        return TrackEstimate(state, t_ref, y, z, t_c - (t_ref - self._t), cov, t_std,
                              case, self._n_updates, self._since_update)

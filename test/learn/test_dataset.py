@@ -123,6 +123,10 @@ def test_bundled_bag_through_pipeline_and_labels(tmp_path):
     folder, built = build_cache([rec], tmp_path / 'c', progress=False)
     cache = Cache(folder)
     assert built and len(cache) > 5
+    # in flight: the windows that start after the scenario's release (all, in these short bags)
+    release = cache.recordings[0]['meta']['release_ns']
+    np.testing.assert_array_equal(cache.in_flight,
+                                  np.asarray(cache.t_end_ns) - 20_000_000 >= release)
     ttc = np.asarray(cache.targets[:, 2])
     assert np.all(ttc > 0) and np.all(np.diff(ttc) < 0)  # counts down, window by window
     assert np.all(np.diff(np.asarray(cache.window)) == 1)
@@ -218,7 +222,7 @@ def test_drone_orientation_and_mid_window_interpolation():
 
 def test_ball_arrays_in_the_cache(tmp_path):
     cache = Cache(make_cache(tmp_path / 'cache')[0])
-    assert cache.has_ball_targets and cache.manifest['version'] == 2
+    assert cache.has_ball_targets and cache.manifest['version'] == 3
     assert cache.ball_visible.dtype == np.bool_ and cache.ball_visible.shape == (72,)
     assert cache.ball_uv.dtype == np.float32 and cache.ball_uv.shape == (72, 2)
     assert cache.ball_radius.dtype == np.float32 and cache.ball_radius.shape == (72,)
@@ -241,3 +245,41 @@ def test_version_1_cache_reads_without_ball_targets(tmp_path):
     assert not cache.has_ball_targets and cache.ball_uv is None
     assert 'ball_uv' not in cache.gather(np.array([[0]]))
     assert len(cache.samples('train')) == 36
+
+
+def _with_wind_up(windows, held: int):
+    """The first ``held`` windows before the release (in_flight False)."""
+    for i, w in enumerate(windows):
+        w.in_flight = i >= held
+        yield w
+
+
+def test_windows_before_the_release_are_kept_but_not_sampled(tmp_path):
+    recs = [Recording(name=f'throw_{i:03d}', path=tmp_path / f'bag_{i}', split=s)
+            for i, s in enumerate(('train', 'val'))]
+    for r in recs:
+        r.path.mkdir()
+        (r.path / 'metadata.yaml').write_text('x: 1\n')
+
+    def source(rec, _params):
+        return _with_wind_up(synthetic_windows(int(rec.name[-1])), 4)
+
+    cache = Cache(build_cache(recs, tmp_path / 'c', source=source, progress=False)[0])
+    assert len(cache) == 24 and cache.in_flight.dtype == np.bool_
+    np.testing.assert_array_equal(cache.in_flight[:12], [False] * 4 + [True] * 8)
+    # training and evaluation: the windows in flight only; a pair needs both in flight
+    np.testing.assert_array_equal(cache.samples('train')[:, 0], np.arange(4, 12))
+    np.testing.assert_array_equal(cache.samples('val', 2), np.c_[16:23, 17:24])  # not (15, 16)
+    m = cache.manifest
+    assert m['windows'] == 16 and m['windows_before_release'] == 8
+    assert m['splits']['train'] == 8 and m['recordings'][0]['windows_before_release'] == 4
+
+
+def test_version_2_cache_reads_as_all_in_flight(tmp_path):
+    folder = make_cache(tmp_path / 'cache')[0]
+    manifest = json.loads((folder / 'manifest.json').read_text())
+    (folder / 'manifest.json').write_text(json.dumps({**manifest, 'version': 2}))
+    (folder / 'in_flight.npy').unlink()
+    cache = Cache(folder)
+    assert cache.in_flight.all() and len(cache.in_flight) == len(cache) == 72
+    assert len(cache.samples('train')) == 36 and len(cache.samples('train', 2)) == 33

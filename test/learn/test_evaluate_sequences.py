@@ -2,6 +2,7 @@
 paper's protocol, calibration coverage, throw classes (known answers)."""
 
 import csv
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -35,7 +36,8 @@ from eva_ros.track.tracker import TrackerConfig
 
 REPO = Path(__file__).resolve().parents[2]
 G = 9.81
-DRAG_FREE = TrackerConfig(drag_k=0.0, drag_k_std=0.0, gravity=G, max_coast_s=0.2)
+DRAG_FREE = TrackerConfig(drag_k=0.0, drag_k_std=0.0, gravity=G, max_coast_s=0.2,
+                          hand_prior=0.0)  # the throws below start at the release
 TINY = {'channels': (4, 4, 4, 4, 4, 4), 'hidden': 8}
 
 # ----------------------------------------------------------------------------- floors
@@ -248,6 +250,45 @@ def test_tracker_with_a_perfect_detector_finds_the_worked_answers(throws):
     alone = track_cache(cache, rows[rec == 1], perfect(cache), prior, DRAG_FREE)
     np.testing.assert_array_equal(alone.pred, res.pred[rec == 1])
     assert res.stats.tracks == 2 and res.stats.rejected == 0 and res.stats.ended_lost == 1
+
+
+def test_the_tracker_meets_the_wind_up_before_the_release(tmp_path):
+    """Windows before the release (in_flight False: a ball held still in view) are not
+    scored but run through the tracker, as the node sees them: the track starts in the
+    hand, and its first window in flight has those detections behind it."""
+    def held_then_a(rec, _p):
+        p0 = THROWS['throw_a'][2]
+        _, u, v, r = _project(CameraModel(), np.asarray(p0))
+        for i in range(6):  # 6 windows in the hand, then throw A's flight
+            yield Window(events=np.zeros((80, 80)), rgb=None, target=(0.22, -0.1658, 0.6),
+                         distance=3.0, window=94 + i,
+                         t_end_ns=10**12 + round((0.02 * (i - 6) + T_OFFSET) * 1e9), visible=True,
+                         ball_visible=True, ball_uv=(u, v), ball_radius=r, in_flight=False)
+        yield from _windows('throw_a')
+
+    path = tmp_path / 'throw_a'
+    path.mkdir()
+    (path / 'metadata.yaml').write_text('not a bag\n')
+    rec = Recording(name='throw_a', path=path, split='test1')
+    cache = Cache(build_cache([rec], tmp_path / 'c', source=held_then_a, progress=False)[0])
+    rows = cache.samples('test1')[:, 0]
+    assert len(cache) == len(rows) + 6 and rows[0] == 6
+    config = dataclasses.replace(DRAG_FREE, hand_prior=0.8)
+    res = track_cache(cache, rows, perfect(cache), (0.0, 0.0, 0.5), config)
+    assert len(res.pred) == len(rows) and res.stats.windows == len(cache)
+    flight_seen = int(np.asarray(cache.visible[rows]).sum())
+    assert res.stats.detections == 6 + flight_seen and res.stats.tracks == 1
+    # one track from the hand on: at its first predicted window in flight it holds the
+    # 6 held detections and those of the flight so far
+    first = int(np.flatnonzero(res.tracked)[0])
+    assert res.updates[first] == 6 + first + 1
+    # the same flight without the held windows: the track starts at the release
+    free_only = Cache(build_cache([rec], tmp_path / 'c2', source=lambda r, p: _windows(
+        'throw_a'), progress=False)[0])
+    res2 = track_cache(free_only, free_only.samples('test1')[:, 0], perfect(free_only),
+                       (0.0, 0.0, 0.5), config)
+    first2 = int(np.flatnonzero(res2.tracked)[0])
+    assert res2.updates[first2] == first2 + 1 and res2.stats.windows == len(rows)
 
 
 def test_evaluate_with_a_tracker_writes_its_tables(throws, tmp_path):

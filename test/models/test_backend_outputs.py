@@ -104,4 +104,5 @@ def test_a_detector_onnx_file_runs_the_tracker_without_torch(detector, tmp_path)
     assert out.returncode == 0, out.stderr
     got = json.loads(out.stdout.splitlines()[-1])
     assert got['torch'] == [] and got['backend'].startswith(('onnxruntime', 'openvino-'))
-    assert len(got['states']) >= 4 and set(got['states']) <= {'tracking', 'coasting'}
+    assert len(got['states']) >= 4  # one detection, again and again: a ball at rest, held
+    assert set(got['states']) <= {'in_hand', 'tracking', 'coasting'} and 'in_hand' in got['states']

@@ -105,7 +105,7 @@ def test_node_predicts_50hz_over_a_replayed_bag(tmp_path, spawn, probe, models):
 
 # -- a tracker model: a ball detector and the tracker ------------------------------------
 @pytest.mark.parametrize('frame_id', ['', 'b', 'base_link', 'drone1/base_link', 'abcdefgh'])
-@pytest.mark.parametrize('state', ['no_ball', 'tracking', 'coasting'])
+@pytest.mark.parametrize('state', ['no_ball', 'tracking', 'coasting', 'in_hand'])
 def test_collision_estimate_bytes_are_what_rosbags_and_rclpy_write(frame_id, state):
     """EstimateWriter against the two serialisers, over every padding after frame_id."""
     from eva_ros_msgs.msg import CollisionEstimate
@@ -117,6 +117,7 @@ def test_collision_estimate_bytes_are_what_rosbags_and_rclpy_write(frame_id, sta
 
     nan = math.nan
     values = ((nan, nan, (nan,) * 4, nan, nan, 0, 0) if state == 'no_ball' else
+              (nan, nan, (nan,) * 4, nan, nan, 3, 0) if state == 'in_hand' else
               (-0.25, 1.5, (0.04, 0.01, 0.01, 0.09), 0.18, 0.03, 7, 2))
     y, z, cov, ttc, ttc_std, updates, since = values
     est = Estimate(12_340_000_000, state, y, z, cov, ttc, ttc_std, updates, since, 5, 100_000,
@@ -125,7 +126,8 @@ def test_collision_estimate_bytes_are_what_rosbags_and_rclpy_write(frame_id, sta
     store = typestore()
     types = store.types
     cls = types[COLLISION_ESTIMATE]
-    code = {'no_ball': cls.NO_BALL, 'tracking': cls.TRACKING, 'coasting': cls.COASTING}[state]
+    code = {'no_ball': cls.NO_BALL, 'tracking': cls.TRACKING, 'coasting': cls.COASTING,
+            'in_hand': cls.IN_HAND}[state]
     msg = cls(header=types['std_msgs/msg/Header'](
                   stamp=types['builtin_interfaces/msg/Time'](sec=12, nanosec=340_000_000),
                   frame_id=frame_id),

@@ -110,7 +110,8 @@ def first_estimate(detector_onnx, camera):
     from eva_ros.runtime.engine import PredictorConfig, load_model, make_tracker
     from eva_ros.track.tracker import BallDetection
 
-    cfg = PredictorConfig(model=str(detector_onnx), backend='onnxruntime').validate()
+    cfg = PredictorConfig(model=str(detector_onnx), backend='onnxruntime',
+                          hand_prior=0.0).validate()  # as the node below
     model = load_model(cfg)
     out = model.predict(events=np.zeros((1, 80, 80), np.float32))
     tracker = make_tracker(cfg, model.config)
@@ -128,7 +129,9 @@ def replay(tmp_path, spawn, probe, detector, bag, *args):
     subscribe_outputs(probe)
     probe.subscribe('/predictor/collision_estimate', CollisionEstimate, output_qos())
     node = spawn('eva_ros.nodes.predictor', '--model', str(detector), '--backend', 'onnxruntime',
-                 *args, '--ros-args', '-p', 'refine_events:=false', name='predictor')
+                 *args, '--ros-args', '-p', 'refine_events:=false',
+                 # a track's first estimate predicts (no hand model: its first is in_hand)
+                 '-p', 'hand_prior:=0.0', name='predictor')
     probe.wait_for_publisher('/predictor/collision_estimate', timeout=30)
     probe.wait(lambda: '/event_camera/events' in node_subscriptions(probe), 10,
                "the predictor's subscriptions discovered")

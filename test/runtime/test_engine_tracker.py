@@ -69,6 +69,9 @@ def throw_script(throw, start_window=0):
 def engine_for(model, **kw):
     kw.setdefault('max_window_wait_ms', 1000.0)  # windows close by data only
     kw.setdefault('refine_events', False)  # the scripted detections as they are given
+    # the scripts start at the release: free flight from the first detection (the hand
+    # model's own test below)
+    kw.setdefault('hand_prior', 0.0)
     cfg = PredictorConfig(model='scripted', **kw).validate()
     preds, estimates, logs = [], [], []
     engine = Engine(cfg, model, preds.append, lambda: 0, log=logs.append,
@@ -115,6 +118,24 @@ def test_one_estimate_per_window_predictions_only_with_a_track():
     assert engine.counters.predictions == len(preds)
     assert engine.counters.estimates == n
     assert engine.counters.coasting_windows == len(coasting)
+
+
+def test_in_hand_estimates_get_no_prediction():
+    """With the hand model (the default hand_prior): the first windows of a track are
+    'in_hand' (the tracker cannot yet tell the throw from a wind-up), estimated but not
+    predicted; then tracking, with predictions, as without it."""
+    detector = ScriptedDetector(throw_script(THROW, start_window=5))
+    engine, preds, estimates, _ = engine_for(detector, hand_prior=0.8)
+    feed(engine, evt3_packets(0.8, 1e5, T0))
+    states = [e.state for e in estimates]
+    assert states[:5] == ['no_ball'] * 5 and states[5] == 'in_hand'
+    held = [e for e in estimates if e.state == 'in_hand']
+    assert all(math.isnan(e.y) and math.isnan(e.ttc) and e.updates >= 1 for e in held)
+    assert 'tracking' in states and states.index('tracking') < 5 + 10
+    predicted = {e.stamp_ns for e in estimates if e.state in ('tracking', 'coasting')}
+    assert sorted(p.stamp_ns for p in preds) == sorted(predicted)
+    assert not predicted & {e.stamp_ns for e in held}
+    assert engine.counters.coasting_windows == states.count('coasting')
 
 
 def test_estimates_converge_to_the_crossing_with_ttc_from_the_window_end():
@@ -254,7 +275,8 @@ def test_a_detector_file_runs_the_tracker(detectors, suffix):
     assert engine.warm_up() > 0 and engine.tracker is not None
     feed(engine, evt3_packets(0.3, 1e5, T0))
     assert len(estimates) == engine.counters.windows >= 13
-    assert estimates[0].state == 'tracking' and estimates[0].updates == 1
+    # the same detection every window: a ball at rest, as in the thrower's hand
+    assert estimates[0].state == 'in_hand' and estimates[0].updates == 1
     assert {p.stamp_ns for p in preds} <= {e.stamp_ns for e in estimates}
 
 

@@ -25,6 +25,7 @@ from eva_ros.track import (
 
 WINDOW_S = 0.02
 EXACT = dict(sigma_uv_px=0.01, sigma_r_px=0.01)  # detections known to be (nearly) exact
+FREE = dict(hand_prior=0.0)  # no hand model: every track is free flight from its start
 THROW = ((3.0, 0.2, 0.1), (-6.0, -0.3, 2.0))  # the labels' worked drag example
 TILTED = CameraModel(fx=225.0, fy=231.0, cx=161.2, cy=158.3, position=(0.08, -0.02, 0.05),
                      rpy=(0.02, -0.15, 0.1))
@@ -46,7 +47,8 @@ def _windows(p0, v0, k, g, cam, t_end=None):
 @pytest.mark.parametrize('drag', [False, True], ids=['drag-free', 'drag'])
 def test_exact_detections_converge_to_the_true_crossing(cam, drag):
     k, g = (DRAG_K, GRAVITY) if drag else (0.0, 9.81)
-    config = TrackerConfig(drag_k=k, gravity=g, drag_k_std=0.007 if drag else 0.0, **EXACT)
+    config = TrackerConfig(drag_k=k, gravity=g, drag_k_std=0.007 if drag else 0.0, **EXACT,
+                           **FREE)
     tc, yc, zc = true_crossing(*THROW, k, g)
     if not drag:  # the parabola: x = 3 - 6t = 0 at 0.5 s
         assert (tc, yc, zc) == pytest.approx((0.5, 0.05, 0.1 + 1.0 - 4.905 * 0.25), abs=1e-9)
@@ -197,7 +199,7 @@ def test_a_crossing_just_past_is_reported_with_a_negative_ttc():
 
 def test_reset_drops_the_track_and_the_next_detection_starts_one():
     times, _, dets = _windows(*THROW, DRAG_K, GRAVITY, CameraModel(), t_end=0.3)
-    tracker = BallTracker()
+    tracker = BallTracker(TrackerConfig(**FREE))
     _run(tracker, times[:6], dets[:6])
     assert tracker.state == 'tracking'
     tracker.reset()
@@ -211,7 +213,7 @@ def test_reset_drops_the_track_and_the_next_detection_starts_one():
 
 def test_a_stamp_going_backwards_restarts_and_says_so():
     times, _, dets = _windows(*THROW, DRAG_K, GRAVITY, CameraModel(), t_end=0.3)
-    tracker = BallTracker()
+    tracker = BallTracker(TrackerConfig(**FREE))
     _run(tracker, times[:6], dets[:6])
     est = tracker.step(0.0, dets[0])  # the bag looped
     assert est.state == 'tracking' and est.n_updates == 1
@@ -236,7 +238,7 @@ def test_an_outlier_is_gated_out_and_counted():
 
 def test_rejects_in_a_row_end_the_track_and_start_a_new_one():
     times, _, dets = _windows(*THROW, DRAG_K, GRAVITY, CameraModel(), t_end=0.3)
-    tracker = BallTracker(TrackerConfig(max_rejects=3))
+    tracker = BallTracker(TrackerConfig(max_rejects=3, **FREE))
     _run(tracker, times[:6], dets[:6])
     other = BallDetection(40.0, 250.0, 12.0)  # a second ball, elsewhere
     states = [tracker.step(t, other).state for t in times[6:9]]
@@ -271,7 +273,7 @@ def test_no_detection_no_ball():
     est = tracker.step(1.0, None)
     assert est.state == 'no_ball' and est.t_s == 1.0 and est.windows_since_update == 0
     assert tracker.stats.windows == 1 and tracker.stats.tracks == 0
-    assert set(TRACK_STATES) == {'no_ball', 'tracking', 'coasting'}
+    assert set(TRACK_STATES) == {'no_ball', 'tracking', 'coasting', 'in_hand'}
 
 
 def test_the_estimate_is_frozen():
@@ -309,6 +311,10 @@ def test_a_new_track_starts_at_the_detection_with_depth_from_size():
     ('gate_chi2', -1, 'gate_chi2 -1 must be a positive number'),
     ('max_rejects', 0, 'max_rejects 0 must be an integer >= 1'),
     ('max_rejects', 2.5, 'max_rejects 2.5 must be an integer >= 1'),
+    ('hand_prior', 1.0, r'hand_prior 1.0 must be a number in \[0, 1\)'),
+    ('hand_threshold', -0.1, r'hand_threshold -0.1 must be a number in \[0, 1\)'),
+    ('hand_accel_noise', 0.0, 'hand_accel_noise 0.0 must be a positive number'),
+    ('hand_release_s', math.inf, 'hand_release_s inf must be a positive number'),
 ])
 def test_bad_parameters_raise_config_error_naming_them(field, value, message):
     with pytest.raises(ConfigError, match=f'^{message}$'):
@@ -335,7 +341,7 @@ def test_bad_times_raise_window_error():
 
 def test_a_track_too_uncertain_ends():
     cam = CameraModel()
-    tracker = BallTracker(TrackerConfig(max_position_std_m=0.05, max_coast_s=10.0), cam)
+    tracker = BallTracker(TrackerConfig(max_position_std_m=0.05, max_coast_s=10.0, **FREE), cam)
     assert tracker.step(0.0, BallDetection(*project(cam, (3.0, 0.0, 0.0)))).state == 'tracking'
     # predicting only: the velocity prior (3 m/s each axis) spreads the position by
     # sqrt(3) * 3 m/s * 20 ms = 10 cm > 5 cm in the first window without a detection
@@ -361,3 +367,95 @@ def test_output_sigma_scale_scales_the_reported_uncertainty_only():
     for bad in ((1.0, 1.0), (1.0, 0.0, 1.0), (1.0, math.nan, 1.0)):
         with pytest.raises(ConfigError, match='output_sigma_scale'):
             TrackerConfig(output_sigma_scale=bad).validate()
+
+
+# ----------------------------------------------------------------------------- the hand
+
+P_RELEASE, V_RELEASE, T_WIND = (2.5, 0.2, 0.0), (-5.0, -0.3, 1.5), 0.2
+
+
+def _wind_up_then_flight(seed, t_end=0.55):
+    """Window times, True where the ball is still in the hand, noisy detections (1 px,
+    0.3 px of radius): accelerated uniformly from rest for T_WIND s to the release, as the
+    simulator's thrower, then free flight."""
+    cam = CameraModel()
+    times = np.arange(0.0, t_end, WINDOW_S)
+    hand = times < T_WIND
+    pos = np.empty((len(times), 3))
+    start = np.array(P_RELEASE) - 0.5 * np.array(V_RELEASE) * T_WIND
+    pos[hand] = start + 0.5 * (np.array(V_RELEASE) / T_WIND) * times[hand, None] ** 2
+    pos[~hand], _ = fly(P_RELEASE, V_RELEASE, DRAG_K, GRAVITY, times[~hand] - T_WIND)
+    rng = np.random.default_rng(seed)
+    dets = []
+    for p in pos:
+        u, v, r = project(cam, p)
+        assert visible(cam, (u, v, r))
+        dets.append(BallDetection(u + rng.normal(0, 1.0), v + rng.normal(0, 1.0),
+                                  r + rng.normal(0, 0.3)))
+    return times, hand, dets
+
+
+@pytest.mark.parametrize('seed', range(4))
+def test_a_wind_up_is_held_in_hand_and_the_flight_after_it_predicted(seed):
+    times, hand, dets = _wind_up_then_flight(seed)
+    tc, yc, zc = true_crossing(P_RELEASE, V_RELEASE, DRAG_K, GRAVITY)
+    with_hand = _run(BallTracker(), times, dets)
+    free = _run(BallTracker(TrackerConfig(**FREE)), times, dets)
+
+    def error(e):
+        return math.hypot(e.y_m - yc, e.z_m - zc)
+
+    # without the hand model, the accelerating ball is taken for a free flight: every
+    # window of the wind-up gets a prediction, most of them far off
+    assert all(e.state == 'tracking' or e.state == 'coasting' for e in free[:10])
+    assert np.median([error(e) for e in free[:10]]) > 0.3
+    # with it, most of the wind-up is 'in_hand', with no prediction (NaN), the
+    # detections still counted
+    held = [e for e in with_hand[:10] if e.state == 'in_hand']
+    assert len(held) >= 6
+    assert all(math.isnan(e.y_m) and math.isnan(e.ttc_s) and math.isnan(e.ttc_std_s)
+               and np.isnan(e.cov_yz).all() and e.case == '' and e.n_updates >= 1
+               for e in held)
+    # after the release: tracking within 6 windows (0.12 s), and converging on the crossing
+    assert with_hand[16].state == 'tracking'
+    assert all(e.state == 'tracking' for e in with_hand[16:])
+    assert np.mean([error(e) for e in with_hand[-4:]]) < 0.08
+    assert with_hand[-1].ttc_s == pytest.approx(tc + T_WIND - times[-1], abs=0.02)
+
+
+@pytest.mark.parametrize('seed', range(4))
+def test_a_ball_first_seen_in_free_flight_leaves_the_hand_model_behind(seed):
+    cam = CameraModel()
+    times = np.arange(0.0, 0.4, WINDOW_S)
+    pos, _ = fly(*THROW, DRAG_K, GRAVITY, times)
+    rng = np.random.default_rng(seed)
+    tracker = BallTracker(camera=cam)
+    states, hand_p = [], []
+    for t, p in zip(times, pos, strict=True):
+        u, v, r = project(cam, p)
+        det = BallDetection(u + rng.normal(0, 1.0), v + rng.normal(0, 1.0), r + rng.normal(0, 0.3))
+        states.append(tracker.step(t, det).state)
+        hand_p.append(tracker.hand_probability)
+    assert hand_p[0] == TrackerConfig().hand_prior and states[0] == 'in_hand'
+    assert all(s == 'tracking' for s in states[8:])  # within 8 windows: 0.16 s
+    assert all(p == 0.0 for p in hand_p[13:])  # below hand_drop_p: the model dropped
+    st = tracker.stats
+    assert st.tracks == 1 and st.updates == len(times) - 1 and st.rejected == 0
+
+
+def test_without_the_hand_model_a_track_is_free_flight_from_the_start():
+    times, _, dets = _windows(*THROW, DRAG_K, GRAVITY, CameraModel(), t_end=0.1)
+    tracker = BallTracker(TrackerConfig(**FREE))
+    assert [tracker.step(t, d).state for t, d in zip(times, dets, strict=True)] == \
+        ['tracking'] * len(times)
+    assert tracker.hand_probability == 0.0
+
+
+def test_reset_in_the_hand_drops_the_track():
+    times, hand, dets = _wind_up_then_flight(0)
+    tracker = BallTracker()
+    _run(tracker, times[:3], dets[:3])
+    assert tracker.state == 'in_hand' and tracker.hand_probability > 0.5
+    tracker.reset()
+    assert tracker.state == 'no_ball' and tracker.hand_probability == 0.0
+    assert tracker.stats.resets == 1
