@@ -9,17 +9,21 @@ and this process, which subscribes to ``~/collision_point`` and ``~/time_to_coll
 window against the bag's Vicon poses by the label rule of the output contract (rule
 'plane': where the free flight crosses the drone's plane, ``eva_ros.learn.labels``).
 
-Scored windows: those of the flight, true TTC in (0, 3] s, that reached this process
-(a prediction, or for a tracker the ``collision_estimate`` every window gets). Per
-window: collision point error (mm, in the y-z plane) and TTC error (ms). A tracker
-publishes a prediction only while it tracks or coasts: the errors are over the
-predicted windows, and ``pred/win`` says how many of the flight's windows those are.
-For trackers, also the 1-sigma coverage of ``collision_estimate``'s uncertainty: the
-share of predicted windows with the true point inside the 1-sigma ellipse (Mahalanobis
-d^2 <= 2.30, 2 degrees of freedom: 68.3 % if the covariance is right), with y, z and
-TTC each within one standard deviation (68.3 % each). Means and medians are over the
-windows of all throws together (as ``eva_ros evaluate``), by true ball distance, beyond
-0.5 m, and by throw class (the simulator's category, from the bag's /eva/scenario).
+Scored windows: those of the flight, true TTC in (0, 3] s, that reached this process (a
+prediction, or for a tracker the ``collision_estimate`` every window gets) and start
+after the ball left the thrower's hand (the release, from the bag's /eva/scenario; a bag
+without one: every window), as ``eva_ros evaluate`` scores. The windows before the
+release (the hold and the wind-up: the throw not yet decided) are shown apart, with what
+was predicted there, scored against the collision that followed. Per window: collision
+point error (mm, in the y-z plane) and TTC error (ms). A tracker publishes a prediction
+only while it tracks or coasts: the errors are over the predicted windows, and
+``pred/win`` says how many of the flight's windows those are. For trackers, also the
+1-sigma coverage of ``collision_estimate``'s uncertainty: the share of predicted windows
+with the true point inside the 1-sigma ellipse (Mahalanobis d^2 <= 2.30, 2 degrees of
+freedom: 68.3 % if the covariance is right), with y, z and TTC each within one standard
+deviation (68.3 % each). Means and medians are over the windows of all throws together
+(as ``eva_ros evaluate``), by true ball distance, beyond 0.5 m, and by throw class (the
+simulator's category, from the bag's /eva/scenario).
 
 Throws: ``--throws N`` recordings of ``eva_ros simulate --seed S --rooms R`` (default
 seed 7001, 10 rooms of that seed; the shipped models were trained on seed 0, recordings
@@ -68,6 +72,7 @@ DEFAULT_SEED = 7001
 DEFAULT_ROOMS = 10
 MAX_DURATION_S = 1.3  # as the training set (tools/train_shipped.sh)
 FLIGHT_TTC_S = 3.0  # windows with a true TTC in (0, this] are scored, as the demo's summary
+WINDOW_NS = 20_000_000  # the predictor's window: a window starts this long before its stamp
 FAR_M = 0.5
 CHI2_2DOF_1SIGMA = 2.30  # 68.3 % quantile of chi-square with 2 degrees of freedom
 TARGET_MM, TARGET_MS = 200.0, 100.0
@@ -87,6 +92,7 @@ class Throw:
     category: str
     model: str
     tracker: bool = False
+    stamps: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))  # window ends, ns
     dist: np.ndarray = field(default_factory=lambda: np.zeros(0))  # true ball distance, m
     pred: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     pos_mm: np.ndarray = field(default_factory=lambda: np.zeros(0))
@@ -97,6 +103,11 @@ class Throw:
     in_z: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     in_ttc: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     covered: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # has a covariance
+    # before the release (the hold and wind-up): predicted windows of them, and errors
+    held: int = 0
+    held_pred: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    held_pos_mm: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    held_ttc_ms: np.ndarray = field(default_factory=lambda: np.zeros(0))
     all_windows: int = 0  # every window that reached the scorer, flight or not
     diag: dict = field(default_factory=dict)
     wall_s: float = 0.0
@@ -244,13 +255,18 @@ class Estimates:
 
 
 def truths(bags: list[Path]) -> dict[Path, tuple[Truth, str]]:
-    """Each bag's ground truth and class, read before any run.
+    """Each bag's ground truth and class, read before any run; the truth's ``release_ns``
+    (host ns, from /eva/scenario) or None.
 
     Raises BagError: a bag that cannot be opened or has no poses to score against."""
+    from eva_ros.learn.dataset import scenario_meta
+
     out = {}
     for bag in bags:
         with Bag(bag) as opened:
-            out[bag] = Truth(opened), throw_class(bag)
+            truth = Truth(opened)
+            truth.release_ns = scenario_meta(opened).get('release_ns')
+            out[bag] = truth, throw_class(bag)
     return out
 
 
@@ -319,12 +335,21 @@ def score(result: Throw, truth: Truth, points: dict, ttcs: dict, est: dict) -> N
     """Fill ``result`` from the received messages (stamp ns -> values) and the truth."""
     stamps = sorted((points.keys() & ttcs.keys()) | est.keys())
     result.all_windows = len(stamps)
-    rows = []
+    release = getattr(truth, 'release_ns', None)
+    rows, held = [], []
     for s in stamps:
         ty, tz, tttc, dist = truth.at(s)
         if not 0.0 < tttc <= FLIGHT_TTC_S:
             continue
+        if release is not None and s - WINDOW_NS < release:  # the window starts in the hand
+            if s in points and s in ttcs:
+                y, z = points[s]
+                held.append((1.0, math.hypot(y - ty, z - tz) * 1e3, abs(ttcs[s] - tttc) * 1e3))
+            else:
+                held.append((0.0, math.nan, math.nan))
+            continue
         row = [dist, False, math.nan, math.nan, False, False, False, False, False]
+        result.stamps = np.append(result.stamps, np.int64(s))
         if s in points and s in ttcs:
             y, z = points[s]
             row[1:4] = True, math.hypot(y - ty, z - tz) * 1e3, abs(ttcs[s] - tttc) * 1e3
@@ -339,6 +364,9 @@ def score(result: Throw, truth: Truth, points: dict, ttcs: dict, est: dict) -> N
                 row[4:9] = (d2 <= CHI2_2DOF_1SIGMA, abs(d[0]) <= math.sqrt(cov[0, 0]),
                             abs(d[1]) <= math.sqrt(cov[1, 1]), abs(ettc - tttc) <= sd, True)
         rows.append(row)
+    h = np.array(held, dtype=np.float64).reshape(-1, 3)
+    result.held, result.held_pred = len(h), h[:, 0] > 0
+    result.held_pos_mm, result.held_ttc_ms = h[:, 1], h[:, 2]
     a = np.array(rows, dtype=np.float64).reshape(-1, 9)
     result.dist, result.pred = a[:, 0], a[:, 1] > 0
     result.pos_mm, result.ttc_ms = a[:, 2], a[:, 3]
@@ -358,8 +386,8 @@ def _pct(sel: np.ndarray, of: np.ndarray) -> str:
 
 
 THROW_HEADER = (f'{"throw":<12} {"class":<8} {"pred/win":>9} {"pos mm":>7} {"TTC ms":>7} '
-                f'{">0.5m pos":>9} {"TTC":>5} {"cov2d %":>7} {"lat p50":>7} {"drops":>5} '
-                f'{"wall s":>6}')
+                f'{">0.5m pos":>9} {"TTC":>5} {"cov2d %":>7} {"held":>7} {"lat p50":>7} '
+                f'{"drops":>5} {"wall s":>6}')
 
 
 def throw_line(r: Throw) -> str:
@@ -370,7 +398,8 @@ def throw_line(r: Throw) -> str:
     cov = _pct(r.in_ellipse & r.covered, r.covered) if r.tracker else ''
     return (f'{r.name:<12} {r.category:<8} {f"{p.sum()}/{p.size}":>9} '
             f'{_mean(r.pos_mm[p]):>7} {_mean(r.ttc_ms[p]):>7} {_mean(r.pos_mm[far]):>9} '
-            f'{_mean(r.ttc_ms[far]):>5} {cov:>7} {r.diag.get("latency p50 ms", "-"):>7} '
+            f'{_mean(r.ttc_ms[far]):>5} {cov:>7} {f"{r.held_pred.sum()}/{r.held}":>7} '
+            f'{r.diag.get("latency p50 ms", "-"):>7} '
             f'{r.diag.get("dropped windows", "-"):>5} {r.wall_s:6.1f}')
 
 
@@ -386,8 +415,8 @@ def summary(model: str, runs: list[Throw]) -> None:
     pred = np.concatenate([r.pred for r in ok])
     pos = np.concatenate([r.pos_mm for r in ok])
     ttc = np.concatenate([r.ttc_ms for r in ok])
-    print('windows of the flight (true TTC in (0, 3] s), errors over the predicted ones, '
-          'all throws pooled:')
+    print('windows of the flight (true TTC in (0, 3] s, from the release on), errors over '
+          'the predicted ones, all throws pooled:')
     print(f'{"windows":>16} {"pred/win":>11} {"pos mean mm":>11} {"median":>7} '
           f'{"TTC mean ms":>11} {"median":>7}')
     rows = [('all', np.ones_like(pred))]
@@ -413,6 +442,15 @@ def summary(model: str, runs: list[Throw]) -> None:
         print(f'1-sigma coverage of collision_estimate on {covered.sum()} predicted windows '
               '(68 % if the uncertainty is right): '
               + ', '.join(f'{name} {_pct(x & covered, covered)} %' for name, x in parts))
+    held = sum(r.held for r in ok)
+    if held:
+        h_pred = np.concatenate([r.held_pred for r in ok])
+        h_pos = np.concatenate([r.held_pos_mm for r in ok])[h_pred]
+        h_ttc = np.concatenate([r.held_ttc_ms for r in ok])[h_pred]
+        print(f'before the release (the hold and wind-up, not scored above): '
+              f'{h_pred.sum()} of {held} windows predicted'
+              + (f', {h_pos.mean():.0f} mm / {h_ttc.mean():.0f} ms off the collision that '
+                 'followed' if h_pred.any() else ''))
     drops = [r.diag.get('dropped windows') for r in ok]
     lat = [r.diag.get('latency p50 ms') for r in ok]
     print(f'predictor diagnostics (last per throw): dropped windows '
@@ -421,9 +459,34 @@ def summary(model: str, runs: list[Throw]) -> None:
     if pred.any():
         m_pos, m_ttc = pos[pred].mean(), ttc[pred].mean()
         met = m_pos <= TARGET_MM and m_ttc <= TARGET_MS
-        print(f'target {TARGET_MM:.0f} mm / {TARGET_MS:.0f} ms (mean, all windows): '
+        print(f'target {TARGET_MM:.0f} mm / {TARGET_MS:.0f} ms (mean, the flight\'s windows): '
               f'{m_pos:.0f} mm / {m_ttc:.0f} ms on {pred.sum()} of {pred.size} windows, '
               f'{"met" if met else "NOT met"}')
+
+
+def side_by_side(results: dict[str, list[Throw]]) -> None:
+    """Each pair of models on the flight's windows beyond FAR_M that both predicted (a
+    tracker predicts only while it tracks, the paper's models every window)."""
+    names = list(results)
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            pos_a, ttc_a, pos_b, ttc_b = [], [], [], []
+            for ra, rb in zip(results[a], results[b], strict=True):
+                if ra.error or rb.error:
+                    continue
+                fa = {int(s): k for k, s in enumerate(ra.stamps)
+                      if ra.pred[k] and ra.dist[k] >= FAR_M}
+                for k, s in enumerate(rb.stamps):
+                    j = fa.get(int(s))
+                    if j is not None and rb.pred[k]:
+                        pos_a.append(ra.pos_mm[j])
+                        ttc_a.append(ra.ttc_ms[j])
+                        pos_b.append(rb.pos_mm[k])
+                        ttc_b.append(rb.ttc_ms[k])
+            if pos_a:
+                print(f'\nside by side, beyond {FAR_M:.1f} m, the {len(pos_a)} windows both '
+                      f'predicted: {a} {np.mean(pos_a):.0f} mm / {np.mean(ttc_a):.0f} ms, '
+                      f'{b} {np.mean(pos_b):.0f} mm / {np.mean(ttc_b):.0f} ms')
 
 
 def _range(values) -> str:
@@ -494,6 +557,7 @@ def run(args) -> int:
                 break
     for model, runs in results.items():
         summary(model, runs)
+    side_by_side(results)
     print(f'\nmachine at the end: {_load()}')
     return 1 if failed else 0
 

@@ -93,7 +93,7 @@ def main(argv=None) -> int:
           f'on {os.cpu_count()} cores')
     print('  wall clock per window (CPU time of the thread in brackets: a shared machine\'s '
           'preemptions left out)')
-    for name in ('crossing', 'closest', 'no_ball'):
+    for name in ('crossing', 'closest', 'in_hand', 'no_ball'):
         sel = kinds == name
         if sel.any():
             print(f'  {name:9s} {sel.sum():5d} windows ({100 * sel.mean():4.1f} %): median '

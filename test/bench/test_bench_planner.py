@@ -69,3 +69,40 @@ def test_score_known_answers(bench):
     assert list(r.in_y) == [True, True, False]
     assert list(r.in_z) == [True, False, False]
     assert list(r.in_ttc) == [False, True, False]
+
+
+def test_windows_before_the_release_are_apart(bench):
+    ms = 10**6
+    truth = FakeTruth()
+    truth.release_ns = 150 * ms  # the ball leaves the hand at 0.15 s
+    # windows ending at 0.1 s (starts in the hand), 0.16 s (starts at -0.04 s: in the hand),
+    # 0.17 s (starts at 0.15 s: in flight) and 0.3 s; a prediction for the first and last
+    points = {100 * ms: (0.5, -0.2), 300 * ms: (0.1, -0.1)}
+    ttcs = {100 * ms: 0.5, 300 * ms: 0.7}
+    est = {s: (0, math.nan, math.nan, np.full((2, 2), math.nan), math.nan, math.nan)
+           for s in (160 * ms, 170 * ms)}
+    r = bench.Throw('t', 'inside', 'm')
+    bench.score(r, truth, points, ttcs, est)
+    assert r.all_windows == 4 and r.held == 2
+    assert list(r.held_pred) == [True, False]
+    np.testing.assert_allclose(r.held_pos_mm[:1], [400.0])  # 0.5 m vs 0.1 m in y
+    np.testing.assert_allclose(r.held_ttc_ms[:1], [400.0])  # 0.5 s vs TTC 0.9 s
+    np.testing.assert_array_equal(r.stamps, [170 * ms, 300 * ms])
+    assert list(r.pred) == [False, True]
+    np.testing.assert_allclose(r.pos_mm[1], 100.0)
+    # without a release (a real recording): every window in the flight's count
+    r = bench.Throw('t', 'inside', 'm')
+    bench.score(r, FakeTruth(), points, ttcs, est)
+    assert r.held == 0 and len(r.pred) == 4
+
+
+def test_side_by_side_on_the_windows_both_predicted(bench, capsys):
+    def throw(stamps, pred, pos):
+        return bench.Throw('t', 'inside', 'm', stamps=np.array(stamps, np.int64),
+                           dist=np.full(len(stamps), 1.0), pred=np.array(pred),
+                           pos_mm=np.array(pos, float), ttc_ms=np.array(pos, float) / 10)
+    tracker = throw([1, 2, 3], [False, True, True], [math.nan, 100.0, 300.0])
+    every = throw([1, 2, 3], [True, True, True], [50.0, 200.0, 600.0])
+    bench.side_by_side({'track': [tracker], 'paper': [every]})
+    out = capsys.readouterr().out
+    assert 'the 2 windows both predicted: track 200 mm / 20 ms, paper 400 mm / 40 ms' in out
