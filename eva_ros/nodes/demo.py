@@ -53,8 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
                                 'shown against the Vicon ground truth.')
     p.add_argument('bag', help='bag folder (e.g. bags/throw_000), or a single .mcap / .db3 file')
     p.add_argument('--model', default='fusion', help='evs, rgb, fusion, track-evs, '
-                   'track-fusion (shipped) or a path (default fusion); a tracker model '
-                   'predicts while it has a track')
+                   'track-fusion (shipped) or a path (default fusion, as the predictor); a '
+                   'tracker model predicts while it has a free-flying track')
     p.add_argument('--backend', default='auto', choices=BACKENDS,
                    help="as the predictor's backend parameter (default %(default)s)")
     p.add_argument('--rate', type=float, default=1.0, help='replay rate (default 1.0)')
@@ -411,8 +411,13 @@ def _summary(rows, truth, listener, replay_line: str, model) -> None:
         return
     stamps = np.array([r[0] for r in rows], np.int64)
     span = (stamps.max() - stamps.min()) * 1e-9 + 0.02
-    print(f'predictions: {len(rows)} over {span:.2f} s of sensor time = '
-          f'{len(rows) / span:.1f} Hz (one per 20 ms window)')
+    if 'tracks' in diag:  # a tracker: a prediction while it has a free-flying track
+        print(f'predictions: {len(rows)} over {span:.2f} s of sensor time, while the tracker '
+              f'had a free-flying track ({diag.get("in-hand windows")} windows in the hand, '
+              f'{diag.get("coasting windows")} coasting; collision_estimate every window)')
+    else:
+        print(f'predictions: {len(rows)} over {span:.2f} s of sensor time = '
+              f'{len(rows) / span:.1f} Hz (one per 20 ms window)')
     if diag:
         # the one definition of latency (msg_docs): receipt of the message that released the
         # window to the prediction ready; and the second figure, from the window's end

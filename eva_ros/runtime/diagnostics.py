@@ -217,6 +217,7 @@ def _model(p: _Period, hardware_id: str) -> Status:
             ('detections', str(t.detections)), ('tracks', str(t.tracks)),
             ('track updates', str(t.updates)), ('rejected detections', str(t.rejected)),
             ('coasting windows', str(c.coasting_windows)),
+            ('in-hand windows', str(c.in_hand_windows)),
             ('track resets', str(t.resets + t.restarts)),
             ('detections not refined', str(c.unrefined)),
         ]

@@ -456,6 +456,7 @@ class EngineCounters:
     events: int = 0  # CD events in closed windows
     estimates: int = 0  # tracker models: collision estimates published (one per window)
     coasting_windows: int = 0  # tracker models: estimates in state coasting
+    in_hand_windows: int = 0  # tracker models: estimates in state in_hand (no prediction)
     unrefined: int = 0  # tracker models: detections the refinement found no ball for
     prewarms: int = 0  # model runs before a window's end to warm the caches (prewarm_ms)
     prewarm_ns: int = 0  # their total time
@@ -930,7 +931,7 @@ class Engine:
         sensor time, TTC from its end), the estimate published, and a prediction while
         there is a track. Reset first on a stream restart or when the window grid went
         back (sensor time went back: a looping bag, a restarted camera)."""
-        from eva_ros.track.tracker import COASTING, TRACKING, BallDetection
+        from eva_ros.track.tracker import COASTING, IN_HAND, TRACKING, BallDetection
 
         tracker = self.tracker
         assert tracker is not None and self.geometry is not None
@@ -981,7 +982,8 @@ class Engine:
                               window.t_end_us, window.n_events, window.rgb_stamp_ns, latency)
         if not self._emit(pred, est):
             return None
-        self._count(window, pred, latency, coasting=track.state == COASTING)
+        self._count(window, pred, latency, coasting=track.state == COASTING,
+                    in_hand=track.state == IN_HAND)
         if self.config.publish_debug_image:
             self._keep_view(window, pred, det)
         return pred
@@ -1051,7 +1053,7 @@ class Engine:
         return True
 
     def _count(self, window: Window, pred: Prediction | None, latency: int | None,
-               coasting: bool = False) -> None:
+               coasting: bool = False, in_hand: bool = False) -> None:
         """Count one window's published outputs (its prediction if any; a tracker
         model's estimate); keep the window's latency (ns, None: released by the clock)."""
         tracker = self.tracker
@@ -1064,6 +1066,7 @@ class Engine:
             if tracker is not None:
                 c.estimates += 1
                 c.coasting_windows += int(coasting)
+                c.in_hand_windows += int(in_hand)
                 self._tracker_stats = tracker.stats
             if latency is not None:
                 self._latency[self._latency_n % self.LATENCY_KEPT] = latency / 1e6

@@ -268,8 +268,9 @@ class CameraGeometry:
             self._log(line)
 
     def _update(self) -> None:
-        """Recompute the camera from what has come (lock held); a change is counted,
-        logged and left for :meth:`take_change`."""
+        """Recompute the camera from what has come (lock held); a change of its values is
+        counted, logged and left for :meth:`take_change` (the tracker restarts on it); a
+        new source of the same values is only logged."""
         p = self.parameters
         cam, intr, mount = p, PARAMETERS, PARAMETERS
         info = self._info
@@ -285,7 +286,12 @@ class CameraGeometry:
             position, rpy = camera_mounting(*pose)
             cam = dataclasses.replace(cam, position=position, rpy=rpy)
             mount = f'tf_static {self.drone_frame} -> {frame}'
-        if cam == self._camera and (intr, mount) == self._sources:
+        if cam == self._camera:
+            if (intr, mount) != self._sources:  # e.g. a CameraInfo saying what the
+                # parameters said: the projection is the same, the track goes on
+                self._sources = (intr, mount)
+                self._log(f'camera geometry: intrinsics from {intr}, mounting from {mount}, '
+                          'the same values as before; the track goes on')
             return
         self._camera, self._sources, self._pending = cam, (intr, mount), cam
         self.changes += 1

@@ -136,6 +136,9 @@ def test_in_hand_estimates_get_no_prediction():
     assert sorted(p.stamp_ns for p in preds) == sorted(predicted)
     assert not predicted & {e.stamp_ns for e in held}
     assert engine.counters.coasting_windows == states.count('coasting')
+    assert engine.counters.in_hand_windows == len(held)
+    values = dict(diagnostics(None, engine.snapshot())[2])
+    assert values['in-hand windows'] == str(len(held)) and len(held) >= 1
 
 
 def test_estimates_converge_to_the_crossing_with_ttc_from_the_window_end():
@@ -243,6 +246,7 @@ def test_tracker_counters_in_the_diagnostics():
     assert v['tracks'] == '1' and int(v['track updates']) >= 10
     assert v['rejected detections'] == '0'
     assert int(v['coasting windows']) == engine.counters.coasting_windows > 0
+    assert v['in-hand windows'] == '0'  # hand_prior 0 here (engine_for)
     assert int(v['detections']) == engine.tracker.stats.detections
     assert v['track resets'] == '0' and 'estimates/s' in v
     # the nominal rate is that of the estimates (predictions only come with a track)

@@ -84,6 +84,22 @@ def test_camera_info_then_tf_static():
     assert geo.take_change() is None and geo.status().changes == 2 and len(logs) == 2
 
 
+def test_a_camera_info_saying_what_the_parameters_say_keeps_the_track():
+    """A replay brings its CameraInfo with the first packets: when it holds the
+    parameters' own values the projection is unchanged, so no change (no restart of the
+    track), only the new source said and shown."""
+    geo, logs = geometry()
+    k = (PARAMS.fx, 0.0, PARAMS.cx, 0.0, PARAMS.fy, PARAMS.cy, 0.0, 0.0, 1.0)
+    assert geo.offer_camera_info(CameraInfoFields(OPTICAL, 320, 320, k, (0.0,) * 5,
+                                                  'plumb_bob'))
+    assert geo.take_change() is None and geo.status().changes == 0
+    assert geo.status().intrinsics.startswith(f'camera_info {TOPIC}: 320x320, fx 228.50')
+    assert logs == [f'camera geometry: intrinsics from camera_info {TOPIC}, mounting from '
+                    'parameters, the same values as before; the track goes on']
+    geo.offer_transforms(TF)  # then a mounting of other values: a change
+    assert geo.take_change() is not None and geo.status().changes == 1
+
+
 def test_the_packets_frame_before_any_camera_info():
     """metavision_driver publishes no CameraInfo: the events' frame_id finds the mounting."""
     geo, _ = geometry()
