@@ -18,9 +18,10 @@ reads its event camera's geometry where the drone publishes it: ``event_camera/c
   source = the model's name;
 - ``~/collision_estimate`` eva_ros_msgs/CollisionEstimate, tracker models only
   (``track-evs``, ``track-fusion``, a ball detector file): the tracker's state (no ball,
-  tracking, coasting) and uncertainty, one per window, stamped as the two above.
-  A tracker model publishes ``collision_point`` and ``time_to_collision`` only while it
-  has a track (tracking or coasting), with source ``<detector>+tracker``; a collision
+  in the thrower's hand, tracking, coasting) and uncertainty, one per window, stamped as
+  the two above. A tracker model publishes ``collision_point`` and ``time_to_collision``
+  only while it has a free-flying track (tracking or coasting), with source
+  ``<detector>+tracker``; a collision
   predictor (the paper's models) has no ``collision_estimate`` publisher at all (the
   topic does not exist rather than stays silent);
 - ``~/marker`` visualization_msgs/Marker (``publish_marker``, off by default);
