@@ -255,18 +255,13 @@ class Estimates:
 
 
 def truths(bags: list[Path]) -> dict[Path, tuple[Truth, str]]:
-    """Each bag's ground truth and class, read before any run; the truth's ``release_ns``
-    (host ns, from /eva/scenario) or None.
+    """Each bag's ground truth and class, read before any run.
 
     Raises BagError: a bag that cannot be opened or has no poses to score against."""
-    from eva_ros.learn.dataset import scenario_meta
-
     out = {}
     for bag in bags:
         with Bag(bag) as opened:
-            truth = Truth(opened)
-            truth.release_ns = scenario_meta(opened).get('release_ns')
-            out[bag] = truth, throw_class(bag)
+            out[bag] = Truth(opened), throw_class(bag)
     return out
 
 
@@ -335,7 +330,7 @@ def score(result: Throw, truth: Truth, points: dict, ttcs: dict, est: dict) -> N
     """Fill ``result`` from the received messages (stamp ns -> values) and the truth."""
     stamps = sorted((points.keys() & ttcs.keys()) | est.keys())
     result.all_windows = len(stamps)
-    release = getattr(truth, 'release_ns', None)
+    release = truth.release_ns
     rows, held = [], []
     for s in stamps:
         ty, tz, tttc, dist = truth.at(s)

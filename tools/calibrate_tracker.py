@@ -28,10 +28,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from eva_ros.learn.dataset import Cache
-from eva_ros.learn.detections import detector_outputs, refined_outputs
+from eva_ros.learn.detections import detections
 from eva_ros.learn.evaluate import DETECT_THRESHOLD, coverage, track_cache, training_prior
 from eva_ros.models.backend import load_backend
-from eva_ros.track.tracker import TrackerConfig
+from eva_ros.track.tracker import TrackerConfig, scaled_uncertainty
 
 SHIPPED = Path(__file__).resolve().parents[1] / 'eva_ros' / 'models' / 'shipped'
 Q68 = 0.6827
@@ -45,11 +45,9 @@ def run_split(cache_dir: str, split: str, detector, threshold: float, min_distan
     if not len(rows):
         raise SystemExit(f'cache {cache_dir!r} has no {split!r} windows')
 
-    def detect(r):
-        return refined_outputs(cache, r, detector_outputs(detector, cache, r), threshold)
-
     config = TrackerConfig(output_sigma_scale=(1.0, 1.0, 1.0))
-    res = track_cache(cache, rows, detect, training_prior(cache), config, threshold,
+    res = track_cache(cache, rows, detections(detector, cache, threshold),
+                      training_prior(cache), config, threshold,
                       (detector.config.event_width, detector.config.event_height))
     true = np.asarray(cache.targets[rows], np.float64)
     far = np.asarray(cache.distance[rows], np.float64) > min_distance
@@ -68,13 +66,8 @@ def fit_scale(err, cov, std) -> tuple[float, float, float]:
     return tuple(float(v) for v in np.quantile(z_scores(err, cov, std), Q68, axis=0))
 
 
-def scaled(cov, std, scale):
-    sy, sz, st = scale
-    return cov * np.array([[sy * sy, sy * sz], [sy * sz, sz * sz]]), std * st
-
-
 def shares(err, cov, std, scale) -> dict:
-    c, s = scaled(cov, std, scale)
+    c, s = scaled_uncertainty(cov, std, scale)
     return coverage(-err, c, s, np.zeros_like(err))  # coverage takes pred and true
 
 

@@ -208,7 +208,7 @@ class Cache:
         wanted = np.isin(self.split_of[np.asarray(self.recording)] if len(self) else [],
                          list(splits))
         flying = np.asarray(self.in_flight, bool)
-        rows = np.flatnonzero(wanted & flying) if len(self) else np.zeros(0, np.int64)
+        rows = np.flatnonzero(wanted & flying)
         if windows_stacked == 1:
             return rows[:, None]
         rec, win = np.asarray(self.recording), np.asarray(self.window)

@@ -100,3 +100,18 @@ def refined_outputs(cache, rows: np.ndarray, outputs: np.ndarray,
                 out[i, 1:] = (found.u, found.v, found.r, found.sigma_u, found.sigma_v,
                               found.sigma_r)
     return out
+
+
+def detections(pred, cache, threshold: float = DETECT_THRESHOLD, refine: bool = True,
+               inputs=None):
+    """The detections of a loaded ball detector ``pred`` as a function of cache rows (M,)
+    to (M, 7) outputs, as the node makes them: :func:`detector_outputs` on ``inputs`` (the
+    same windows through the detector's own RGB pairing; default ``cache``), then, with
+    ``refine``, :func:`refined_outputs` on ``cache``'s windows at ``threshold``."""
+    source = cache if inputs is None else inputs
+
+    def detect(rows: np.ndarray) -> np.ndarray:
+        out = detector_outputs(pred, source, rows)
+        return refined_outputs(cache, rows, out, threshold) if refine else out
+
+    return detect

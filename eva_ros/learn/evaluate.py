@@ -84,6 +84,7 @@ import numpy as np
 from eva_ros.errors import ConfigError, EvaError, user_error
 from eva_ros.learn.detections import (  # noqa: F401  (part of this module's interface)
     DETECT_THRESHOLD,
+    detections,
     detector_outputs,
     recording_events,
     refined_outputs,
@@ -572,7 +573,7 @@ def track_cache(cache, rows: np.ndarray, detect: DetectFn, prior: Sequence[float
             ``sensor``.
     """
     from eva_ros.track.camera import CameraModel
-    from eva_ros.track.tracker import NO_BALL, BallDetection, BallTracker, TrackerStats
+    from eva_ros.track.tracker import PREDICTING, BallDetection, BallTracker, TrackerStats
 
     rows = np.asarray(rows, np.int64)
     rec_all = np.asarray(cache.recording)
@@ -610,7 +611,7 @@ def track_cache(cache, rows: np.ndarray, detect: DetectFn, prior: Sequence[float
                 det = BallDetection(*(float(v) for v in o[1:7]))
                 detected[i] = True
             est = tracker.step(t - half_s, det, t)
-            if est.state != NO_BALL and math.isfinite(est.y_m + est.z_m + est.ttc_s):
+            if est.state in PREDICTING and math.isfinite(est.y_m + est.z_m + est.ttc_s):
                 pred[i] = est.y_m, est.z_m, est.ttc_s
                 cov[i], std[i], tracked[i] = est.cov_yz, est.ttc_std_s, True
                 updates[i], since[i] = est.n_updates, est.windows_since_update
@@ -969,12 +970,8 @@ def _evaluate(cache, split, models, predictors, baseline, out, name, log, pose_h
             entries.append(Entry(label, pred.astype(np.float64), hz))
             log(f'{label}: {p.name} ({p.backend}) on {len(rows)} {split} windows')
             continue
-        own = (model_caches or {}).get(label, cache)
-
-        def detect(r, p=p, own=own):
-            out = detector_outputs(p, own, r)
-            return refined_outputs(cache, r, out, detect_threshold) if refine else out
-
+        detect = detections(p, cache, detect_threshold, refine,
+                            (model_caches or {}).get(label, cache))
         res = track_cache(cache, rows, detect, prior, tracker_config, detect_threshold,
                           (p.config.event_width, p.config.event_height))
         entries.append(Entry(label, res.pred, hz, 'tracker', res.cov_yz, res.ttc_std,

@@ -65,13 +65,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 class Truth:
-    """Ground truth of a bag from its Vicon poses: target (y, z, TTC) of a window end."""
+    """Ground truth of a bag from its Vicon poses: target (y, z, TTC) of a window end;
+    ``release_ns``: when the ball left the thrower's hand (host ns, from /eva/scenario;
+    None for a bag without one)."""
 
     def __init__(self, bag: Bag):
         """Raises BagError when the bag's poses cannot be read or are too few."""
         from eva_ros.bag.poses import read_poses
+        from eva_ros.learn.dataset import scenario_meta
         from eva_ros.learn.labels import find_collision
 
+        self.release_ns: int | None = scenario_meta(bag).get('release_ns')
         poses = read_poses(bag)
         self.t0 = poses.t0_ns
         self.t = poses.t

@@ -21,9 +21,9 @@ reads its event camera's geometry where the drone publishes it: ``event_camera/c
   in the thrower's hand, tracking, coasting) and uncertainty, one per window, stamped as
   the two above. A tracker model publishes ``collision_point`` and ``time_to_collision``
   only while it has a free-flying track (tracking or coasting), with source
-  ``<detector>+tracker``; a collision
-  predictor (the paper's models) has no ``collision_estimate`` publisher at all (the
-  topic does not exist rather than stays silent);
+  ``<detector>+tracker``; a collision predictor (the paper's models) has no
+  ``collision_estimate`` publisher at all (the topic does not exist rather than stays
+  silent);
 - ``~/marker`` visualization_msgs/Marker (``publish_marker``, off by default);
 - ``~/debug_image`` sensor_msgs/Image rgb8 (``publish_debug_image``, off by default): the
   latest window's event frame, RGB frame (image models), ball and prediction, drawn by

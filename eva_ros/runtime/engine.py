@@ -931,7 +931,7 @@ class Engine:
         sensor time, TTC from its end), the estimate published, and a prediction while
         there is a track. Reset first on a stream restart or when the window grid went
         back (sensor time went back: a looping bag, a restarted camera)."""
-        from eva_ros.track.tracker import COASTING, IN_HAND, TRACKING, BallDetection
+        from eva_ros.track.tracker import COASTING, IN_HAND, PREDICTING, BallDetection
 
         tracker = self.tracker
         assert tracker is not None and self.geometry is not None
@@ -977,7 +977,7 @@ class Engine:
                        track.ttc_s, track.ttc_std_s, track.n_updates,
                        track.windows_since_update, window.index, window.t_end_us, p_visible)
         pred = None
-        if track.state in (TRACKING, COASTING):  # not without a track, nor in the hand
+        if track.state in PREDICTING:  # not without a track, nor in the hand
             pred = Prediction(window.stamp_ns, track.y_m, track.z_m, track.ttc_s, window.index,
                               window.t_end_us, window.n_events, window.rgb_stamp_ns, latency)
         if not self._emit(pred, est):

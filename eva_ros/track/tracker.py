@@ -66,6 +66,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -79,6 +80,8 @@ COASTING = 'coasting'
 IN_HAND = 'in_hand'
 TRACK_STATES = (NO_BALL, TRACKING, COASTING, IN_HAND)
 """Values of :attr:`TrackEstimate.state` (module doc)."""
+PREDICTING = (TRACKING, COASTING)
+"""The states with a collision prediction (a free-flying track)."""
 
 CROSSING = 'crossing'
 CLOSEST = 'closest'
@@ -162,9 +165,9 @@ class TrackerConfig:
     hand_prior: float = 0.8
     """Probability that a new track's ball is still in the thrower's hand (the wind-up:
     accelerated by the hand, not yet in free flight). 0: no hand model, every track is
-    taken as free flight from its first detection. The four hand_* values that follow
-    the speed were chosen on held-out throws (val and the calibration set, their
-    wind-ups included; docs/tracker.md)."""
+    taken as free flight from its first detection. This value, hand_accel_noise,
+    hand_speed_std_mps and hand_release_s were chosen on held-out throws (val and the
+    calibration set, their wind-ups included; docs/tracker.md)."""
     hand_accel_noise: float = 60.0
     """Spectral density (m^2/s^3) of the hand's white acceleration (no gravity: the hand
     carries the ball): a wind-up reaches 3-8 m/s in 0.12-0.25 s."""
@@ -276,6 +279,15 @@ class TrackerStats:
     """Tracks dropped by :meth:`BallTracker.reset`."""
     restarts: int = 0
     """Stamps that went backwards (a restarted stream): the track was dropped."""
+
+
+def scaled_uncertainty(cov_yz: np.ndarray, ttc_std: Any, scale: tuple[float, float, float]
+                       ) -> tuple[np.ndarray, Any]:
+    """``cov_yz`` (..., 2, 2) and ``ttc_std`` (...) with the standard deviations of y, z and
+    TTC multiplied by ``scale`` (:attr:`TrackerConfig.output_sigma_scale`): the covariance
+    as diag(sy, sz) C diag(sy, sz)."""
+    sy, sz, st = scale
+    return cov_yz * np.array([[sy * sy, sy * sz], [sy * sz, sz * sz]]), ttc_std * st
 
 
 def _inv3(s: np.ndarray) -> np.ndarray:
@@ -739,19 +751,16 @@ class BallTracker:
 
     def _estimate(self, t_ref: float) -> TrackEstimate:
         state = self.state
-        if state in (NO_BALL, IN_HAND):  # nothing to predict: no track, or no throw yet
+        if state not in PREDICTING:  # nothing to predict: no track, or no throw yet
             nan = math.nan
             cov = np.full((2, 2), nan)
             cov.flags.writeable = False
-            if state == NO_BALL:
-                return TrackEstimate(NO_BALL, t_ref, nan, nan, nan, cov, nan, '', 0, 0)
-            return TrackEstimate(IN_HAND, t_ref, nan, nan, nan, cov, nan, '',
-                                 self._n_updates, self._since_update)
+            n, since = (0, 0) if state == NO_BALL else (self._n_updates, self._since_update)
+            return TrackEstimate(state, t_ref, nan, nan, nan, cov, nan, '', n, since)
         case, y, z, t_c, cov, t_std = self._collision()
-        sy, sz, st = self.config.output_sigma_scale
-        if (sy, sz, st) != (1.0, 1.0, 1.0):
-            cov = cov * np.array([[sy * sy, sy * sz], [sy * sz, sz * sz]])
-            t_std *= st
+        scale = self.config.output_sigma_scale
+        if scale != (1.0, 1.0, 1.0):
+            cov, t_std = scaled_uncertainty(cov, t_std, scale)
         cov.flags.writeable = False
         return TrackEstimate(state, t_ref, y, z, t_c - (t_ref - self._t), cov, t_std,
                              case, self._n_updates, self._since_update)

@@ -32,7 +32,10 @@ def test_bad_options_one_line(bench, capsys, argv, message):
 
 
 class FakeTruth:
-    """Collision at (y, z) = (0.1, -0.2) m at t = 1 s after stamp 0; distance 2 m/s * TTC."""
+    """Collision at (y, z) = (0.1, -0.2) m at t = 1 s after stamp 0; distance 2 m/s * TTC;
+    no release known (a real recording) unless set."""
+
+    release_ns = None
 
     def at(self, stamp_ns):
         ttc = 1.0 - stamp_ns * 1e-9
