@@ -8,7 +8,7 @@
 /**:
   ros__parameters:
     # checkpoint (.pt) or ONNX file, or a shipped model: evs, evs-int8, rgb, fusion, fusion-int8, track-evs, track-fusion
-    model: "fusion"
+    model: "track-evs"
     # inference backend (auto: the fastest on a start-up probe of ONNX Runtime and OpenVINO, those installed, a lower precision (bf16) only within 1% of f32; torch if neither is. openvino: at the CPU's default precision, bf16 with AMX or AVX-512 BF16; openvino-f32: at f32); one of auto, onnxruntime, openvino, openvino-f32, torch
     backend: "auto"
     # inference threads; in [1, 64]

@@ -26,7 +26,7 @@ ARGUMENTS = [
     DeclareLaunchArgument('model', default_value='',
                           description='shipped model (evs, evs-int8, rgb, fusion, fusion-int8, '
                           'track-evs, track-fusion) or a .pt / .onnx path; default: the '
-                          "params file's (fusion in the shipped one)"),
+                          "params file's (track-evs in the shipped one)"),
     DeclareLaunchArgument('use_sim_time', default_value='false', choices=['true', 'false'],
                           description='take time from /clock (a bag replay)'),
     DeclareLaunchArgument('params_file',

@@ -24,7 +24,7 @@ ARGUMENTS = [
                           description='bag folder, or a .mcap / .db3 file'),
     DeclareLaunchArgument('model', default_value='',
                           description='the predictor\'s model (see predictor.launch.py); '
-                          "default: the params file's (fusion)"),
+                          "default: the params file's (track-evs)"),
     DeclareLaunchArgument('rate', default_value='1.0',
                           description='replay speed factor (bag seconds per wall second)'),
 ]

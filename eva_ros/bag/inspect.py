@@ -3,9 +3,10 @@
 Per event topic (``event_camera_msgs/msg/EventPacket``, legacy ``dvs_msgs`` /
 ``prophesee_event_msgs`` EventArray): message type, encodings, sensor size, packets,
 lost packets (seq gaps), bad packets, ON and OFF CD events, rising and falling
-trigger events, sensor-time span and event rate. Per image topic: frames, encodings,
-sizes and rate (header stamps). Per pose topic: samples and rate. Other topics: type
-and message count. Plain text by default, ``--json`` for scripts.
+trigger events, sensor-time span and event rate. Per image topic (raw or compressed
+transport): frames, encodings (a compressed frame's format), sizes and rate (header
+stamps). Per pose topic: samples and rate. Other topics: type and message count. Plain
+text by default, ``--json`` for scripts.
 
 Exit codes: 0 done, 2 user error (a one-line message, no traceback).
 """
@@ -27,7 +28,7 @@ from eva_ros.stream.cdr import EventPacketFields
 from eva_ros.stream.decode import StreamDecoder, check_fields, decode_legacy_array
 from eva_ros.stream.input import MAX_SEQ_GAP
 
-IMAGE_TYPES = ('sensor_msgs/msg/Image',)
+IMAGE_TYPES = ('sensor_msgs/msg/Image', 'sensor_msgs/msg/CompressedImage')
 POSE_TYPES = (
     'geometry_msgs/msg/PoseStamped',
     'geometry_msgs/msg/PoseWithCovarianceStamped',
@@ -204,7 +205,8 @@ def summarise(path: str) -> BagSummary:
     Raises:
         BagError: the bag is missing or cannot be read.
     """
-    from eva_ros.stream.cdr import read_event_packet, read_image
+    from eva_ros.stream.cdr import read_compressed_image, read_event_packet, read_image
+    from eva_ros.stream.image import compressed_size
 
     events: dict[str, _EventAccumulator] = {}
     images: dict[str, tuple[ImageTopic, list[int]]] = {}
@@ -232,16 +234,22 @@ def summarise(path: str) -> BagSummary:
                 elif msgtype in IMAGE_TYPES:
                     im, im_stamps = images.setdefault(topic, (ImageTopic(topic, msgtype), []))
                     try:
-                        f = read_image(r.data)
+                        if msgtype == IMAGE_TYPES[0]:
+                            f = read_image(r.data)
+                            stamp, encoding, size = f.stamp_ns, f.encoding, [f.width, f.height]
+                        else:  # the compressed transport: its format, the header's size
+                            c = read_compressed_image(r.data)
+                            _, width, height = compressed_size(c.data)
+                            stamp, encoding, size = c.stamp_ns, c.format, [width, height]
                     except DecodeError:
                         im.bad_frames += 1
                         continue
                     im.frames += 1
-                    im_stamps.append(f.stamp_ns)
-                    if f.encoding not in im.encodings:
-                        im.encodings.append(f.encoding)
-                    if [f.width, f.height] not in im.sizes:
-                        im.sizes.append([f.width, f.height])
+                    im_stamps.append(stamp)
+                    if encoding not in im.encodings:
+                        im.encodings.append(encoding)
+                    if size not in im.sizes:
+                        im.sizes.append(size)
                 elif msgtype in POSE_TYPES:
                     pose, stamps = poses.setdefault(topic, (PoseTopic(topic, msgtype), []))
                     try:

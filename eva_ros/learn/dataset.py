@@ -74,7 +74,7 @@ import numpy as np
 from eva_ros.bag.poses import read_poses
 from eva_ros.bag.reader import Bag
 from eva_ros.errors import ConfigError, EvaError, user_error
-from eva_ros.topics import EVENTS, IMAGES, SCENARIO
+from eva_ros.topics import COMPRESSED_IMAGES, EVENTS, IMAGES, SCENARIO
 
 CACHE_FORMAT = 'eva_ros.cache'
 CACHE_VERSION = 3
@@ -456,6 +456,7 @@ def build_cache(recordings: list[Recording], out: str | os.PathLike,
 # Event and image topics are found by type: a bag from elsewhere may name them otherwise.
 EVENT_TYPES = (EVENTS.msgtype,)
 IMAGE_TYPE = IMAGES.msgtype
+COMPRESSED_IMAGE_TYPE = COMPRESSED_IMAGES.msgtype
 
 
 def scenario_meta(bag: Bag) -> dict:
@@ -491,13 +492,17 @@ def bag_windows(rec: Recording, params: BuildParams) -> Iterator[Window]:
     """
     from eva_ros.errors import BagError
     from eva_ros.learn.labels import label_windows
-    from eva_ros.stream.cdr import read_event_packet, read_image
+    from eva_ros.stream.cdr import read_compressed_image, read_event_packet, read_image
+    from eva_ros.stream.image import compressed_size
     from eva_ros.stream.input import EventInput, InputParams
     from eva_ros.stream.windows import EventTensorConfig
 
     with Bag(rec.path) as bag:
         ev_topics = [t for t, i in bag.topics.items() if i.msgtype in EVENT_TYPES]
-        im_topics = [t for t, i in bag.topics.items() if i.msgtype == IMAGE_TYPE]
+        # raw frames where the bag has them, else image_transport's compressed ones
+        im_topics = ([t for t, i in bag.topics.items() if i.msgtype == IMAGE_TYPE]
+                     or [t for t, i in bag.topics.items() if i.msgtype == COMPRESSED_IMAGE_TYPE])
+        compressed = bool(im_topics) and bag.topics[im_topics[0]].msgtype != IMAGE_TYPE
         if not ev_topics:
             raise BagError(f'bag {str(rec.path)!r} has no EventPacket topic')
         poses = read_poses(bag)
@@ -515,6 +520,11 @@ def bag_windows(rec: Recording, params: BuildParams) -> Iterator[Window]:
                 rec.meta.setdefault('event_height', f.height)
                 windows += inp.push_packet(f.stamp_ns, f.seq, f.width, f.height, f.encoding,
                                            f.time_base, f.is_bigendian, f.events)
+            elif compressed:
+                c = read_compressed_image(r.data)
+                if 'rgb_width' not in rec.meta:
+                    _, rec.meta['rgb_width'], rec.meta['rgb_height'] = compressed_size(c.data)
+                windows += inp.push_compressed_image(c.stamp_ns, c.format, c.data)
             else:
                 f = read_image(r.data)
                 rec.meta.setdefault('rgb_width', f.width)

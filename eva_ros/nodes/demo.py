@@ -35,8 +35,10 @@ from eva_ros.models.backend import BACKENDS
 from eva_ros.topics import (
     BALL,
     COLLISION_POINT,
+    COMPRESSED_IMAGES,
     DIAGNOSTICS,
     EVENTS,
+    IMAGE_TRANSPORTS,
     IMAGES,
     PREDICTOR_NODE,
     REPLAYER_NODE,
@@ -45,6 +47,9 @@ from eva_ros.topics import (
 )
 
 RANGES = ((0.0, 0.5), (0.5, 1.0), (1.0, 1.5), (1.5, 2.0), (2.0, math.inf))
+WINDOW_NS = 20_000_000
+"""A window's length (the shipped models'): it started before the release if its end, the
+prediction's stamp, is less than this after it."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -52,8 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
                                 + '. Two processes over DDS (replayer, predictor); predictions '
                                 'shown against the Vicon ground truth.')
     p.add_argument('bag', help='bag folder (e.g. bags/throw_000), or a single .mcap / .db3 file')
-    p.add_argument('--model', default='fusion', help='evs, rgb, fusion, track-evs, '
-                   'track-fusion (shipped) or a path (default fusion, as the predictor); a '
+    p.add_argument('--model', default='track-evs', help='track-evs, track-fusion, evs, rgb, '
+                   'fusion (shipped) or a path (default track-evs, as the predictor); a '
                    'tracker model predicts while it has a free-flying track')
     p.add_argument('--backend', default='auto', choices=BACKENDS,
                    help="as the predictor's backend parameter (default %(default)s)")
@@ -112,8 +117,9 @@ def merged_status(array, node: str = PREDICTOR_NODE) -> dict | None:
 class Listener:
     """The demo's own node: predictions (paired by stamp), diagnostics, topic counts."""
 
-    def __init__(self, node_name: str = PREDICTOR_NODE):
+    def __init__(self, node_name: str = PREDICTOR_NODE, images_topic: str = IMAGES.name):
         self.node_name = node_name.lstrip('/')
+        self.images_topic = images_topic
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PointStamped
@@ -130,7 +136,7 @@ class Listener:
         self.ttcs: dict[int, float] = {}
         self.ready: list[int] = []
         self.diag: dict = {}
-        self.counts = {EVENTS.name: 0, IMAGES.name: 0}
+        self.counts = {EVENTS.name: 0, images_topic: 0}
         self.subs = [
             self.node.create_subscription(PointStamped, resolved(COLLISION_POINT, node_name),
                                           self._on_point, reliable),
@@ -240,22 +246,36 @@ def _msg_class(topic: str):
         from event_camera_msgs.msg import EventPacket
 
         return EventPacket
+    if topic == COMPRESSED_IMAGES.name:
+        from sensor_msgs.msg import CompressedImage
+
+        return CompressedImage
     from sensor_msgs.msg import Image
 
     return Image
 
 
-def sensor_topics(model: str | None, backend: str = 'auto') -> list[str]:
-    """The sensor topics the predictor of ``model`` subscribes to (the events; the images
-    too when the model uses RGB), for the replayer's ``--wait-for``: a topic the predictor
-    does not read would never reach the subscriber count. None: no predictor, both."""
+def image_transport_of(bag: Bag) -> str:
+    """The image transport a predictor needs for ``bag``'s RGB frames: 'compressed' when
+    the bag has them on the compressed transport's topic only, else 'raw'."""
+    names = set(bag.topics)
+    return 'compressed' if COMPRESSED_IMAGES.name in names and IMAGES.name not in names \
+        else 'raw'
+
+
+def sensor_topics(model: str | None, backend: str = 'auto',
+                  images_topic: str = IMAGES.name) -> list[str]:
+    """The sensor topics the predictor of ``model`` subscribes to (the events; the images,
+    on ``images_topic``, too when the model uses RGB), for the replayer's ``--wait-for``: a
+    topic the predictor does not read would never reach the subscriber count. None: no
+    predictor, both."""
     if model is None:
-        return [EVENTS.name, IMAGES.name]
+        return [EVENTS.name, images_topic]
     from eva_ros.runtime.engine import PredictorConfig, load_model
 
     loaded = load_model(PredictorConfig(model=model, backend=backend).validate())
     try:
-        return [EVENTS.name, IMAGES.name] if loaded.config.uses_rgb else [EVENTS.name]
+        return [EVENTS.name, images_topic] if loaded.config.uses_rgb else [EVENTS.name]
     finally:
         loaded.close()
 
@@ -293,6 +313,7 @@ def run(args) -> int:
     # Opened here as the replayer will open it: what it cannot play fails now, in one line.
     no_truth = ''
     with Bag(bag) as opened:
+        transport = image_transport_of(opened)
         try:
             truth: Truth | None = Truth(opened)
         except BagError as exc:
@@ -322,13 +343,15 @@ def run(args) -> int:
     env = dict(os.environ)
     logs = Path(tempfile.mkdtemp(prefix='eva_demo_'))
     print(f'demo: ROS_DOMAIN_ID={domain}, logs in {logs}', flush=True)
-    listener = Listener()
+    images = IMAGE_TRANSPORTS[transport].name
+    listener = Listener(images_topic=images)
     predictor = replayer = None
     deadline = time.monotonic() + args.timeout
     try:
         if model is not None:
             predictor = _start('eva_ros.nodes.predictor',
                                ['--model', model, '--backend', args.backend,
+                                '--image-transport', transport,
                                 '--ros-args', '-p', 'use_sim_time:=true'],
                                env, logs / 'predictor.log')
             while listener.publisher_count() == 0:
@@ -346,7 +369,7 @@ def run(args) -> int:
         # this one, and the predictor would miss the start of the throw).
         replayer = _start('eva_ros.nodes.replayer',
                           [str(bag), '--rate', str(args.rate), '--start-paused',
-                           '--wait-for', *sensor_topics(model, args.backend),
+                           '--wait-for', *sensor_topics(model, args.backend, images),
                            '--wait-count', '2' if model is not None else '1'],
                           env, logs / 'replayer.log')
         if not listener.resume_when_matched(replayer, deadline):
@@ -407,7 +430,8 @@ def _summary(rows, truth, listener, replay_line: str, model) -> None:
     with listener.lock:
         counts = dict(listener.counts)
         diag = dict(listener.diag)
-    print(f'received here: {counts[EVENTS.name]} event packets, {counts[IMAGES.name]} images')
+    images = next((n for t, n in counts.items() if t != EVENTS.name), 0)
+    print(f'received here: {counts[EVENTS.name]} event packets, {images} images')
     if model is None:
         print('(replay only: no model, no predictions)')
         return
@@ -439,7 +463,18 @@ def _summary(rows, truth, listener, replay_line: str, model) -> None:
     flight = (a[:, 5] > 0) & (a[:, 5] <= 3.0)
     pos = np.hypot(a[:, 0] - a[:, 3], a[:, 1] - a[:, 4]) * 1e3
     ttc = np.abs(a[:, 2] - a[:, 5]) * 1e3
-    print(f'\nerrors while the ball flies (true TTC in (0, 3] s): {int(flight.sum())} windows')
+    held = ''
+    if truth.release_ns is not None:
+        # the flight's windows (as eva_ros evaluate and the planner bench score them): those
+        # that start after the release; the hold and wind-up before it shown apart
+        before = stamps - WINDOW_NS < truth.release_ns
+        if before.any():
+            held = (f'; before the release (the hold and wind-up, not scored): '
+                    f'{int(before.sum())} predictions, {pos[before].mean():.0f} mm / '
+                    f'{ttc[before].mean():.0f} ms off the collision that followed')
+        flight &= ~before
+    print(f'\nerrors while the ball flies (from the release on, true TTC in (0, 3] s): '
+          f'{int(flight.sum())} windows{held}')
     print(f'{"true distance":>14} {"n":>4} {"pos mean mm":>11} {"median":>7} {"max":>6} '
           f'{"TTC mean ms":>11} {"median":>7} {"max":>6}')
     for lo, hi in ((0.0, math.inf), *RANGES):

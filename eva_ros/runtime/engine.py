@@ -98,7 +98,7 @@ class PredictorConfig:
     :mod:`eva_ros.runtime.params`; the node makes its descriptors and ``--help`` from them).
     """
 
-    model: str = param('fusion', 'checkpoint (.pt) or ONNX file, or a shipped model: '
+    model: str = param('track-evs', 'checkpoint (.pt) or ONNX file, or a shipped model: '
                        + ', '.join(SHIPPED))
     backend: str = param('auto', 'inference backend (auto: the fastest on a start-up probe '
                          'of ONNX Runtime and OpenVINO, those installed, a lower precision (bf16) '

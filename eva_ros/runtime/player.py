@@ -24,9 +24,9 @@ from dataclasses import dataclass, field
 from eva_ros.bag.reader import Bag, Record
 from eva_ros.errors import BagError, ConfigError
 from eva_ros.runtime.params import check_all, param
-from eva_ros.topics import CLOCK, EVENTS, IMAGES
+from eva_ros.topics import CLOCK, COMPRESSED_IMAGES, EVENTS, IMAGES
 
-SENSOR_TOPICS = (EVENTS.name, IMAGES.name)
+SENSOR_TOPICS = (EVENTS.name, IMAGES.name, COMPRESSED_IMAGES.name)
 """What the replayer waits for subscribers on unless told otherwise (``wait_for``)."""
 
 

@@ -37,9 +37,13 @@ from eva_ros.sim.geometry import BODY_FROM_OPTICAL, Camera, quaternion_from_matr
 from eva_ros.sim.recording import Recording
 from eva_ros.sim.scenario import to_dict
 
-RECORDED = (topics.EVENTS, topics.EVENT_CAMERA_INFO, topics.IMAGES, topics.CAMERA_INFO,
-            topics.BALL, topics.DRONE, topics.TF_STATIC, topics.SCENARIO)
-"""The topics of a simulated bag, in the order their connections are written."""
+RECORDED = (topics.EVENTS, topics.EVENT_CAMERA_INFO, topics.IMAGES, topics.COMPRESSED_IMAGES,
+            topics.CAMERA_INFO, topics.BALL, topics.DRONE, topics.TF_STATIC, topics.SCENARIO)
+"""The topics of a simulated bag, in the order their connections are written: the RGB
+frames on one of IMAGES and COMPRESSED_IMAGES, by the run's ``image_transport``."""
+JPEG_QUALITY = 90
+"""cv2.imencode quality of the compressed transport's frames (compressed_image_transport's
+default ``jpeg_quality`` is 95): 40 KB a 640 x 480 frame, RMS 2.4 of 255 off the raw one."""
 
 WORLD_FRAME = 'world'
 DRONE_FRAME = 'base_link'
@@ -202,6 +206,8 @@ def _messages(rec: Recording):
         msgs.append((recv, topics.EVENTS.name, msg, packet.__msgtype__))
 
     image = types['sensor_msgs/msg/Image']
+    compressed = types['sensor_msgs/msg/CompressedImage']
+    jpeg = rec.scenario.config.image_transport == 'compressed'
     for frame in rec.frames:
         stamp = int(rec.host_ns(frame.t_stamp))
         # Delivered after exposure, read-out (~8 ms) and the driver.
@@ -210,11 +216,17 @@ def _messages(rec: Recording):
         )
         header = _header(types, stamp, rgb_cam.frame_id)
         channels = 3 if frame.encoding == 'rgb8' else 1
-        msgs.append((recv, topics.IMAGES.name, image(
-            header=header, height=rgb_cam.height, width=rgb_cam.width,
-            encoding=frame.encoding, is_bigendian=0, step=rgb_cam.width * channels,
-            data=np.ascontiguousarray(frame.data).reshape(-1),
-        ), image.__msgtype__))  # fmt: skip
+        if jpeg:
+            msgs.append((recv, topics.COMPRESSED_IMAGES.name, compressed(
+                header=header, format=f'{frame.encoding}; jpeg compressed bgr8',
+                data=_jpeg(frame.data),
+            ), compressed.__msgtype__))  # fmt: skip
+        else:
+            msgs.append((recv, topics.IMAGES.name, image(
+                header=header, height=rgb_cam.height, width=rgb_cam.width,
+                encoding=frame.encoding, is_bigendian=0, step=rgb_cam.width * channels,
+                data=np.ascontiguousarray(frame.data).reshape(-1),
+            ), image.__msgtype__))  # fmt: skip
         msgs.append((recv, topics.CAMERA_INFO.name, _camera_info(types, header, rgb_cam),
                      info.__msgtype__))
 
@@ -234,6 +246,18 @@ def _messages(rec: Recording):
             )
             msgs.append((int(stamp) + int(delay[i, j]), topic, msg, pose_t.__msgtype__))
     return msgs
+
+
+def _jpeg(rgb: np.ndarray) -> np.ndarray:
+    """An (height, width, 3) rgb8 frame as JPEG bytes in BGR order, as
+    compressed_image_transport writes a colour frame ("jpeg compressed bgr8")."""
+    import cv2
+
+    ok, buf = cv2.imencode('.jpg', np.ascontiguousarray(rgb[:, :, ::-1]),
+                           [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+    if not ok:
+        raise BagError(f'cannot JPEG-encode a {rgb.shape} frame')
+    return buf.reshape(-1)
 
 
 TOPIC_QOS = {t.name: t.qos for t in RECORDED}

@@ -163,6 +163,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--post-collision', type=float, default=0.15,
                    help='seconds recorded after the collision (default 0.15)')
     p.add_argument('--rgb-encoding', choices=('rgb8', 'bayer_rggb8'), default='rgb8')
+    p.add_argument('--image-transport', choices=('raw', 'compressed'), default='raw',
+                   help='RGB frames as sensor_msgs/Image on /camera/image_raw (raw, default) or '
+                        'as JPEG sensor_msgs/CompressedImage on /camera/image_raw/compressed '
+                        '(compressed: about 40 KB a frame; needs --rgb-encoding rgb8)')
     p.add_argument('--barrier', action='store_true',
                    help='the ABCD set-up: a plexiglass barrier in front of the drone, throws '
                         'aimed and labelled by the paper\'s rule (label rule barrier); '
@@ -199,6 +203,7 @@ def _run(args) -> int:
         post_collision=args.post_collision,
         rooms=args.rooms,
         rgb_encoding=args.rgb_encoding,
+        image_transport=args.image_transport,
         barrier=args.barrier,
     )
     config.validate()

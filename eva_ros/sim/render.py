@@ -53,8 +53,8 @@ def load(bag: str | Path) -> dict:
     from eva_ros.bag.types import stamp_ns
     from eva_ros.events import empty_events
     from eva_ros.stream.evt3 import Evt3Decoder
-    from eva_ros.stream.image import image_array
-    from eva_ros.topics import EVENTS, IMAGES, SCENARIO
+    from eva_ros.stream.image import compressed_array, image_array
+    from eva_ros.topics import COMPRESSED_IMAGES, EVENTS, IMAGES, SCENARIO
 
     chunks = []
     offsets = []
@@ -63,7 +63,8 @@ def load(bag: str | Path) -> dict:
     doc = None
     size = (320, 320)
     with Bag(bag) as b:
-        for topic, _, _, msg in b.messages([EVENTS.name, IMAGES.name, SCENARIO.name]):
+        for topic, _, _, msg in b.messages([EVENTS.name, IMAGES.name, COMPRESSED_IMAGES.name,
+                                            SCENARIO.name]):
             if topic == EVENTS.name:
                 if msg.encoding != 'evt3':
                     raise ConfigError(f'event encoding {msg.encoding!r} is not evt3')
@@ -78,6 +79,8 @@ def load(bag: str | Path) -> dict:
                 rgb = image_array(msg.encoding, msg.width, msg.height, msg.step,
                                   msg.is_bigendian, msg.data)  # fmt: skip
                 images.append((stamp_ns(msg.header.stamp), rgb))
+            elif topic == COMPRESSED_IMAGES.name:
+                images.append((stamp_ns(msg.header.stamp), compressed_array(msg.format, msg.data)))
             else:
                 doc = json.loads(msg.data)
         poses = read_poses(b)

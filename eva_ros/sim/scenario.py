@@ -82,6 +82,11 @@ class SimConfig:
     """Seconds recorded after the collision."""
     rgb_encoding: str = 'rgb8'
     """'rgb8' (processed: white balance, gamma) or 'bayer_rggb8' (raw, linear)."""
+    image_transport: str = 'raw'
+    """How the RGB frames are recorded: 'raw' (sensor_msgs/Image on ``/camera/image_raw``)
+    or 'compressed' (image_transport's compressed transport: sensor_msgs/CompressedImage,
+    JPEG of the rgb8 frame at quality 90 (``eva_ros.sim.bagio.JPEG_QUALITY``), on
+    ``/camera/image_raw/compressed``; about 40 KB a frame where a raw rgb8 one is 0.9 MB)."""
     rgb: bool = True
     """Render the RGB camera (False: events and poses only, for fast tests)."""
     event_hfov_deg: float = 70.0
@@ -122,6 +127,13 @@ class SimConfig:
             )
         if self.rgb_encoding not in ('rgb8', 'bayer_rggb8'):
             raise ConfigError(f'unknown rgb encoding {self.rgb_encoding!r}')
+        if self.image_transport not in ('raw', 'compressed'):
+            raise ConfigError(f"unknown image transport {self.image_transport!r}; expected 'raw' "
+                              "or 'compressed'")
+        if self.image_transport == 'compressed' and self.rgb_encoding != 'rgb8':
+            raise ConfigError(f'image transport compressed needs rgb encoding rgb8, not '
+                              f'{self.rgb_encoding!r} (JPEG holds a colour frame, not a '
+                              'Bayer mosaic)')
         if self.packet_us <= 0:
             raise ConfigError(f'packet_us {self.packet_us} is not positive')
         if self.rooms < 0:
@@ -602,11 +614,14 @@ def sample_scenario(
 
 
 def to_dict(scenario: Scenario) -> dict:
-    """The scenario as plain JSON-compatible values (``config.rooms`` only when set,
-    so that recordings made before it existed keep their bytes)."""
+    """The scenario as plain JSON-compatible values (``config.rooms`` and
+    ``config.image_transport`` only when not the default, so that recordings made before
+    they existed keep their bytes)."""
     out = dataclasses.asdict(scenario)
     if not out['config'].get('rooms'):
         out['config'].pop('rooms', None)
+    if out['config'].get('image_transport') == 'raw':
+        out['config'].pop('image_transport', None)
     return out
 
 

@@ -63,7 +63,7 @@ def bag_error(path: Path) -> str:
 def test_replayer_bag_reads(inputs, kind):
     with Bag(inputs[kind]) as bag:
         assert bag.storage == 'mcap'
-        assert len(list(bag.records())) == bag.message_count == 362  # 361 + the event CameraInfo
+        assert len(list(bag.records())) == bag.message_count == 1027  # with the event CameraInfo
 
 
 def test_unreadable_errors_name_the_path(inputs):
@@ -79,7 +79,7 @@ def test_inspect_reads(inputs, kind, capsys):
 
     assert main([str(inputs[kind])]) == 0
     out = capsys.readouterr().out
-    assert 'messages: 362' in out and 'packets: 241, lost: 0, bad: 0' in out
+    assert 'messages: 1027' in out and 'packets: 682, lost: 0, bad: 0' in out
 
 
 @pytest.mark.parametrize('kind', UNREADABLE)
@@ -97,9 +97,10 @@ def test_dataset_builds(inputs, kind, tmp_path, capsys):
 
     out = tmp_path / 'cache'
     assert main([str(inputs[kind]), '--out', str(out), '--jobs', '1', '--no-progress']) == 0
-    assert 'built 10 windows from 1 recordings' in capsys.readouterr().out
+    assert 'built 18 windows from 1 recordings (train 18), and 14 before the release' in \
+        capsys.readouterr().out
     cache = Cache(out)
-    assert len(cache) == 10
+    assert len(cache) == 32  # 18 in flight, 14 before the release
     expected = NAME if kind == 'mcap' else 'no_storage_id'
     assert [r['name'] for r in cache.manifest['recordings']] == [expected]
 
@@ -119,9 +120,9 @@ def test_render_loads(inputs, kind, manifest):
     from eva_ros.sim.render import load
 
     data = load(inputs[kind])
-    assert data['size'] == (320, 320) and len(data['images']) == 11
+    assert data['size'] == (320, 320) and len(data['images']) == 34
     assert data['scenario']['seed'] == manifest['seed']
-    assert data['poses'].t.size == 48
+    assert data['poses'].t.size == 137
 
 
 def test_render_writes_a_sheet_from_a_single_file(inputs, tmp_path):

@@ -123,7 +123,8 @@ def test_bundled_bag_through_pipeline_and_labels(tmp_path):
     folder, built = build_cache([rec], tmp_path / 'c', progress=False)
     cache = Cache(folder)
     assert built and len(cache) > 5
-    # in flight: the windows that start after the scenario's release (all, in these short bags)
+    # in flight: the windows that start after the scenario's release (these bags hold the
+    # hold and wind-up too)
     release = cache.recordings[0]['meta']['release_ns']
     np.testing.assert_array_equal(cache.in_flight,
                                   np.asarray(cache.t_end_ns) - 20_000_000 >= release)
@@ -133,6 +134,7 @@ def test_bundled_bag_through_pipeline_and_labels(tmp_path):
     assert np.all(np.abs(np.asarray(cache.events, np.float32)) <= 1)
     assert np.asarray(cache.has_rgb)[1:].all()  # the first window may close before a frame
     assert cache.recordings[0]['meta']['event_width'] == 320
+    assert 0 < np.asarray(cache.in_flight).sum() < len(cache)
     assert 0.0 < np.asarray(cache.visible).mean() <= 1.0  # from the scenario's camera
     # the ball targets use the same camera (and the simulated drone is not rotated):
     # visible where `visible` says, inside the image
@@ -143,6 +145,36 @@ def test_bundled_bag_through_pipeline_and_labels(tmp_path):
     assert np.isfinite(uv[seen]).all() and np.isnan(uv[~seen]).all()
     assert np.all((uv[seen] >= -0.5) & (uv[seen] < 319.5))
     assert np.all((r[seen] > 1.0) & (r[seen] < 200.0))
+
+
+def test_compressed_frames_build_as_the_raw_ones(tmp_path):
+    """A bag with its frames on the compressed transport (JPEG) gives the cache of the same
+    recording with raw frames: the same windows, events and labels, each window paired with
+    the same frame, the pixels within JPEG's error."""
+    import dataclasses
+
+    from eva_ros.sim import bagio
+    from eva_ros.sim.recording import simulate
+    from eva_ros.sim.scenario import SimConfig, sample_scenario
+
+    sc = sample_scenario(9, 'inside', SimConfig(max_duration=0.3))
+    jpeg = dataclasses.replace(sc, config=dataclasses.replace(sc.config,
+                                                              image_transport='compressed'))
+    caches = []
+    for name, scenario in (('raw', sc), ('jpeg', jpeg)):
+        path = bagio.write_bag(simulate(scenario), tmp_path / name / 'throw')
+        folder, _ = build_cache([Recording('throw', path)], tmp_path / f'c_{name}', progress=False)
+        caches.append(Cache(folder))
+    raw, jpg = caches
+    assert len(raw) == len(jpg) > 5
+    for field in ('events', 'targets', 't_end_ns', 'has_rgb', 'in_flight', 'ball_uv'):
+        np.testing.assert_array_equal(np.asarray(getattr(raw, field)),
+                                      np.asarray(getattr(jpg, field)), err_msg=field)
+    assert np.asarray(raw.has_rgb).sum() > 5
+    diff = np.asarray(raw.rgb, np.float32) - np.asarray(jpg.rgb, np.float32)
+    assert np.abs(diff).mean() < 1.5  # uint8 levels, after the 80 x 80 resize
+    meta = jpg.recordings[0]['meta']
+    assert (meta['rgb_width'], meta['rgb_height']) == (640, 480)
 
 
 # ----------------------------------------------------------------------------- ball targets

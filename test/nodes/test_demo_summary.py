@@ -31,3 +31,28 @@ def test_a_tracker_says_where_it_did_not_predict(capsys):
     assert ('predictions: 5 over 0.10 s of sensor time, while the tracker had a free-flying '
             'track (3 windows in the hand, 2 coasting; collision_estimate every window)') in out
     assert 'one per 20 ms window' not in out
+
+
+class FakeTruth:
+    def __init__(self, release_ns):
+        self.release_ns = release_ns
+
+
+def test_the_windows_before_the_release_are_shown_apart(capsys):
+    # windows end at 0, 20, ..., 80 ms; released at 30 ms: the windows ending at 60 and
+    # 80 ms start after it, the three before are the hold and wind-up
+    rows = [(i * 20_000_000, 0.1 + (0.3 if i < 3 else 0.0), -0.2, 0.5 - 0.02 * i, 0.1, -0.2,
+             0.5 - 0.02 * i, 1.0) for i in range(5)]
+    _summary(rows, FakeTruth(30_000_000), FakeListener({}), 'replayed', 'fusion')
+    out = capsys.readouterr().out
+    assert ('errors while the ball flies (from the release on, true TTC in (0, 3] s): 2 windows; '
+            'before the release (the hold and wind-up, not scored): 3 predictions, 300 mm / 0 ms '
+            'off the collision that followed') in out
+    (line,) = [x for x in out.splitlines() if x.strip().startswith('all')]
+    assert line.split()[1:3] == ['2', '0']  # two windows, 0 mm
+
+
+def test_without_a_release_time_every_window_in_flight_counts(capsys):
+    _summary(ROWS, FakeTruth(None), FakeListener({}), 'replayed', 'fusion')
+    out = capsys.readouterr().out
+    assert 'true TTC in (0, 3] s): 5 windows\n' in out

@@ -44,15 +44,17 @@ def test_two_drones_in_two_namespaces_never_mix(spawn, probe):
         probe.subscribe(f'{"/" + drone if drone else ""}/predictor/collision_point',
                         PointStamped, output_qos())
     probe.subscribe('/diagnostics', DiagnosticArray, output_qos())
-    predictors = {d: spawn('eva_ros.nodes.predictor', '--model', MODELS[d], '--ros-args', '-r',
-                           f'__ns:=/{d}', name=f'predictor_{d}') for d in BAGS}
+    # the bundled bags' frames are JPEG, on the compressed transport
+    predictors = {d: spawn('eva_ros.nodes.predictor', '--model', MODELS[d], '--image-transport',
+                           'compressed', '--ros-args', '-r', f'__ns:=/{d}',
+                           name=f'predictor_{d}') for d in BAGS}
     for d in BAGS:
         probe.wait_for_publisher(f'/{d}/predictor/collision_point', timeout=30)
 
     # inputs relative to the namespace; images only for the model that uses them (the
     # subscriptions were made together, before the publishers: all discovered by then)
     want = {'drone1': {'/drone1/event_camera/events': ['event_camera_msgs/msg/EventPacket'],
-                       '/drone1/camera/image_raw': ['sensor_msgs/msg/Image']},
+                       '/drone1/camera/image_raw/compressed': ['sensor_msgs/msg/CompressedImage']},
             'drone2': {'/drone2/event_camera/events': ['event_camera_msgs/msg/EventPacket']}}
     def subs(d):
         return node_subscriptions(probe, 'predictor', f'/{d}')
@@ -65,7 +67,8 @@ def test_two_drones_in_two_namespaces_never_mix(spawn, probe):
     players = [
         spawn('eva_ros.nodes.replayer', str(BAGS['drone1']), '--ros-args', '-r',
               '__ns:=/drone1', name='replayer_drone1'),
-        # remapped, at the root: its images stay on /camera/image_raw, read by no one
+        # remapped, at the root: its images stay on /camera/image_raw/compressed, read by
+        # no one
         spawn('eva_ros.nodes.replayer', str(BAGS['drone2']), '--wait-for',
               '/event_camera/events', '--ros-args', '-r',
               '/event_camera/events:=/drone2/event_camera/events', name='replayer_drone2')]
@@ -73,10 +76,10 @@ def test_two_drones_in_two_namespaces_never_mix(spawn, probe):
         assert player.wait(timeout=60) == 0, player.stderr()
     assert '/drone1/event_camera/events (best_effort)' in players[0].stderr()
     assert '/drone2/event_camera/events (best_effort)' in players[1].stderr()
-    assert '/camera/image_raw (best_effort)' in players[1].stderr()
+    assert '/camera/image_raw/compressed (best_effort)' in players[1].stderr()
 
     for d in BAGS:
-        # ~12 windows per bag; a loaded machine may drop a few (pending_windows): what
+        # ~30 windows per bag; a loaded machine may drop a few (pending_windows): what
         # matters here is where they land, not how many
         points = probe.wait_for_count(f'/{d}/predictor/collision_point', 6, timeout=20)
         stamps = np.array([stamp_ns(m) for _, m in points])

@@ -15,7 +15,7 @@ from eva_ros.sim import bagio
 from eva_ros.sim.recording import simulate
 from eva_ros.sim.scenario import SimConfig, from_dict, sample_scenario
 from eva_ros.stream.evt3 import Evt3Decoder
-from eva_ros.topics import BALL, DRONE, EVENTS, IMAGES, SCENARIO
+from eva_ros.topics import BALL, COMPRESSED_IMAGES, DRONE, EVENTS, IMAGES, SCENARIO
 
 
 @pytest.fixture(scope='module')
@@ -58,8 +58,10 @@ def test_bag_topics_types_and_qos(bag, recording):
     n_poses = len(msgs[BALL.name])
     assert n_poses == len(msgs[DRONE.name]) == recording.vicon_t.size
     assert n_poses in (50, 51)  # 0.25 s at 200 Hz
-    # Every topic as eva_ros.topics declares it: type and offered QoS.
-    for topic in bagio.RECORDED:
+    # Every topic as eva_ros.topics declares it: type and offered QoS (the frames on the
+    # raw transport's topic only, by default).
+    assert COMPRESSED_IMAGES.name not in conns
+    for topic in (t for t in bagio.RECORDED if t != COMPRESSED_IMAGES):
         (qos,) = conns[topic.name].ext.offered_qos_profiles
         assert conns[topic.name].msgtype == topic.msgtype
         assert qos.depth == topic.qos.depth
@@ -146,6 +148,53 @@ def test_sqlite3_and_bayer(tmp_path):
     img = msgs[IMAGES.name][0][1]
     assert (img.encoding, img.step, img.data.size) == ('bayer_rggb8', 640, 640 * 480)
     assert len(msgs[EVENTS.name]) > 100
+
+
+def test_compressed_transport(recording, tmp_path):
+    """--image-transport compressed: the same frames as JPEG CompressedImage on the
+    compressed transport's topic (as compressed_image_transport writes a colour frame),
+    nothing on the raw topic; the rest of the bag as before."""
+    from eva_ros.stream.image import compressed_array
+
+    sc = dataclasses.replace(recording.scenario, config=dataclasses.replace(
+        recording.scenario.config, image_transport='compressed'))
+    path = bagio.write_bag(simulate(sc), tmp_path / 'throw')
+    conns, msgs, _ = read_all(path)
+    assert IMAGES.name not in conns
+    conn = conns[COMPRESSED_IMAGES.name]
+    assert conn.msgtype == COMPRESSED_IMAGES.msgtype == 'sensor_msgs/msg/CompressedImage'
+    (qos,) = conn.ext.offered_qos_profiles
+    assert qos.reliability == QosReliability.BEST_EFFORT
+    frames = [m for _, m in msgs[COMPRESSED_IMAGES.name]]
+    assert len(frames) == len(recording.frames)
+    first = frames[0]
+    assert first.format == 'rgb8; jpeg compressed bgr8'
+    assert first.header.frame_id == 'camera_optical_frame'
+    assert bytes(first.data[:2]) == b'\xff\xd8'  # JPEG
+    assert first.data.size < 80_000  # a raw rgb8 frame: 921,600 bytes
+    pixels = compressed_array(first.format, first.data)
+    diff = pixels.astype(float) - recording.frames[0].data
+    assert np.sqrt((diff ** 2).mean()) < 4.0  # JPEG quality 90, RGB order restored
+    assert abs(diff.mean()) < 1.0
+    _, raw_msgs, _ = read_all(bagio.write_bag(recording, tmp_path / 'raw'))
+    assert [ns(m.header.stamp) for m in frames] == \
+        [ns(m.header.stamp) for _, m in raw_msgs[IMAGES.name]]
+    assert len(msgs[EVENTS.name]) == len(raw_msgs[EVENTS.name])
+    # the scenario says so; a raw recording's scenario has no such key (its bytes as before)
+    doc = json.loads(msgs[SCENARIO.name][0][1].data)
+    assert doc['scenario']['config']['image_transport'] == 'compressed'
+    assert 'image_transport' not in json.loads(raw_msgs[SCENARIO.name][0][1].data)[
+        'scenario']['config']
+
+
+@pytest.mark.parametrize('kw, match', [
+    (dict(image_transport='jpeg'), "unknown image transport 'jpeg'"),
+    (dict(image_transport='compressed', rgb_encoding='bayer_rggb8'),
+     "compressed needs rgb encoding rgb8, not 'bayer_rggb8'"),
+])
+def test_image_transport_errors(kw, match):
+    with pytest.raises(ConfigError, match=match):
+        SimConfig(**kw).validate()
 
 
 def test_write_errors(recording, tmp_path):

@@ -10,7 +10,7 @@ import pytest
 from eva_ros.bag.reader import Bag
 from eva_ros.learn.labels import find_collision
 from eva_ros.sim import bagio
-from eva_ros.topics import EVENTS, IMAGES
+from eva_ros.topics import COMPRESSED_IMAGES, EVENTS, IMAGES
 
 BAGS = Path(__file__).resolve().parents[2] / 'bags'
 NAMES = ('throw_000', 'throw_001', 'throw_002')
@@ -31,7 +31,10 @@ def test_bundled_bag(name, manifest):
     assert (path / f'{name}.mcap').stat().st_size < 4_000_000
     with Bag(path) as bag:
         assert bag.topics[EVENTS.name].qos.reliability == 'best_effort'
-        assert bag.topics[IMAGES.name].count in (11, 12)  # 0.24 s at 50 fps
+        # the whole throw (0.6-0.7 s, from the hand's start) at 50 fps, JPEG frames only
+        assert 30 <= bag.topics[COMPRESSED_IMAGES.name].count <= 35
+        assert IMAGES.name not in bag.topics
+        assert bag.topics[COMPRESSED_IMAGES.name].qos.reliability == 'best_effort'
     poses = bagio.read_poses(path)
     col = find_collision(poses.t, poses.ball, poses.drone)
     entry = manifest[name]

@@ -12,6 +12,7 @@ from eva_ros.stream.image import (
     MAX_PIXELS,
     ImageConfig,
     ImageTooLargeError,
+    array_to_tensor,
     compressed_array,
     compressed_size,
     compressed_to_tensor,
@@ -234,6 +235,46 @@ def test_png_and_jpeg_give_the_known_image():
     np.testing.assert_allclose(compressed_to_tensor('png', _encode('.png', bgr)), want,
                                atol=1e-6)
     np.testing.assert_allclose(compressed_to_tensor('jpeg', jpeg), want, atol=2 * 8 / 255)
+
+
+def test_a_large_jpeg_is_decoded_at_a_reduced_scale():
+    """compressed_array(reduce=k): libjpeg's DCT scaling, (ceil(h / k), ceil(w / k));
+    compressed_to_tensor picks the smallest scale keeping twice the model's size, and the
+    input it gives stays within a little of the full decode's; PNG, and a JPEG too small
+    for a scale, are decoded whole."""
+    import cv2
+
+    rng = np.random.default_rng(3)
+    # a camera-like frame: smooth shading, an edge, sensor noise
+    yy, xx = np.mgrid[0:481, 0:642]
+    base = 60 + 120 * (xx / 642.0)[..., None] * np.array([1.0, 0.8, 0.6])
+    base[(xx - 300) ** 2 + (yy - 200) ** 2 < 60 ** 2] = (230, 200, 40)
+    rgb = np.clip(base + rng.normal(0, 4, base.shape), 0, 255).astype(np.uint8)
+    jpeg = _encode('.jpg', rgb[:, :, ::-1], cv2.IMWRITE_JPEG_QUALITY, 90)
+    fmt = 'rgb8; jpeg compressed bgr8'
+    full = compressed_array(fmt, jpeg)
+    assert full.shape == (481, 642, 3)
+    for k in (2, 4, 8):
+        small = compressed_array(fmt, jpeg, reduce=k)
+        assert small.shape == (-(-481 // k), -(-642 // k), 3) and small.dtype == np.uint8
+        # colour order restored at every scale: the disc is yellow
+        centre = small[200 // k, 300 // k]
+        assert (centre[:2] > (180, 150)).all() and centre[2] < 100
+    with pytest.raises(ValueError, match='reduce 3 must be 1, 2, 4 or 8'):
+        compressed_array(fmt, jpeg, reduce=3)
+    config = ImageConfig(size=80)
+    want = array_to_tensor(full, config)
+    got = compressed_to_tensor(fmt, jpeg, config)  # 481 x 642: at 1/2 (241 x 321)
+    # (up to 0.08 at the disc's hard, saturated edge: chroma at a quarter of the pixels)
+    assert np.abs(got - want).max() < 0.1 and np.abs(got - want).mean() < 0.002
+    assert not np.array_equal(got, want)  # it did take the reduced path
+    # too small to reduce (a side under 4x the model's): the full decode's input exactly
+    tiny = _encode('.jpg', rgb[:300, :300, ::-1], cv2.IMWRITE_JPEG_QUALITY, 90)
+    np.testing.assert_array_equal(compressed_to_tensor(fmt, tiny, config),
+                                  array_to_tensor(compressed_array(fmt, tiny), config))
+    # PNG ignores reduce
+    png = _encode('.png', rgb[:, :, ::-1])
+    np.testing.assert_array_equal(compressed_array(fmt, png, reduce=4), rgb)
 
 
 def _jpeg_header(width, height, marker=0xC0):
