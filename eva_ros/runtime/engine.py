@@ -658,6 +658,16 @@ class Engine:
             scratch_tracker = BallTracker(self.tracker.config, cam)
             for k in range(3):
                 scratch_tracker.step(0.02 * k, BallDetection(cam.cx, cam.cy, 10.0 + k))
+            if self.refine_config is not None:  # its numba kernel, compiled or loaded now
+                from eva_ros.track.refine import refine
+
+                ring = np.zeros(64, dtype=EVENT_DTYPE)
+                angle = np.linspace(0.0, 2.0 * np.pi, ring.size, endpoint=False)
+                ring['x'] = np.round(cam.cx + 10.0 * np.cos(angle)).astype(ring['x'].dtype)
+                ring['y'] = np.round(cam.cy + 10.0 * np.sin(angle)).astype(ring['y'].dtype)
+                ring['p'] = np.arange(ring.size) % 2
+                refine(ring, BallDetection(cam.cx, cam.cy, 10.0), cam.width, cam.height,
+                       self.refine_config)
         return time.monotonic() - start
 
     # -- callbacks (executor thread): append only ------------------------------------

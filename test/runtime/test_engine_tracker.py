@@ -284,6 +284,30 @@ def test_a_detector_file_runs_the_tracker(detectors, suffix):
     assert {p.stamp_ns for p in preds} <= {e.stamp_ns for e in estimates}
 
 
+def test_the_warm_up_compiles_the_refinement(detectors, tmp_path):
+    """The first refinement compiles (or loads) its numba kernel, holding the GIL: the
+    warm-up does it, so that it does not stall the first window with a ball (a fresh
+    clone's first `make demo`). In a process of its own: a kernel this one already ran
+    would pass without the warm-up."""
+    import subprocess
+    import sys
+
+    script = tmp_path / 'warm.py'
+    script.write_text(f"""
+from eva_ros.runtime.engine import Engine, PredictorConfig, load_model
+from eva_ros.track import refine
+cfg = PredictorConfig(model={str(detectors['seen'].with_suffix('.onnx'))!r}).validate()
+engine = Engine(cfg, load_model(cfg), lambda p: None, lambda: 0)
+assert not refine._cloud.signatures
+engine.warm_up()
+print(len(refine._cloud.signatures))
+""")
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert int(out.stdout.split()[-1]) >= 1
+
+
 def test_an_unseen_ball_gives_no_ball_estimates_and_no_predictions(detectors):
     cfg = PredictorConfig(model=str(detectors['unseen'].with_suffix('.onnx')),
                           max_window_wait_ms=1000.0).validate()
