@@ -3,12 +3,13 @@
     ros2 launch eva_ros predictor.launch.py [namespace:=drone1] [model:=evs-int8]
         [use_sim_time:=true] [params_file:=my_predictor.yaml]
         [events_topic:=/dvs/events] [images_topic:=/cam0/image_raw]
+        [image_transport:=compressed]
 
 ``--show-args`` lists the arguments. The parameters come from ``params_file`` (by default
-the shipped config/predictor.yaml, every parameter at its default); ``model`` and
-``use_sim_time`` given here win over it. The topic arguments remap the inputs (the
-compressed image topic follows ``images_topic``, as image_transport names it); outputs
-are ``<namespace>/predictor/...``.
+the shipped config/predictor.yaml, every parameter at its default); ``model``,
+``image_transport`` and ``use_sim_time`` given here win over it. The topic arguments
+remap the inputs (the compressed image topic follows ``images_topic``, as
+image_transport names it); outputs are ``<namespace>/predictor/...``.
 """
 
 from launch import LaunchContext, LaunchDescription
@@ -39,16 +40,23 @@ ARGUMENTS = [
     DeclareLaunchArgument('images_topic', default_value=IMAGE_TRANSPORTS['raw'].node_name,
                           description='sensor_msgs/Image input of RGB models; with '
                           'image_transport compressed, this + /compressed'),
+    DeclareLaunchArgument('image_transport', default_value='',
+                          description='raw or compressed (JPEG / PNG sensor_msgs/'
+                          "CompressedImage); default: the params file's (raw in the shipped "
+                          'one)'),
 ]
 
 
 def predictor(context: LaunchContext) -> list[Node]:
-    """The node, once the arguments are known: ``model`` is passed only when given, so
-    that the params file's holds otherwise."""
+    """The node, once the arguments are known: ``model`` and ``image_transport`` are
+    passed only when given, so that the params file's hold otherwise."""
     overrides = {'use_sim_time': LaunchConfiguration('use_sim_time')}
     model = LaunchConfiguration('model').perform(context)
     if model:
         overrides['model'] = model
+    transport = LaunchConfiguration('image_transport').perform(context)
+    if transport:
+        overrides['image_transport'] = transport
     images = LaunchConfiguration('images_topic')
     return [Node(
         package='eva_ros', executable='predictor', name=PREDICTOR_NODE,

@@ -137,7 +137,7 @@ def test_every_declared_argument_is_used_and_every_used_one_declared(path):
 def test_the_predictor_launch_file_has_the_arguments_of_the_issue():
     declared = declared_arguments(_tree(ROOT / 'launch' / 'predictor.launch.py'))
     assert declared == ['namespace', 'model', 'use_sim_time', 'params_file', 'events_topic',
-                        'images_topic']
+                        'images_topic', 'image_transport']
 
 
 @pytest.mark.parametrize('path', LAUNCH_FILES, ids=lambda p: p.name)
@@ -158,7 +158,7 @@ def test_the_parameters_and_options_passed_are_found():
     """The checks above see what the files pass (else they would pass vacuously)."""
     predictor = _tree(ROOT / 'launch' / 'predictor.launch.py')
     (node,) = _nodes(predictor)
-    assert passed_parameters(predictor, node) == {'use_sim_time', 'model'}
+    assert passed_parameters(predictor, node) == {'use_sim_time', 'model', 'image_transport'}
     demo = _tree(ROOT / 'launch' / 'replay_demo.launch.py')
     (node,) = _nodes(demo)
     assert passed_options(node) == {'--rate', '--wait-for'}
