@@ -20,23 +20,26 @@ from pathlib import Path
 from eva_ros.bag.reader import Bag
 from eva_ros.errors import EvaError, user_error
 from eva_ros.models.checkpoint import atomic_write
+from eva_ros.nodes.demo import image_transport_of
 from eva_ros.runtime.debug_image import DebugView
 from eva_ros.runtime.engine import Engine, PredictorConfig, load_model
-from eva_ros.topics import EVENTS, IMAGES
+from eva_ros.topics import EVENTS, IMAGE_TRANSPORTS
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def pick_view(bag: Path, model: str) -> DebugView | None:
     """The debug view of the last window of ``bag`` with a ball and a prediction still
-    ahead (else the last window's), from the engine fed at the recorded times."""
-    config = PredictorConfig(model=model, publish_debug_image=True,
-                             max_window_wait_ms=1000.0).validate()
-    now = [0]
-    engine = Engine(config, load_model(config), lambda _pred: None, lambda: now[0])
+    ahead (else the last window's), from the engine fed at the recorded times (the frames
+    on the bag's image transport, raw or compressed)."""
     best = last = None
     with Bag(bag) as reader:
-        for record in reader.records([EVENTS.name, IMAGES.name]):
+        transport = image_transport_of(reader)
+        config = PredictorConfig(model=model, publish_debug_image=True, image_transport=transport,
+                                 max_window_wait_ms=1000.0).validate()
+        now = [0]
+        engine = Engine(config, load_model(config), lambda _pred: None, lambda: now[0])
+        for record in reader.records([EVENTS.name, IMAGE_TRANSPORTS[transport].name]):
             now[0] = record.timestamp
             if record.topic == EVENTS.name:
                 engine.offer_packet(record.data)

@@ -271,8 +271,9 @@ def test_debug_image_only_when_asked(spawn, probe):
     topic = '/predictor/debug_image'
     probe.subscribe(topic, Image, output_qos())
     subscribe_outputs(probe)
+    # (the bundled bags' frames are JPEG, on the compressed transport)
     node = spawn('eva_ros.nodes.predictor', '--model', str(resolve_model('fusion')),
-                 '--publish-debug-image', name='predictor')
+                 '--publish-debug-image', '--image-transport', 'compressed', name='predictor')
     probe.wait_for_publisher(topic, timeout=30)
     player = spawn('eva_ros.nodes.replayer', str(ROOT / 'bags' / 'throw_000'), '--wait-for',
                    '/event_camera/events', name='replayer')
@@ -286,6 +287,9 @@ def test_debug_image_only_when_asked(spawn, probe):
         assert (m.header.stamp.sec, m.header.stamp.nanosec) in points  # a window's stamp
     stamps = [(m.header.stamp.sec, m.header.stamp.nanosec) for m in images]
     assert len(set(stamps)) == len(stamps)
+    # the right half is the camera's frame, not a blank for a missing one
+    rgb = np.asarray(images[-1].data, np.uint8).reshape(320, 640, 3)[:, 320:]
+    assert rgb.std() > 10, rgb.std()
     node.stop()
 
     spawn('eva_ros.nodes.predictor', '--model', str(resolve_model('fusion')), name='predictor')
