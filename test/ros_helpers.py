@@ -436,13 +436,17 @@ def stamp_ns(msg) -> int:
 
 def push_record(inp, record, events_topic: str = '/event_camera/events') -> list:
     """One bag record through an EventInput as the predictor reads it (an EventPacket on
-    ``events_topic``, else an Image); the windows it closed."""
-    from eva_ros.stream.cdr import read_event_packet, read_image
+    ``events_topic``, a CompressedImage on a ``.../compressed`` topic, else an Image); the
+    windows it closed."""
+    from eva_ros.stream.cdr import read_compressed_image, read_event_packet, read_image
 
     if record.topic == events_topic:
         f = read_event_packet(record.data)
         return inp.push_packet(f.stamp_ns, f.seq, f.width, f.height, f.encoding, f.time_base,
                                f.is_bigendian, f.events)
+    if record.topic.endswith('/compressed'):
+        c = read_compressed_image(record.data)
+        return inp.push_compressed_image(c.stamp_ns, c.format, c.data)
     i = read_image(record.data)
     return inp.push_image(i.stamp_ns, i.encoding, i.width, i.height, i.step, i.is_bigendian,
                           i.data)
@@ -451,11 +455,12 @@ def push_record(inp, record, events_topic: str = '/event_camera/events') -> list
 def bag_windows(path, inp, events_topic: str = '/event_camera/events',
                 images_topic: str = '/camera/image_raw') -> list:
     """Every window of the bag at ``path`` through ``inp`` (an EventInput): its event
-    packets and frames in recorded order, flushed at the end (the offline path)."""
+    packets and frames (on ``images_topic`` or its compressed transport, as the bundled
+    bags have them) in recorded order, flushed at the end (the offline path)."""
     from eva_ros.bag.reader import Bag
 
     windows = []
     with Bag(path) as bag:
-        for r in bag.records([events_topic, images_topic]):
+        for r in bag.records([events_topic, images_topic, images_topic + '/compressed']):
             windows += push_record(inp, r, events_topic)
     return windows + inp.flush()
