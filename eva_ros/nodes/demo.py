@@ -34,6 +34,7 @@ from eva_ros.errors import BagError, EvaError, user_error
 from eva_ros.models.backend import BACKENDS
 from eva_ros.topics import (
     BALL,
+    COLLISION_ESTIMATE,
     COLLISION_POINT,
     COMPRESSED_IMAGES,
     DIAGNOSTICS,
@@ -117,9 +118,13 @@ def merged_status(array, node: str = PREDICTOR_NODE) -> dict | None:
 class Listener:
     """The demo's own node: predictions (paired by stamp), diagnostics, topic counts."""
 
-    def __init__(self, node_name: str = PREDICTOR_NODE, images_topic: str = IMAGES.name):
+    def __init__(self, node_name: str = PREDICTOR_NODE, images_topic: str = IMAGES.name,
+                 estimates: bool = False):
+        """``estimates``: also read the tracker's ~/collision_estimate, a prediction then
+        paired with its uncertainty (a tracker model publishes one every window)."""
         self.node_name = node_name.lstrip('/')
         self.images_topic = images_topic
+        self.with_estimates = estimates
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PointStamped
@@ -134,6 +139,7 @@ class Listener:
         self.lock = threading.Lock()
         self.points: dict[int, tuple] = {}
         self.ttcs: dict[int, float] = {}
+        self.estimates: dict[int, tuple[float, float, float]] = {}
         self.ready: list[int] = []
         self.diag: dict = {}
         self.counts = {EVENTS.name: 0, images_topic: 0}
@@ -145,6 +151,13 @@ class Listener:
             self.node.create_subscription(DiagnosticArray, DIAGNOSTICS.name, self._on_diag,
                                           reliable),
         ]
+        if estimates:
+            from eva_ros_msgs.msg import CollisionEstimate
+
+            self.subs.append(self.node.create_subscription(
+                CollisionEstimate, resolved(COLLISION_ESTIMATE, node_name), self._on_estimate,
+                reliable))
+        self._sensor_subs = len(self.subs)
         from rclpy.qos import qos_profile_sensor_data
 
         for topic in self.counts:
@@ -182,8 +195,17 @@ class Listener:
             self.ttcs[s] = (self._ns(msg.time_ref) - s) * 1e-9
             self._pair(s)
 
+    def _on_estimate(self, msg):
+        with self.lock:
+            s = self._ns(msg.header.stamp)
+            c = msg.point_covariance
+            self.estimates[s] = (math.sqrt(max(c[0], 0.0)), math.sqrt(max(c[3], 0.0)),
+                                 float(msg.time_to_collision_std))
+            self._pair(s)
+
     def _pair(self, s):
-        if s in self.points and s in self.ttcs:
+        if s in self.points and s in self.ttcs and (
+                not self.with_estimates or s in self.estimates):
             self.ready.append(s)
 
     def _on_diag(self, msg):
@@ -196,10 +218,12 @@ class Listener:
         with self.lock:
             self.counts[topic] += 1
 
-    def take(self) -> list[tuple[int, float, float, float]]:
-        """Newly paired predictions: (stamp ns, y, z, ttc)."""
+    def take(self) -> list[tuple]:
+        """Newly paired predictions: (stamp ns, y, z, ttc), and with estimates their
+        standard deviations (sd y m, sd z m, sd TTC s)."""
         with self.lock:
-            out = [(s, *self.points[s], self.ttcs[s]) for s in self.ready]
+            out = [(s, *self.points[s], self.ttcs[s],
+                    *(self.estimates[s] if self.with_estimates else ())) for s in self.ready]
             self.ready.clear()
         return out
 
@@ -213,7 +237,7 @@ class Listener:
         from std_srvs.srv import Trigger
 
         client = self.node.create_client(Trigger, f'/{REPLAYER_NODE}/resume')
-        while not (all(s.get_publisher_count() for s in self.subs[3:])
+        while not (all(s.get_publisher_count() for s in self.subs[self._sensor_subs:])
                    and client.service_is_ready()):
             if replayer.poll() is not None or time.monotonic() > deadline:
                 return False
@@ -263,21 +287,29 @@ def image_transport_of(bag: Bag) -> str:
         else 'raw'
 
 
-def sensor_topics(model: str | None, backend: str = 'auto',
-                  images_topic: str = IMAGES.name) -> list[str]:
-    """The sensor topics the predictor of ``model`` subscribes to (the events; the images,
-    on ``images_topic``, too when the model uses RGB), for the replayer's ``--wait-for``: a
-    topic the predictor does not read would never reach the subscriber count. None: no
-    predictor, both."""
-    if model is None:
-        return [EVENTS.name, images_topic]
+def model_facts(model: str, backend: str = 'auto') -> tuple[bool, bool]:
+    """(uses RGB, is a tracker) of the predictor's ``model`` (a shipped name or path),
+    from the model itself."""
     from eva_ros.runtime.engine import PredictorConfig, load_model
 
     loaded = load_model(PredictorConfig(model=model, backend=backend).validate())
     try:
-        return [EVENTS.name, images_topic] if loaded.config.uses_rgb else [EVENTS.name]
+        return loaded.config.uses_rgb, loaded.config.task == 'detect'
     finally:
         loaded.close()
+
+
+def sensor_topics(model: str | None, backend: str = 'auto',
+                  images_topic: str = IMAGES.name, uses_rgb: bool | None = None) -> list[str]:
+    """The sensor topics the predictor of ``model`` subscribes to (the events; the images,
+    on ``images_topic``, too when the model uses RGB: ``uses_rgb``, or read from the
+    model), for the replayer's ``--wait-for``: a topic the predictor does not read would
+    never reach the subscriber count. None: no predictor, both."""
+    if model is None:
+        return [EVENTS.name, images_topic]
+    if uses_rgb is None:
+        uses_rgb = model_facts(model, backend)[0]
+    return [EVENTS.name, images_topic] if uses_rgb else [EVENTS.name]
 
 
 def _start(module: str, args: list[str], env: dict, log: Path) -> subprocess.Popen:
@@ -344,7 +376,8 @@ def run(args) -> int:
     logs = Path(tempfile.mkdtemp(prefix='eva_demo_'))
     print(f'demo: ROS_DOMAIN_ID={domain}, logs in {logs}', flush=True)
     images = IMAGE_TRANSPORTS[transport].name
-    listener = Listener(images_topic=images)
+    uses_rgb, tracker = model_facts(model, args.backend) if model is not None else (True, False)
+    listener = Listener(images_topic=images, estimates=tracker)
     predictor = replayer = None
     deadline = time.monotonic() + args.timeout
     try:
@@ -369,7 +402,7 @@ def run(args) -> int:
         # this one, and the predictor would miss the start of the throw).
         replayer = _start('eva_ros.nodes.replayer',
                           [str(bag), '--rate', str(args.rate), '--start-paused',
-                           '--wait-for', *sensor_topics(model, args.backend, images),
+                           '--wait-for', *sensor_topics(model, args.backend, images, uses_rgb),
                            '--wait-count', '2' if model is not None else '1'],
                           env, logs / 'replayer.log')
         if not listener.resume_when_matched(replayer, deadline):
@@ -379,12 +412,15 @@ def run(args) -> int:
         rows = []
         shown = 0
         if model is not None:
+            # a tracker's own uncertainty too (~/collision_estimate): the SDs of y, z, TTC
             print(f'\n{"t_end s":>8} {"y pred":>7} {"z pred":>7} {"y true":>7} {"z true":>7} '
-                  f'{"err mm":>7} {"TTC pred":>8} {"TTC true":>8} {"err ms":>7} {"dist m":>6}')
+                  f'{"err mm":>7} {"TTC pred":>8} {"TTC true":>8} {"err ms":>7} {"dist m":>6}'
+                  + (f' {"sd y mm":>7} {"sd z mm":>7} {"sd ms":>6}' if tracker else ''))
         end_wait = None
         while True:
-            for stamp, y, z, ttc in listener.take():
-                row = (stamp, y, z, ttc, *(truth.at(stamp) if truth else (math.nan,) * 4))
+            for stamp, y, z, ttc, *sds in listener.take():
+                row = (stamp, y, z, ttc, *(truth.at(stamp) if truth else (math.nan,) * 4),
+                       *sds)
                 rows.append(row)
                 shown += _print_row(row, truth, args.every, shown)
             if replayer.poll() is not None and end_wait is None:
@@ -413,14 +449,19 @@ def run(args) -> int:
 
 
 def _print_row(row, truth, every: int, shown: int) -> int:
-    stamp, y, z, ttc, ty, tz, tttc, dist = row
+    """Print one prediction (a tracker's: with its SDs); 1 if it counts as shown."""
+    stamp, y, z, ttc, ty, tz, tttc, dist, *sds = row
     in_flight = truth is None or 0.0 < tttc <= 3.0
     if not in_flight or (every > 1 and shown % every):
         return int(in_flight)
     t_end = (stamp - truth.t0) * 1e-9 if truth else stamp * 1e-9
     err = math.hypot(y - ty, z - tz) * 1e3
+    extra = ''
+    if sds:
+        sd_y, sd_z, sd_t = sds
+        extra = f' {sd_y * 1e3:7.0f} {sd_z * 1e3:7.0f} {sd_t * 1e3:6.0f}'
     print(f'{t_end:8.3f} {y:+7.3f} {z:+7.3f} {ty:+7.3f} {tz:+7.3f} {err:7.0f} '
-          f'{ttc * 1e3:8.0f} {tttc * 1e3:8.0f} {abs(ttc - tttc) * 1e3:7.0f} {dist:6.2f}',
+          f'{ttc * 1e3:8.0f} {tttc * 1e3:8.0f} {abs(ttc - tttc) * 1e3:7.0f} {dist:6.2f}{extra}',
           flush=True)
     return 1
 
@@ -487,6 +528,12 @@ def _summary(rows, truth, listener, replay_line: str, model) -> None:
         p, t = pos[sel], ttc[sel]
         print(f'{label:>14} {int(sel.sum()):4d} {p.mean():11.0f} {np.median(p):7.0f} '
               f'{p.max():6.0f} {t.mean():11.0f} {np.median(t):7.0f} {t.max():6.0f}')
+    if a.shape[1] == 10 and flight.any():  # a tracker's SDs: how often the truth is within
+        f = a[flight]
+        inside = [np.abs(f[:, i] - f[:, i + 3]) <= f[:, 7 + i] for i in range(3)]
+        print('the truth within one of its predicted SDs (68 % if calibrated), those '
+              f'windows: y {inside[0].mean():.0%}, z {inside[1].mean():.0%}, '
+              f'TTC {inside[2].mean():.0%}')
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -56,3 +56,28 @@ def test_without_a_release_time_every_window_in_flight_counts(capsys):
     _summary(ROWS, FakeTruth(None), FakeListener({}), 'replayed', 'fusion')
     out = capsys.readouterr().out
     assert 'true TTC in (0, 3] s): 5 windows\n' in out
+
+
+def test_a_trackers_rows_carry_its_sds_and_the_summary_its_coverage(capsys):
+    from eva_ros.nodes.demo import _print_row
+
+    # errors 0.1 m in y (SD 0.2: inside), 0.3 m in z (SD 0.2: outside), 50 ms in TTC
+    # (SD 0.1 s on two rows, 0.01 s on the other two)
+    rows = [(i * 20_000_000, 0.2, 0.1, 0.5 - 0.02 * i + 0.05, 0.1, -0.2, 0.5 - 0.02 * i, 1.0,
+             0.2, 0.2, 0.1 if i < 2 else 0.01) for i in range(4)]
+    _print_row(rows[0], None, 1, 0)
+    line = capsys.readouterr().out.split()
+    assert line[-3:] == ['200', '200', '100']  # sd y mm, sd z mm, sd ms
+    _summary(rows, FakeTruth(None), FakeListener({}), 'replayed', 'track-evs')
+    out = capsys.readouterr().out
+    assert ('the truth within one of its predicted SDs (68 % if calibrated), those windows: '
+            'y 100%, z 0%, TTC 50%') in out
+
+
+def test_the_paper_models_rows_have_no_sd_columns(capsys):
+    from eva_ros.nodes.demo import _print_row
+
+    _print_row(ROWS[0], None, 1, 0)
+    assert len(capsys.readouterr().out.split()) == 10
+    _summary(ROWS, FakeTruth(None), FakeListener({}), 'replayed', 'fusion')
+    assert 'predicted SDs' not in capsys.readouterr().out
