@@ -120,10 +120,10 @@ class Listener:
 
     def __init__(self, node_name: str = PREDICTOR_NODE, images_topic: str = IMAGES.name,
                  estimates: bool = False):
-        """``estimates``: also read the tracker's ~/collision_estimate, a prediction then
-        paired with its uncertainty (a tracker model publishes one every window)."""
+        """``images_topic``: the camera topic counted (the bag's transport); ``estimates``:
+        also read the tracker's ~/collision_estimate, a prediction then paired with its
+        uncertainty (a tracker model publishes one every window)."""
         self.node_name = node_name.lstrip('/')
-        self.images_topic = images_topic
         self.with_estimates = estimates
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
