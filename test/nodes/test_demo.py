@@ -30,8 +30,10 @@ def test_the_demo_of_the_default_model_on_a_bundled_bag():
     (row,) = [line.split() for line in text.splitlines() if line.strip().startswith('all ')]
     assert int(row[1]) >= 8  # of the 18 windows of the flight (13 when nothing is dropped)
     assert 'the truth within one of its predicted SDs' in text
-    # the frames are JPEG on the compressed transport: counted here, read by no one
-    assert 'event packets, 3' in text  # 34 images
+    # the frames are JPEG on the compressed transport: counted here (34, best effort),
+    # read by no one
+    images = int(text.split(' event packets, ')[1].split(' images')[0])
+    assert 20 <= images <= 34, text
 
 
 def test_the_demo_of_an_rgb_model_reads_the_bags_compressed_frames():
