@@ -21,7 +21,10 @@ only while it tracks or coasts: the errors are over the predicted windows, and
 1-sigma coverage of ``collision_estimate``'s uncertainty: the share of predicted windows
 with the true point inside the 1-sigma ellipse (Mahalanobis d^2 <= 2.30, 2 degrees of
 freedom: 68.3 % if the covariance is right), with y, z and TTC each within one standard
-deviation (68.3 % each). Means and medians are over the windows of all throws together
+deviation (68.3 % each), and what a planner gets that acts only on the predictions whose
+collision point's SD is at most 50 mm to 1 m (:func:`trust_table`: whether the
+uncertainty tells the good predictions from the guesses). Means and medians are over
+the windows of all throws together
 (as ``eva_ros evaluate``), by true ball distance, beyond 0.5 m, and by throw class (the
 simulator's category, from the bag's /eva/scenario).
 
@@ -103,6 +106,7 @@ class Throw:
     in_z: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     in_ttc: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     covered: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # has a covariance
+    sd_m: np.ndarray = field(default_factory=lambda: np.zeros(0))  # its largest SD, m (or NaN)
     # before the release (the hold and wind-up): predicted windows of them, and errors
     held: int = 0
     held_pred: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
@@ -343,7 +347,7 @@ def score(result: Throw, truth: Truth, points: dict, ttcs: dict, est: dict) -> N
             else:
                 held.append((0.0, math.nan, math.nan))
             continue
-        row = [dist, False, math.nan, math.nan, False, False, False, False, False]
+        row = [dist, False, math.nan, math.nan, False, False, False, False, False, math.nan]
         result.stamps = np.append(result.stamps, np.int64(s))
         if s in points and s in ttcs:
             y, z = points[s]
@@ -356,17 +360,19 @@ def score(result: Throw, truth: Truth, points: dict, ttcs: dict, est: dict) -> N
                     d2 = float(d @ np.linalg.solve(cov, d))
                 except np.linalg.LinAlgError:
                     d2 = math.inf
-                row[4:9] = (d2 <= CHI2_2DOF_1SIGMA, abs(d[0]) <= math.sqrt(cov[0, 0]),
-                            abs(d[1]) <= math.sqrt(cov[1, 1]), abs(ettc - tttc) <= sd, True)
+                row[4:10] = (d2 <= CHI2_2DOF_1SIGMA, abs(d[0]) <= math.sqrt(cov[0, 0]),
+                             abs(d[1]) <= math.sqrt(cov[1, 1]), abs(ettc - tttc) <= sd, True,
+                             math.sqrt(max(float(np.linalg.eigvalsh(cov)[-1]), 0.0)))
         rows.append(row)
     h = np.array(held, dtype=np.float64).reshape(-1, 3)
     result.held, result.held_pred = len(h), h[:, 0] > 0
     result.held_pos_mm, result.held_ttc_ms = h[:, 1], h[:, 2]
-    a = np.array(rows, dtype=np.float64).reshape(-1, 9)
+    a = np.array(rows, dtype=np.float64).reshape(-1, 10)
     result.dist, result.pred = a[:, 0], a[:, 1] > 0
     result.pos_mm, result.ttc_ms = a[:, 2], a[:, 3]
     result.in_ellipse, result.in_y, result.in_z, result.in_ttc, result.covered = \
         (a[:, k] > 0 for k in range(4, 9))
+    result.sd_m = a[:, 9]
 
 
 # -- printing --------------------------------------------------------------------------
@@ -396,6 +402,27 @@ def throw_line(r: Throw) -> str:
             f'{_mean(r.ttc_ms[far]):>5} {cov:>7} {f"{r.held_pred.sum()}/{r.held}":>7} '
             f'{r.diag.get("latency p50 ms", "-"):>7} '
             f'{r.diag.get("dropped windows", "-"):>5} {r.wall_s:6.1f}')
+
+
+TRUST_SD_M = (0.05, 0.1, 0.2, 0.5, 1.0)
+"""The thresholds of :func:`trust_table`: the largest SD (m) of the collision point."""
+
+
+def trust_table(covered: np.ndarray, sd_m: np.ndarray, pos_mm: np.ndarray,
+                ttc_ms: np.ndarray) -> str:
+    """What a planner gets that acts only on the predictions whose collision point has
+    an SD (the larger axis of its covariance) of at most each of :data:`TRUST_SD_M`:
+    how many of the predicted windows (``covered``) are left and their mean errors."""
+    n = int(covered.sum())
+    lines = ['a planner acting only on predictions whose collision point has an SD (larger '
+             'axis) of at most:']
+    for limit in TRUST_SD_M:
+        keep = covered & (sd_m <= limit)
+        k = int(keep.sum())
+        errors = (f'{pos_mm[keep].mean():4.0f} mm / {ttc_ms[keep].mean():3.0f} ms' if k
+                  else '   - mm /   - ms')
+        lines.append(f'  {limit * 1e3:5.0f} mm: {k:4d} of {n} ({k / max(n, 1):.0%}), {errors}')
+    return '\n'.join(lines)
 
 
 def summary(model: str, runs: list[Throw]) -> None:
@@ -437,6 +464,8 @@ def summary(model: str, runs: list[Throw]) -> None:
         print(f'1-sigma coverage of collision_estimate on {covered.sum()} predicted windows '
               '(68 % if the uncertainty is right): '
               + ', '.join(f'{name} {_pct(x & covered, covered)} %' for name, x in parts))
+        sd = np.concatenate([r.sd_m for r in ok])
+        print(trust_table(pred & covered, sd, pos, ttc))
     held = sum(r.held for r in ok)
     if held:
         h_pred = np.concatenate([r.held_pred for r in ok])

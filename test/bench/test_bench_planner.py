@@ -72,6 +72,25 @@ def test_score_known_answers(bench):
     assert list(r.in_y) == [True, True, False]
     assert list(r.in_z) == [True, False, False]
     assert list(r.in_ttc) == [False, True, False]
+    np.testing.assert_allclose(r.sd_m[:2], [0.04, 0.04])  # the larger axis: y's 40 mm
+    assert math.isnan(r.sd_m[2])
+
+
+def test_trust_table_keeps_the_confident_predictions(bench):
+    # four predicted windows with SDs 30, 80, 300 and 2000 mm and errors 10, 20, 100 and
+    # 900 mm (TTC 5, 10, 50, 400 ms); a fifth without a covariance (no ball)
+    covered = np.array([True, True, True, True, False])
+    sd = np.array([0.03, 0.08, 0.3, 2.0, math.nan])
+    pos = np.array([10.0, 20.0, 100.0, 900.0, math.nan])
+    ttc = np.array([5.0, 10.0, 50.0, 400.0, math.nan])
+    lines = bench.trust_table(covered, sd, pos, ttc).splitlines()
+    assert lines[0].startswith('a planner acting only on predictions')
+    assert lines[1].split() == ['50', 'mm:', '1', 'of', '4', '(25%),', '10', 'mm', '/', '5', 'ms']
+    assert lines[2].split()[2] == '2' and lines[2].split()[6:8] == ['15', 'mm']  # <= 100 mm
+    assert lines[4].split()[2] == '3' and lines[4].split()[6:8] == ['43', 'mm']  # <= 500 mm
+    assert lines[5].split()[2] == '3'  # the 2 m one never kept
+    empty = bench.trust_table(np.zeros(2, bool), np.full(2, math.nan), np.zeros(2), np.zeros(2))
+    assert '0 of 0' in empty and '- mm' in empty
 
 
 def test_windows_before_the_release_are_apart(bench):
