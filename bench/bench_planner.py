@@ -22,7 +22,7 @@ only while it tracks or coasts: the errors are over the predicted windows, and
 with the true point inside the 1-sigma ellipse (Mahalanobis d^2 <= 2.30, 2 degrees of
 freedom: 68.3 % if the covariance is right), with y, z and TTC each within one standard
 deviation (68.3 % each), and what a planner gets that acts only on the predictions whose
-collision point's SD is at most 50 mm to 1 m (:func:`trust_table`: whether the
+collision point's SD is at most 50 mm to 1 m (``eva_ros.nodes.demo.trust_table``: whether the
 uncertainty tells the good predictions from the guesses). Means and medians are over
 the windows of all throws together
 (as ``eva_ros evaluate``), by true ball distance, beyond 0.5 m, and by throw class (the
@@ -63,7 +63,16 @@ import numpy as np
 from eva_ros.bag.reader import Bag
 from eva_ros.errors import BagError, ConfigError, EvaError, user_error
 from eva_ros.models.backend import BACKENDS
-from eva_ros.nodes.demo import RANGES, Listener, Truth, _start, _stop, _tail, sensor_topics
+from eva_ros.nodes.demo import (
+    RANGES,
+    Listener,
+    Truth,
+    _start,
+    _stop,
+    _tail,
+    sensor_topics,
+    trust_table,
+)
 from eva_ros.topics import COLLISION_ESTIMATE, resolved
 
 PROG = 'bench_planner'
@@ -402,27 +411,6 @@ def throw_line(r: Throw) -> str:
             f'{_mean(r.ttc_ms[far]):>5} {cov:>7} {f"{r.held_pred.sum()}/{r.held}":>7} '
             f'{r.diag.get("latency p50 ms", "-"):>7} '
             f'{r.diag.get("dropped windows", "-"):>5} {r.wall_s:6.1f}')
-
-
-TRUST_SD_M = (0.05, 0.1, 0.2, 0.5, 1.0)
-"""The thresholds of :func:`trust_table`: the largest SD (m) of the collision point."""
-
-
-def trust_table(covered: np.ndarray, sd_m: np.ndarray, pos_mm: np.ndarray,
-                ttc_ms: np.ndarray) -> str:
-    """What a planner gets that acts only on the predictions whose collision point has
-    an SD (the larger axis of its covariance) of at most each of :data:`TRUST_SD_M`:
-    how many of the predicted windows (``covered``) are left and their mean errors."""
-    n = int(covered.sum())
-    lines = ['a planner acting only on predictions whose collision point has an SD (larger '
-             'axis) of at most:']
-    for limit in TRUST_SD_M:
-        keep = covered & (sd_m <= limit)
-        k = int(keep.sum())
-        errors = (f'{pos_mm[keep].mean():4.0f} mm / {ttc_ms[keep].mean():3.0f} ms' if k
-                  else '   - mm /   - ms')
-        lines.append(f'  {limit * 1e3:5.0f} mm: {k:4d} of {n} ({k / max(n, 1):.0%}), {errors}')
-    return '\n'.join(lines)
 
 
 def summary(model: str, runs: list[Throw]) -> None:

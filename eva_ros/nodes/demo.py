@@ -139,7 +139,7 @@ class Listener:
         self.lock = threading.Lock()
         self.points: dict[int, tuple] = {}
         self.ttcs: dict[int, float] = {}
-        self.estimates: dict[int, tuple[float, float, float]] = {}
+        self.estimates: dict[int, tuple[float, float, float, float]] = {}
         self.ready: list[int] = []
         self.diag: dict = {}
         self.counts = {EVENTS.name: 0, images_topic: 0}
@@ -199,8 +199,11 @@ class Listener:
         with self.lock:
             s = self._ns(msg.header.stamp)
             c = msg.point_covariance
+            cov = np.array([[c[0], c[1]], [c[2], c[3]]], np.float64)
+            major = (math.sqrt(max(float(np.linalg.eigvalsh(cov)[-1]), 0.0))
+                     if np.isfinite(cov).all() else math.nan)
             self.estimates[s] = (math.sqrt(max(c[0], 0.0)), math.sqrt(max(c[3], 0.0)),
-                                 float(msg.time_to_collision_std))
+                                 float(msg.time_to_collision_std), major)
             self._pair(s)
 
     def _pair(self, s):
@@ -220,7 +223,7 @@ class Listener:
 
     def take(self) -> list[tuple]:
         """Newly paired predictions: (stamp ns, y, z, ttc), and with estimates their
-        standard deviations (sd y m, sd z m, sd TTC s)."""
+        standard deviations (sd y m, sd z m, sd TTC s, sd of the point's larger axis m)."""
         with self.lock:
             out = [(s, *self.points[s], self.ttcs[s],
                     *(self.estimates[s] if self.with_estimates else ())) for s in self.ready]
@@ -458,12 +461,33 @@ def _print_row(row, truth, every: int, shown: int) -> int:
     err = math.hypot(y - ty, z - tz) * 1e3
     extra = ''
     if sds:
-        sd_y, sd_z, sd_t = sds
+        sd_y, sd_z, sd_t = sds[:3]
         extra = f' {sd_y * 1e3:7.0f} {sd_z * 1e3:7.0f} {sd_t * 1e3:6.0f}'
     print(f'{t_end:8.3f} {y:+7.3f} {z:+7.3f} {ty:+7.3f} {tz:+7.3f} {err:7.0f} '
           f'{ttc * 1e3:8.0f} {tttc * 1e3:8.0f} {abs(ttc - tttc) * 1e3:7.0f} {dist:6.2f}{extra}',
           flush=True)
     return 1
+
+
+TRUST_SD_M = (0.05, 0.1, 0.2, 0.5, 1.0)
+"""The thresholds of :func:`trust_table`: the largest SD (m) of the collision point."""
+
+
+def trust_table(covered: np.ndarray, sd_m: np.ndarray, pos_mm: np.ndarray,
+                ttc_ms: np.ndarray) -> str:
+    """What a planner gets that acts only on the predictions whose collision point has
+    an SD (the larger axis of its covariance) of at most each of :data:`TRUST_SD_M`:
+    how many of the predicted windows (``covered``) are left and their mean errors."""
+    n = int(covered.sum())
+    lines = ['a planner acting only on predictions whose collision point has an SD (larger '
+             'axis) of at most:']
+    for limit in TRUST_SD_M:
+        keep = covered & (sd_m <= limit)
+        k = int(keep.sum())
+        errors = (f'{pos_mm[keep].mean():4.0f} mm / {ttc_ms[keep].mean():3.0f} ms' if k
+                  else '   - mm /   - ms')
+        lines.append(f'  {limit * 1e3:5.0f} mm: {k:4d} of {n} ({k / max(n, 1):.0%}), {errors}')
+    return '\n'.join(lines)
 
 
 def _summary(rows, truth, listener, replay_line: str, model) -> None:
@@ -528,12 +552,13 @@ def _summary(rows, truth, listener, replay_line: str, model) -> None:
         p, t = pos[sel], ttc[sel]
         print(f'{label:>14} {int(sel.sum()):4d} {p.mean():11.0f} {np.median(p):7.0f} '
               f'{p.max():6.0f} {t.mean():11.0f} {np.median(t):7.0f} {t.max():6.0f}')
-    if a.shape[1] == 10 and flight.any():  # a tracker's SDs: how often the truth is within
+    if a.shape[1] == 11 and flight.any():  # a tracker's SDs: how often the truth is within
         f = a[flight]
         inside = [np.abs(f[:, i] - f[:, i + 3]) <= f[:, 7 + i] for i in range(3)]
         print('the truth within one of its predicted SDs (68 % if calibrated), those '
               f'windows: y {inside[0].mean():.0%}, z {inside[1].mean():.0%}, '
               f'TTC {inside[2].mean():.0%}')
+        print(trust_table(flight, a[:, 10], pos, ttc))
 
 
 def main(argv: list[str] | None = None) -> int:

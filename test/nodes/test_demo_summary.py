@@ -64,7 +64,7 @@ def test_a_trackers_rows_carry_its_sds_and_the_summary_its_coverage(capsys):
     # errors 0.1 m in y (SD 0.2: inside), 0.3 m in z (SD 0.2: outside), 50 ms in TTC
     # (SD 0.1 s on two rows, 0.01 s on the other two)
     rows = [(i * 20_000_000, 0.2, 0.1, 0.5 - 0.02 * i + 0.05, 0.1, -0.2, 0.5 - 0.02 * i, 1.0,
-             0.2, 0.2, 0.1 if i < 2 else 0.01) for i in range(4)]
+             0.2, 0.2, 0.1 if i < 2 else 0.01, 0.25 * (i + 1)) for i in range(4)]
     _print_row(rows[0], None, 1, 0)
     line = capsys.readouterr().out.split()
     assert line[-3:] == ['200', '200', '100']  # sd y mm, sd z mm, sd ms
@@ -72,6 +72,11 @@ def test_a_trackers_rows_carry_its_sds_and_the_summary_its_coverage(capsys):
     out = capsys.readouterr().out
     assert ('the truth within one of its predicted SDs (68 % if calibrated), those windows: '
             'y 100%, z 0%, TTC 50%') in out
+    # the point's larger-axis SDs 0.25, 0.5, 0.75, 1 m: two kept at 0.5 m, all four at 1 m
+    rows_out = {x.split()[0]: ' '.join(x.split()) for x in out.splitlines()
+                if x.strip().endswith(' ms') and 'mm:' in x}
+    assert rows_out['500'] == '500 mm: 2 of 4 (50%), 316 mm / 50 ms'
+    assert rows_out['1000'] == '1000 mm: 4 of 4 (100%), 316 mm / 50 ms'
 
 
 def test_the_paper_models_rows_have_no_sd_columns(capsys):
