@@ -10,23 +10,22 @@ window against the bag's Vicon poses by the label rule of the output contract (r
 'plane': where the free flight crosses the drone's plane, ``eva_ros.learn.labels``).
 
 Scored windows: those of the flight, true TTC in (0, 3] s, that reached this process (a
-prediction, or for a tracker the ``collision_estimate`` every window gets) and start
-after the ball left the thrower's hand (the release, from the bag's /eva/scenario; a bag
-without one: every window), as ``eva_ros evaluate`` scores. The windows before the
-release (the hold and the wind-up: the throw not yet decided) are shown apart, with what
-was predicted there, scored against the collision that followed. Per window: collision
-point error (mm, in the y-z plane) and TTC error (ms). A tracker publishes a prediction
-only while it tracks or coasts: the errors are over the predicted windows, and
-``pred/win`` says how many of the flight's windows those are. For trackers, also the
-1-sigma coverage of ``collision_estimate``'s uncertainty: the share of predicted windows
-with the true point inside the 1-sigma ellipse (Mahalanobis d^2 <= 2.30, 2 degrees of
-freedom: 68.3 % if the covariance is right), with y, z and TTC each within one standard
-deviation (68.3 % each), and what a planner gets that acts only on the predictions whose
-collision point's SD is at most 50 mm to 1 m (``eva_ros.nodes.demo.trust_table``: whether the
-uncertainty tells the good predictions from the guesses). Means and medians are over
-the windows of all throws together
-(as ``eva_ros evaluate``), by true ball distance, beyond 0.5 m, and by throw class (the
-simulator's category, from the bag's /eva/scenario).
+prediction, or for a tracker the ``collision_estimate`` every window gets) and start after
+the ball left the thrower's hand (the release, from the bag's /eva/scenario; a bag without
+one: every window), as ``eva_ros evaluate`` scores. The windows before the release (the
+hold and the wind-up: the throw not yet decided) are shown apart, with what was predicted
+there, scored against the collision that followed. Per window: collision point error (mm,
+in the y-z plane) and TTC error (ms). A tracker publishes a prediction only while it
+tracks or coasts: the errors are over the predicted windows, and ``pred/win`` says how
+many of the flight's windows those are. For trackers, also the 1-sigma coverage of
+``collision_estimate``'s uncertainty: the share of predicted windows with the true point
+inside the 1-sigma ellipse (Mahalanobis d^2 <= 2.30, 2 degrees of freedom: 68.3 % if the
+covariance is right), with y, z and TTC each within one standard deviation (68.3 % each),
+and what a planner gets that acts only on the predictions whose collision point's SD is at
+most 50 mm to 1 m (``eva_ros.nodes.demo.trust_table``: whether the uncertainty tells the
+good predictions from the guesses). Means and medians are over the windows of all throws
+together (as ``eva_ros evaluate``), by true ball distance, beyond 0.5 m, and by throw
+class (the simulator's category, from the bag's /eva/scenario).
 
 Throws: ``--throws N`` recordings of ``eva_ros simulate --seed S --rooms R`` (default
 seed 7001, 10 rooms of that seed; the shipped models were trained on seed 0, recordings
@@ -64,12 +63,15 @@ from eva_ros.bag.reader import Bag
 from eva_ros.errors import BagError, ConfigError, EvaError, user_error
 from eva_ros.models.backend import BACKENDS
 from eva_ros.nodes.demo import (
+    FLIGHT_TTC_S,
     RANGES,
+    WINDOW_NS,
     Listener,
     Truth,
     _start,
     _stop,
     _tail,
+    larger_axis_sd,
     sensor_topics,
     trust_table,
 )
@@ -83,8 +85,6 @@ DEFAULT_SEED = 7001
 """A master seed the shipped models never saw (they were trained on seed 0)."""
 DEFAULT_ROOMS = 10
 MAX_DURATION_S = 1.3  # as the training set (tools/train_shipped.sh)
-FLIGHT_TTC_S = 3.0  # windows with a true TTC in (0, this] are scored, as the demo's summary
-WINDOW_NS = 20_000_000  # the predictor's window: a window starts this long before its stamp
 FAR_M = 0.5
 CHI2_2DOF_1SIGMA = 2.30  # 68.3 % quantile of chi-square with 2 degrees of freedom
 TARGET_MM, TARGET_MS = 200.0, 100.0
@@ -371,7 +371,7 @@ def score(result: Throw, truth: Truth, points: dict, ttcs: dict, est: dict) -> N
                     d2 = math.inf
                 row[4:10] = (d2 <= CHI2_2DOF_1SIGMA, abs(d[0]) <= math.sqrt(cov[0, 0]),
                              abs(d[1]) <= math.sqrt(cov[1, 1]), abs(ettc - tttc) <= sd, True,
-                             math.sqrt(max(float(np.linalg.eigvalsh(cov)[-1]), 0.0)))
+                             larger_axis_sd(cov))
         rows.append(row)
     h = np.array(held, dtype=np.float64).reshape(-1, 3)
     result.held, result.held_pred = len(h), h[:, 0] > 0

@@ -51,6 +51,9 @@ RANGES = ((0.0, 0.5), (0.5, 1.0), (1.0, 1.5), (1.5, 2.0), (2.0, math.inf))
 WINDOW_NS = 20_000_000
 """A window's length (the shipped models'): it started before the release if its end, the
 prediction's stamp, is less than this after it."""
+FLIGHT_TTC_S = 3.0
+"""Windows whose true TTC is in (0, this] are the flight's (scored), as the dataset keeps
+them (its max_ttc_s)."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -199,11 +202,9 @@ class Listener:
         with self.lock:
             s = self._ns(msg.header.stamp)
             c = msg.point_covariance
-            cov = np.array([[c[0], c[1]], [c[2], c[3]]], np.float64)
-            major = (math.sqrt(max(float(np.linalg.eigvalsh(cov)[-1]), 0.0))
-                     if np.isfinite(cov).all() else math.nan)
             self.estimates[s] = (math.sqrt(max(c[0], 0.0)), math.sqrt(max(c[3], 0.0)),
-                                 float(msg.time_to_collision_std), major)
+                                 float(msg.time_to_collision_std),
+                                 larger_axis_sd(np.reshape(c, (2, 2))))
             self._pair(s)
 
     def _pair(self, s):
@@ -454,7 +455,7 @@ def run(args) -> int:
 def _print_row(row, truth, every: int, shown: int) -> int:
     """Print one prediction (a tracker's: with its SDs); 1 if it counts as shown."""
     stamp, y, z, ttc, ty, tz, tttc, dist, *sds = row
-    in_flight = truth is None or 0.0 < tttc <= 3.0
+    in_flight = truth is None or 0.0 < tttc <= FLIGHT_TTC_S
     if not in_flight or (every > 1 and shown % every):
         return int(in_flight)
     t_end = (stamp - truth.t0) * 1e-9 if truth else stamp * 1e-9
@@ -471,6 +472,15 @@ def _print_row(row, truth, every: int, shown: int) -> int:
 
 TRUST_SD_M = (0.05, 0.1, 0.2, 0.5, 1.0)
 """The thresholds of :func:`trust_table`: the largest SD (m) of the collision point."""
+
+
+def larger_axis_sd(cov: np.ndarray) -> float:
+    """The SD (m) along the larger axis of a collision point's 2x2 covariance (m^2): the
+    square root of its larger eigenvalue; NaN when it is not finite (no ball)."""
+    cov = np.asarray(cov, np.float64)
+    if not np.isfinite(cov).all():
+        return math.nan
+    return math.sqrt(max(float(np.linalg.eigvalsh(cov)[-1]), 0.0))
 
 
 def trust_table(covered: np.ndarray, sd_m: np.ndarray, pos_mm: np.ndarray,
@@ -525,7 +535,7 @@ def _summary(rows, truth, listener, replay_line: str, model) -> None:
     if truth is None:
         return
     a = np.array([r[1:] for r in rows], np.float64)
-    flight = (a[:, 5] > 0) & (a[:, 5] <= 3.0)
+    flight = (a[:, 5] > 0) & (a[:, 5] <= FLIGHT_TTC_S)
     pos = np.hypot(a[:, 0] - a[:, 3], a[:, 1] - a[:, 4]) * 1e3
     ttc = np.abs(a[:, 2] - a[:, 5]) * 1e3
     held = ''
