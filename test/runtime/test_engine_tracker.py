@@ -269,7 +269,9 @@ def detectors(tmp_path_factory):
 
 @pytest.mark.parametrize('suffix', ['.onnx', '.pt'])
 def test_a_detector_file_runs_the_tracker(detectors, suffix):
-    cfg = PredictorConfig(model=str(detectors['seen'].with_suffix(suffix)),
+    # one runtime at f32: under auto a timing probe may pick OpenVINO at bf16 (within its
+    # 1e-2 of f32), and the outputs below are checked to 1e-5
+    cfg = PredictorConfig(model=str(detectors['seen'].with_suffix(suffix)), backend='onnxruntime',
                           max_window_wait_ms=1000.0).validate()
     model = load_model(cfg)
     out = model.predict(events=np.zeros((1, 80, 80), np.float32))
