@@ -37,7 +37,10 @@ probability ``hand_prior`` (0: no hand model). Once that probability is below
 predictions always come from the free flight's state.
 
 **Track states**: ``'no_ball'`` (no track), ``'in_hand'`` (a track whose hand
-probability is above ``hand_threshold``: no prediction, the throw is not decided yet),
+probability is above ``hand_threshold``, or has not yet been below it after a detection:
+no prediction, the throw is not decided yet; a ball lost from view in the hand does not
+start predicting because the chance of a release alone has let the hand's probability
+decay while no detection showed a free flight),
 ``'tracking'`` (updated in this window), ``'coasting'`` (not updated in this window: the
 ball out of view, not detected or gated out; predict only, the covariance grows). A
 detection without a track starts one: position from the detection (depth from size, its
@@ -178,7 +181,8 @@ class TrackerConfig:
     of dt is 1 - exp(-dt / hand_release_s). A ball in free flight never goes back."""
     hand_threshold: float = 0.5
     """State ``'in_hand'`` (no collision prediction) while the hand's probability is
-    above this (0.5: the likelier of the two)."""
+    above this (0.5: the likelier of the two), and until a detection has taken it below
+    (coasting alone, the probability decays by the chance of a release, not by evidence)."""
     hand_drop_p: float = 1e-3
     """The hand model is dropped for the rest of the track once its probability falls
     below this: from then on the track is the free-flight filter alone (as with
@@ -367,6 +371,7 @@ class BallTracker:
         self._xh = np.zeros(6)
         self._ph = np.zeros((6, 6))
         self._mu_h = 0.0
+        self._flying = False  # free flight seen to be the likelier after a detection
 
     def _use_camera(self, camera: CameraModel) -> None:
         self.camera = camera
@@ -394,7 +399,7 @@ class BallTracker:
         """``'no_ball'``, ``'in_hand'``, ``'tracking'`` or ``'coasting'`` after the last step."""
         if not self._active:
             return NO_BALL
-        if self._mu_h > self.config.hand_threshold:
+        if self._mu_h > self.config.hand_threshold or not self._flying:
             return IN_HAND
         return TRACKING if self._since_update == 0 else COASTING
 
@@ -462,6 +467,7 @@ class BallTracker:
                     self._t_update = t_s
                     self._rejects = 0
                     st.updates += 1
+                    self._flying = self._flying or self._mu_h <= self.config.hand_threshold
                 else:
                     st.rejected += 1
                     self._rejects += 1
@@ -514,6 +520,7 @@ class BallTracker:
             self._ph = p.copy()
             self._ph[3:, 3:] = np.eye(3) * cfg.hand_speed_std_mps**2
         self._active = True
+        self._flying = self._mu_h <= cfg.hand_threshold
         self._n_updates = 1
         self._since_update = 0
         self._t_update = t_s

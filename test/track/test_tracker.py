@@ -459,3 +459,23 @@ def test_reset_in_the_hand_drops_the_track():
     tracker.reset()
     assert tracker.state == 'no_ball' and tracker.hand_probability == 0.0
     assert tracker.stats.resets == 1
+
+
+def test_a_track_lost_in_the_hand_stays_in_hand_until_a_detection_shows_the_flight():
+    # the ball leaves the view while the hand is the likelier (a lob thrown up out of the
+    # top of the view): coasting, the hand's probability decays by the chance of a
+    # release alone and falls below the threshold, yet no detection has shown a free
+    # flight; the free flight's state is then the prior's guess, and no prediction is made
+    # (a track kept however uncertain its position: the rule, not the end of the track)
+    times, hand, dets = _wind_up_then_flight(0)
+    tracker = BallTracker(TrackerConfig(max_position_std_m=100.0))
+    _run(tracker, times[:4], dets[:4])
+    assert tracker.state == 'in_hand'
+    coasted = [tracker.step(t, None) for t in times[4:40]]
+    assert tracker.hand_probability < TrackerConfig().hand_threshold  # decayed
+    assert all(e.state == 'in_hand' and math.isnan(e.y_m) and math.isnan(e.ttc_s)
+               for e in coasted)
+    # once a detection makes free flight the likelier, the track predicts
+    tracker = BallTracker()
+    estimates = _run(tracker, times, dets)
+    assert estimates[-1].state == 'tracking' and math.isfinite(estimates[-1].ttc_s)
