@@ -193,6 +193,11 @@ class PredictorConfig:
                               "track's state is in_hand, with no prediction, until free "
                               'flight is the likelier; 0: every track is free flight from '
                               'its first detection', min=0.0, max=0.99)
+    aim_std_m: float = param(0.75, "the thrower's aim (tracker models): once per track, as "
+                             'free flight becomes the likelier, its crossing of the '
+                             "drone's plane is taken as measured at the drone origin with "
+                             'this standard deviation in y and z (a thrown object is aimed '
+                             'at the drone); 0: off', unit='m', min=0.0, max=100.0)
     camera_width: int = param(_CAMERA.width, 'event sensor width (tracker models; must '
                               "equal the detector's)", unit='px', min=1, max=2048)
     camera_height: int = param(_CAMERA.height, 'event sensor height (tracker models; must '
@@ -367,7 +372,7 @@ def load_model(config: PredictorConfig, log: Callable[[str], None] | None = None
 
 def make_tracker(config: PredictorConfig, model_config: ModelConfig) -> BallTracker:
     """The ball tracker of a detector ``model_config``: the camera of the ``camera_*``
-    parameters, ``max_coast_s`` and ``hand_prior`` from them, the other TrackerConfig
+    parameters, ``max_coast_s``, ``hand_prior`` and ``aim_std_m`` from them, the other TrackerConfig
     values at their defaults.
 
     The camera is checked against what the detector records of the geometry it was
@@ -387,7 +392,8 @@ def make_tracker(config: PredictorConfig, model_config: ModelConfig) -> BallTrac
                              f'{trained[0]}x{trained[1]} event sensor, camera_width x '
                              f'camera_height is {cam.width}x{cam.height}')
     return BallTracker(TrackerConfig(max_coast_s=config.max_coast_s,
-                                     hand_prior=config.hand_prior), cam)
+                                     hand_prior=config.hand_prior,
+                                     aim_std_m=config.aim_std_m), cam)
 
 
 @dataclasses.dataclass(frozen=True)

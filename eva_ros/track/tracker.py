@@ -52,6 +52,13 @@ gated-out detections in a row (then the last one starts a new track);
 :meth:`BallTracker.reset` ends it on a stream restart, and so does a stamp that goes
 backwards (counted in ``TrackerStats.restarts``).
 
+**The thrower's aim**: once per track, at the first update (a detection after the
+track's first) with free flight the likelier and the flight approaching the drone's
+plane, the free flight is updated by a measurement of its crossing of x = 0 at the drone
+origin, standard deviation ``aim_std_m`` in y and z (an iterated EKF update through the
+crossing's Jacobian, by central differences): the prior that a thrown object is aimed at
+the drone. While the flight does not approach, the aim waits for the next update.
+
 **Prediction** by the label rule: the state is flown on (with drag) to its crossing of
 x = 0 (:func:`~eva_ros.track.flight.crossing`): collision point (y, z) and TTC; when it
 does not approach (vx >= -``min_approach_mps``) or would cross later than ``horizon_s``,
@@ -155,13 +162,13 @@ class TrackerConfig:
     """Flight time (s) per RK4 step of the crossing (1 to 8 steps: errors < 0.15 mm and
     0.03 ms on flights of up to 1 s, test/track/test_flight.py)."""
 
-    output_sigma_scale: tuple[float, float, float] = (0.42, 0.48, 0.38)
+    output_sigma_scale: tuple[float, float, float] = (0.43, 0.47, 0.42)
     """Factors on the reported standard deviations of y, z and TTC (the collision
     point's covariance scaled as diag(sy, sz) C diag(sy, sz)): a calibration, fitted on
     held-out throws (the val split and a calibration set of 60 more throws in the same
     rooms, 70 recordings with a track, wind-ups included; the shipped events-only
     detector, refined detections; windows in flight beyond 0.5 m with a prediction),
-    where the unscaled 1-sigma intervals held 91 %, 85 % and 90 % of the true values:
+    where the unscaled 1-sigma intervals held 89 %, 87 % and 89 % of the true values:
     each factor is the 68.3 % quantile of |error| / SD there (tools/calibrate_tracker.py).
     (1, 1, 1): the filter's own uncertainty. docs/tracker.md."""
 
@@ -183,6 +190,15 @@ class TrackerConfig:
     """State ``'in_hand'`` (no collision prediction) while the hand's probability is
     above this (0.5: the likelier of the two), and until a detection has taken it below
     (coasting alone, the probability decays by the chance of a release, not by evidence)."""
+    aim_std_m: float = 0.75
+    """The thrower's aim (m): once per track, at the first update with free flight the
+    likelier and approaching, the crossing of the drone's plane is taken as measured at
+    the drone origin with this standard deviation in y and z: a thrown object is aimed at
+    the drone. It decides the tracks that the detections alone leave open (a lob seen for
+    a few windows, rising out of the view, whose speed towards the drone the ball's size
+    barely shows yet). 0.75:
+    the half-width of the real set's barrier, which its throws were aimed at (the
+    simulator's crossings: within +-0.75 m but for its 10 % of misses). 0: off."""
     hand_drop_p: float = 1e-3
     """The hand model is dropped for the rest of the track once its probability falls
     below this: from then on the track is the free-flight filter alone (as with
@@ -201,7 +217,8 @@ class TrackerConfig:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise ConfigError(f'{name} {value!r} must be a positive number')
-        for name in ('drag_k', 'drag_k_std', 'accel_noise', 'init_speed_mps', 'pass_margin_m'):
+        for name in ('drag_k', 'drag_k_std', 'accel_noise', 'init_speed_mps', 'pass_margin_m',
+                     'aim_std_m'):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise ConfigError(f'{name} {value!r} must be a non-negative number')
@@ -372,6 +389,7 @@ class BallTracker:
         self._ph = np.zeros((6, 6))
         self._mu_h = 0.0
         self._flying = False  # free flight seen to be the likelier after a detection
+        self._aimed = False  # the aim taken in (_aim)
 
     def _use_camera(self, camera: CameraModel) -> None:
         self.camera = camera
@@ -467,7 +485,10 @@ class BallTracker:
                     self._t_update = t_s
                     self._rejects = 0
                     st.updates += 1
-                    self._flying = self._flying or self._mu_h <= self.config.hand_threshold
+                    if self._mu_h <= self.config.hand_threshold:
+                        self._flying = True
+                        if not self._aimed:  # after a detection beyond the first
+                            self._aimed = self._aim()
                 else:
                     st.rejected += 1
                     self._rejects += 1
@@ -521,6 +542,7 @@ class BallTracker:
             self._ph[3:, 3:] = np.eye(3) * cfg.hand_speed_std_mps**2
         self._active = True
         self._flying = self._mu_h <= cfg.hand_threshold
+        self._aimed = False
         self._n_updates = 1
         self._since_update = 0
         self._t_update = t_s
@@ -705,6 +727,46 @@ class BallTracker:
         else:
             return
         self._clear()
+
+    def _aim(self) -> bool:
+        """The thrower's aim (module doc): the crossing of the drone's plane taken as
+        measured at the drone origin, standard deviation ``aim_std_m`` in y and z (an
+        iterated EKF update of the free flight). False: not taken, the flight does not
+        approach the plane (the next update tries again)."""
+        cfg = self.config
+        s = cfg.aim_std_m
+        if not s > 0.0:
+            return True
+        x0, p0 = self._x, self._p
+        x = x0.copy()
+        eps = 1e-3
+        steps_eye = np.eye(6) * eps
+        gain = jac = None
+        for _ in range(4):
+            if not x[3] < -cfg.min_approach_mps or x[0] <= 0.0:
+                if gain is None:
+                    return False
+                break
+            steps = min(8, max(1, math.ceil(abs(x[0] / x[3]) / cfg.crossing_step_s)))
+            pts = np.repeat(x[:, None], 13, axis=1)
+            pts[:, 1:7] += steps_eye
+            pts[:, 7:13] -= steps_eye
+            np.minimum(pts[3], -cfg.min_approach_mps, out=pts[3])
+            q = flight.crossing(pts, cfg.drag_k, cfg.gravity, steps)
+            h = q[1:3, 0]
+            jac = (q[1:3, 1:7] - q[1:3, 7:13]) / (2 * eps)
+            cov = jac @ p0 @ jac.T + np.eye(2) * (s * s)
+            gain = p0 @ jac.T @ np.linalg.inv(cov)
+            x_new = x0 + gain @ (-h - jac @ (x0 - x))
+            done = float(np.max(np.abs(x_new - x))) < 1e-4
+            x = x_new
+            if done:
+                break
+        assert gain is not None and jac is not None
+        ikh = _EYE6 - gain @ jac
+        self._x = x
+        self._p = ikh @ p0 @ ikh.T + gain @ (np.eye(2) * (s * s)) @ gain.T
+        return True
 
     # -- collision ----------------------------------------------------------------------
 

@@ -225,12 +225,13 @@ def test_threshold_and_sigma_scale():
 
     def first_cov(scale):
         det = ScriptedDetector(lambda call: (0.9, 159.5, 159.5, 10.0, 1.0, 1.0, 0.5))
-        eng, _, est, _ = engine_for(det, detect_sigma_scale=scale)
+        eng, _, est, _ = engine_for(det, detect_sigma_scale=scale, aim_std_m=0.0)
         feed(eng, evt3_packets(0.03, 1e5, T0))
         return np.array(est[0].cov_yz)
 
     # a new track's position covariance is the detection's, through the projection:
-    # larger sigmas, a larger variance of the collision point
+    # larger sigmas, a larger variance of the collision point (without the aim, which
+    # would take its part in the first estimate)
     small, large = first_cov(1.0), first_cov(2.0)
     assert large[0] > small[0] and large[3] > small[3]
 
@@ -447,7 +448,10 @@ def test_detections_are_refined_on_the_windows_events(refine):
             return (0.1, 100.0, 100.0, 5.0, 1.0, 1.0, 1.0)
         return (0.95, s[0] + 6.0, s[1] - 3.0, s[2] * 0.67, 4.0, 4.0, 2.0)
 
-    engine, _, estimates, _ = engine_for(ScriptedDetector(script), refine_events=refine)
+    # (without the aim: its update also moves a new track's position, by a fraction of
+    # the detection's SD)
+    engine, _, estimates, _ = engine_for(ScriptedDetector(script), refine_events=refine,
+                                         aim_std_m=0.0)
     feed(engine, packets[:(first + 1) * 20 + 1])  # up to the first window with the ball
     assert estimates[first].state == 'tracking' and estimates[first].updates == 1
     # the new track's position projects to the detection it started from

@@ -315,6 +315,7 @@ def test_a_new_track_starts_at_the_detection_with_depth_from_size():
     ('hand_threshold', -0.1, r'hand_threshold -0.1 must be a number in \[0, 1\)'),
     ('hand_accel_noise', 0.0, 'hand_accel_noise 0.0 must be a positive number'),
     ('hand_release_s', math.inf, 'hand_release_s inf must be a positive number'),
+    ('aim_std_m', -0.5, 'aim_std_m -0.5 must be a non-negative number'),
 ])
 def test_bad_parameters_raise_config_error_naming_them(field, value, message):
     with pytest.raises(ConfigError, match=f'^{message}$'):
@@ -479,3 +480,45 @@ def test_a_track_lost_in_the_hand_stays_in_hand_until_a_detection_shows_the_flig
     tracker = BallTracker()
     estimates = _run(tracker, times, dets)
     assert estimates[-1].state == 'tracking' and math.isfinite(estimates[-1].ttc_s)
+
+
+# ---------------------------------------------------------------------------- the aim
+
+LOB = ((1.8, 0.1, 0.1), (-1.9, -0.1, 5.2))  # up out of the view, down at the drone
+
+
+def _lob_errors(config, seed):
+    """Mean |error| of the crossing's z and of TTC over the windows a lob coasts out of
+    view, after noisy detections (1 px, 4 % of the radius) while it rises through it."""
+    cam = CameraModel()
+    tc, _, zc = true_crossing(*LOB, DRAG_K, GRAVITY)
+    times = np.arange(0.0, tc - 0.1, WINDOW_S)
+    pos, _ = fly(*LOB, DRAG_K, GRAVITY, times)
+    rng = np.random.default_rng(seed)
+    tracker = BallTracker(config, cam)
+    errors = []
+    for t, p in zip(times, pos, strict=True):
+        u, v, r = project(cam, p)
+        det = BallDetection(u + rng.normal(0, 1.0), v + rng.normal(0, 1.0),
+                            r * (1 + rng.normal(0, 0.04))) if visible(cam, (u, v, r)) else None
+        e = tracker.step(t, det)
+        if det is None and e.state == 'coasting':
+            errors.append((abs(e.z_m - zc), abs(e.ttc_s - (tc - t))))
+    assert len(errors) > 30  # seen for 10 windows, it coasts 0.8 s
+    return np.mean(errors, axis=0)
+
+
+@pytest.mark.parametrize('hand', [True, False], ids=['hand-model', 'free-flight'])
+def test_the_aim_narrows_a_lob_that_leaves_the_view(hand):
+    # a few windows of a rising ball say little of its speed towards the drone (its size
+    # barely changes): the aim (the throw is at the drone, as here: it crosses 0.1 m
+    # below the origin) takes a share of the coasting prediction's error
+    tc, yc, zc = true_crossing(*LOB, DRAG_K, GRAVITY)
+    assert 1.0 < tc < 1.2 and math.hypot(yc, zc) < 0.15
+    base = TrackerConfig() if hand else TrackerConfig(**FREE)
+    without = np.mean([_lob_errors(dataclasses.replace(base, aim_std_m=0.0), seed)
+                       for seed in range(6)], axis=0)
+    aimed = np.mean([_lob_errors(base, seed) for seed in range(6)], axis=0)
+    assert base.aim_std_m == 0.75  # the default
+    assert aimed[0] < 0.85 * without[0] and aimed[1] < 0.9 * without[1]
+
