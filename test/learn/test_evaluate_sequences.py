@@ -36,8 +36,10 @@ from eva_ros.track.tracker import TrackerConfig
 
 REPO = Path(__file__).resolve().parents[2]
 G = 9.81
+# the throws below start at the release; the worked answers are the detections' alone
+# (the aim, a prior, would move a crossing by a millimetre)
 DRAG_FREE = TrackerConfig(drag_k=0.0, drag_k_std=0.0, gravity=G, max_coast_s=0.2,
-                          hand_prior=0.0)  # the throws below start at the release
+                          hand_prior=0.0, aim_std_m=0.0)
 TINY = {'channels': (4, 4, 4, 4, 4, 4), 'hidden': 8}
 
 # ----------------------------------------------------------------------------- floors
