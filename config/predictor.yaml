@@ -59,7 +59,7 @@
     max_coast_s: 1.0
     # probability that a new track's ball is still in the thrower's hand (tracker models): during the wind-up the track's state is in_hand, with no prediction, until free flight is the likelier; 0: every track is free flight from its first detection; in [0, 0.99]
     hand_prior: 0.8
-    # the thrower's aim (tracker models): once per track, as free flight becomes the likelier, its crossing of the drone's plane is taken as measured at the drone origin with this standard deviation in y and z (a thrown object is aimed at the drone); 0: off; in [0, 100] m
+    # the thrower's aim (tracker models): once per track, at the first detection with free flight the likelier and the flight approaching, its crossing of the drone's plane is taken as measured at the drone origin with this standard deviation in y and z (a thrown object is aimed at the drone); 0: off; in [0, 100] m
     aim_std_m: 0.75
     # event sensor width (tracker models; must equal the detector's); in [1, 2048] px
     camera_width: 320

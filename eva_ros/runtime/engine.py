@@ -193,11 +193,12 @@ class PredictorConfig:
                               "track's state is in_hand, with no prediction, until free "
                               'flight is the likelier; 0: every track is free flight from '
                               'its first detection', min=0.0, max=0.99)
-    aim_std_m: float = param(0.75, "the thrower's aim (tracker models): once per track, as "
-                             'free flight becomes the likelier, its crossing of the '
-                             "drone's plane is taken as measured at the drone origin with "
-                             'this standard deviation in y and z (a thrown object is aimed '
-                             'at the drone); 0: off', unit='m', min=0.0, max=100.0)
+    aim_std_m: float = param(0.75, "the thrower's aim (tracker models): once per track, at "
+                             'the first detection with free flight the likelier and the '
+                             "flight approaching, its crossing of the drone's plane is "
+                             'taken as measured at the drone origin with this standard '
+                             'deviation in y and z (a thrown object is aimed at the '
+                             'drone); 0: off', unit='m', min=0.0, max=100.0)
     camera_width: int = param(_CAMERA.width, 'event sensor width (tracker models; must '
                               "equal the detector's)", unit='px', min=1, max=2048)
     camera_height: int = param(_CAMERA.height, 'event sensor height (tracker models; must '
@@ -372,8 +373,8 @@ def load_model(config: PredictorConfig, log: Callable[[str], None] | None = None
 
 def make_tracker(config: PredictorConfig, model_config: ModelConfig) -> BallTracker:
     """The ball tracker of a detector ``model_config``: the camera of the ``camera_*``
-    parameters, ``max_coast_s``, ``hand_prior`` and ``aim_std_m`` from them, the other TrackerConfig
-    values at their defaults.
+    parameters, ``max_coast_s``, ``hand_prior`` and ``aim_std_m`` from them, the other
+    TrackerConfig values at their defaults.
 
     The camera is checked against what the detector records of the geometry it was
     trained for: the event sensor's width and height (``event_width``,

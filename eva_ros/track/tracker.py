@@ -196,9 +196,9 @@ class TrackerConfig:
     the drone origin with this standard deviation in y and z: a thrown object is aimed at
     the drone. It decides the tracks that the detections alone leave open (a lob seen for
     a few windows, rising out of the view, whose speed towards the drone the ball's size
-    barely shows yet). 0.75:
-    the half-width of the real set's barrier, which its throws were aimed at (the
-    simulator's crossings: within +-0.75 m but for its 10 % of misses). 0: off."""
+    barely shows yet). 0.75: the half-width of the real set's barrier, which its throws
+    were aimed at (the simulator's crossings: within +-0.75 m but for its 10 % of
+    misses). 0: off."""
     hand_drop_p: float = 1e-3
     """The hand model is dropped for the rest of the track once its probability falls
     below this: from then on the track is the free-flight filter alone (as with
@@ -542,7 +542,6 @@ class BallTracker:
             self._ph[3:, 3:] = np.eye(3) * cfg.hand_speed_std_mps**2
         self._active = True
         self._flying = self._mu_h <= cfg.hand_threshold
-        self._aimed = False
         self._n_updates = 1
         self._since_update = 0
         self._t_update = t_s
@@ -747,12 +746,10 @@ class BallTracker:
                 if gain is None:
                     return False
                 break
-            steps = min(8, max(1, math.ceil(abs(x[0] / x[3]) / cfg.crossing_step_s)))
             pts = np.repeat(x[:, None], 13, axis=1)
             pts[:, 1:7] += steps_eye
             pts[:, 7:13] -= steps_eye
-            np.minimum(pts[3], -cfg.min_approach_mps, out=pts[3])
-            q = flight.crossing(pts, cfg.drag_k, cfg.gravity, steps)
+            q = self._to_plane(pts, cfg.drag_k)
             h = q[1:3, 0]
             jac = (q[1:3, 1:7] - q[1:3, 7:13]) / (2 * eps)
             cov = jac @ p0 @ jac.T + np.eye(2) * (s * s)
@@ -785,6 +782,16 @@ class BallTracker:
         pts[:, 7:13] -= root
         return pts
 
+    def _to_plane(self, pts: np.ndarray, k: np.ndarray | float) -> np.ndarray:
+        """:func:`flight.crossing` of the flights ``pts`` (6, B), whose first column must
+        approach the plane: the others' vx clipped to ``min_approach_mps``, RK4 steps of
+        about ``crossing_step_s`` of the first's flight time (1 to 8)."""
+        cfg = self.config
+        steps = min(8, max(1, math.ceil(abs(pts[0, 0] / pts[3, 0]) / cfg.crossing_step_s)))
+        approach = pts.copy()
+        np.minimum(approach[3], -cfg.min_approach_mps, out=approach[3])
+        return flight.crossing(approach, k, cfg.gravity, steps)
+
     def _collision(self) -> tuple[str, float, float, float, np.ndarray, float]:
         """(case, y m, z m, t s from the state's time, cov_yz (2, 2) m^2, t std s) of the
         active track by the label rule (module doc)."""
@@ -795,10 +802,7 @@ class BallTracker:
         # |vx| only falls under drag: x0 / |vx0| bounds the crossing time from below.
         crosses = vx0 < -cfg.min_approach_mps and x0 < -vx0 * cfg.horizon_s
         if crosses:
-            steps = min(8, max(1, math.ceil(abs(x0 / vx0) / cfg.crossing_step_s)))
-            approach = pts.copy()
-            np.minimum(approach[3], -cfg.min_approach_mps, out=approach[3])
-            q = flight.crossing(approach, k, g, steps)
+            q = self._to_plane(pts, k)
             crosses = q[0, 0] <= cfg.horizon_s
             out = q[:3]
             vx_end = -q[3, 0]
