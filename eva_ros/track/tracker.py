@@ -68,7 +68,12 @@ and +- sqrt(3) standard deviations along each axis of a Cholesky factor), flown 
 in one batch. The covariance is taken about the centre point (the reported prediction:
 the label rule applied to the estimated state), and the future white acceleration adds
 ``accel_noise T^3 / 3`` to the variances of y and z (T the time to collision) and that
-over vx^2 to TTC's.
+over vx^2 to TTC's. The closest approach of a ball believed receding is now for every
+sigma point, and that of a slow lob still approaching at the horizon is at the horizon;
+the TTC's spread then takes, for each such point, the instant its straight line at its
+present velocity was closest (-p.v / |v|^2), or its closest approach beyond the horizon
+(searched over ``horizon_s`` more), so that it is the uncertainty of the instant rather
+than 0 (the reported TTC stays clipped).
 """
 
 from __future__ import annotations
@@ -319,6 +324,30 @@ def _inv3(s: np.ndarray) -> np.ndarray:
     return np.array([[c00, c01, c02],
                      [c01, a * f - c * c, b * c - a * e],
                      [c02, b * c - a * e, a * d - b * b]]) / det
+
+
+def _closest_spread(pts: np.ndarray, t: np.ndarray, k: np.ndarray | float, g: float,
+                    horizon: float) -> np.ndarray:
+    """Closest-approach times of sigma points ``pts`` (6, B) less the centre's (B,), where
+    ``t`` (B,), their times within [0, ``horizon``], is clipped at either end. A point still
+    approaching at the horizon counts with its closest approach in the ``horizon`` after
+    it. A point receding now (``t`` == 0) counts with the instant its straight line at its
+    present velocity was closest, -p.v / |v|^2 (its flight extended into the past is not
+    the way it came: it came from the hand). The reported time stays clipped; its spread
+    is that of the instant, so that sigma points all clipped to the same end do not give
+    a TTC standard deviation of 0."""
+    times = t.copy()
+    now = t <= 0.0
+    if now.any():
+        p, v = pts[:3, now], pts[3:, now]
+        times[now] = np.minimum(
+            -np.einsum('ib,ib->b', p, v) / np.maximum(np.einsum('ib,ib->b', v, v), 1e-12), 0.0)
+    end = t >= horizon
+    if end.any():
+        ks = np.broadcast_to(np.asarray(k, np.float64), t.shape)[end]
+        after, _ = flight.closest(flight.propagate(pts[:, end], horizon, ks, g), ks, g, horizon)
+        times[end] = horizon + after
+    return times - times[0]
 
 
 def _rk4(s: list[float], dt: float, k: float, g: float) -> list[float]:
@@ -810,6 +839,8 @@ class BallTracker:
             t, pos = flight.closest(pts, k, g, cfg.horizon_s)
             out = np.vstack((t, pos[1:]))
         dev = out[:, 1:] - out[:, :1]  # about the centre point: the reported prediction
+        if not crosses:
+            dev[0] = _closest_spread(pts, out[0], k, g, cfg.horizon_s)[1:]
         cov = (dev @ dev.T) * (0.5 / _UT_SPREAD**2)
         t0, y0, z0 = out[:, 0].tolist()
         ahead = max(t0, 0.0)

@@ -21,6 +21,7 @@ from eva_ros.track import (
     BallTracker,
     CameraModel,
     TrackerConfig,
+    flight,
 )
 
 WINDOW_S = 0.02
@@ -257,6 +258,53 @@ def test_a_ball_moving_away_gets_its_closest_approach():
     assert est.case == 'closest'
     assert est.ttc_s == pytest.approx(0.0, abs=1e-3)  # it only gets further: now
     assert (est.y_m, est.z_m) == pytest.approx((pos[-1, 1], pos[-1, 2]), abs=2e-3)
+
+
+def test_a_receding_ball_gets_the_spread_of_its_closest_approach_time_not_zero():
+    # Every sigma point of a ball believed receding has its closest approach now: clipped
+    # to the same 0, they once gave a TTC standard deviation of exactly 0 s. The spread
+    # is that of the instant of the closest approach, past or future: here, to first
+    # order, of -p.v / |v|^2 over the track's state distribution (Monte Carlo).
+    p0, v0 = (1.5, 0.3, 0.2), (2.0, 0.0, 1.0)
+    times = np.arange(0.0, 0.2, WINDOW_S)
+    pos, _ = fly(p0, v0, DRAG_K, GRAVITY, times)
+    rng = np.random.default_rng(3)
+    tracker = BallTracker(TrackerConfig(sigma_uv_px=0.5, sigma_r_px=0.2,
+                                          output_sigma_scale=(1.0, 1.0, 1.0), **FREE))
+    for t, p in zip(times, pos, strict=True):
+        u, v, r = project(CameraModel(), p)
+        est = tracker.step(t, BallDetection(u + rng.normal(0, 0.5), v + rng.normal(0, 0.5),
+                                            r + rng.normal(0, 0.2)))
+    assert est.state == 'tracking' and est.case == 'closest'
+    assert est.ttc_s == pytest.approx(0.0, abs=1e-3)
+    draws = rng.multivariate_normal(tracker.mean, tracker.covariance, 20000)
+    p, v = draws[:, :3], draws[:, 3:]
+    past = -np.einsum('ij,ij->i', p, v) / np.einsum('ij,ij->i', v, v)
+    assert np.mean(past < 0) > 0.999  # receding in (nearly) every draw: all clipped to 0
+    assert est.ttc_std_s == pytest.approx(float(np.std(past)), rel=0.2)
+
+
+def test_a_lob_beyond_the_horizon_gets_the_spread_of_its_closest_approach_time_not_zero():
+    # Slow and far: within horizon_s (1 s) its closest approach to the drone origin is at
+    # the horizon for every sigma point, still approaching. The spread is that of the
+    # closest approach beyond it (Monte Carlo, searched over 3 s).
+    p0, v0 = (3.0, 0.2, 0.1), (-1.5, 0.0, 6.5)  # its closest approach 1.14 s after the last
+    times = np.arange(0.0, 0.2, WINDOW_S)
+    pos, _ = fly(p0, v0, DRAG_K, GRAVITY, times)
+    rng = np.random.default_rng(3)
+    config = TrackerConfig(sigma_uv_px=0.5, sigma_r_px=0.2, drag_k_std=0.0,
+                           output_sigma_scale=(1.0, 1.0, 1.0), **FREE)
+    tracker = BallTracker(config)
+    for t, p in zip(times, pos, strict=True):
+        u, v, r = project(CameraModel(), p)
+        est = tracker.step(t, BallDetection(u + rng.normal(0, 0.5), v + rng.normal(0, 0.5),
+                                            r + rng.normal(0, 0.2)))
+    assert est.state == 'tracking' and est.case == 'closest'
+    assert est.ttc_s == pytest.approx(config.horizon_s, abs=1e-6)
+    draws = rng.multivariate_normal(tracker.mean, tracker.covariance, 4000).T
+    t_far, _ = flight.closest(draws, DRAG_K, GRAVITY, 3.0)
+    assert np.mean(t_far > config.horizon_s) > 0.999
+    assert est.ttc_std_s == pytest.approx(float(np.std(t_far)), rel=0.2)
 
 
 def test_ttc_is_counted_from_the_reference_time():
