@@ -40,7 +40,10 @@ predictions always come from the free flight's state.
 probability is above ``hand_threshold``, or has not yet been below it after a detection:
 no prediction, the throw is not decided yet; a ball lost from view in the hand does not
 start predicting because the chance of a release alone has let the hand's probability
-decay while no detection showed a free flight),
+decay while no detection showed a free flight; nor does a track whose free flight, when
+a detection first makes it the likelier, moves away from the drone's plane (vx above
+``min_approach_mps``): a thrown object comes at the drone, so such a track was started
+wrong, e.g. on the hand's inflated radius, or follows a ball that is no threat),
 ``'tracking'`` (updated in this window), ``'coasting'`` (not updated in this window: the
 ball out of view, not detected or gated out; predict only, the covariance grows). A
 detection without a track starts one: position from the detection (depth from size, its
@@ -514,8 +517,9 @@ class BallTracker:
                     self._t_update = t_s
                     self._rejects = 0
                     st.updates += 1
-                    if self._mu_h <= self.config.hand_threshold:
-                        self._flying = True
+                    if self._mu_h <= self.config.hand_threshold and (
+                            self._flying or self._x[3] <= self.config.min_approach_mps):
+                        self._flying = True  # (not a first free flight away from the drone)
                         if not self._aimed:  # after a detection beyond the first
                             self._aimed = self._aim()
                 else:

@@ -252,12 +252,30 @@ def test_a_ball_moving_away_gets_its_closest_approach():
     p0, v0 = (1.5, 0.3, 0.2), (2.0, 0.0, 1.0)
     times = np.arange(0.0, 0.2, WINDOW_S)
     pos, _ = fly(p0, v0, DRAG_K, GRAVITY, times)
-    tracker = BallTracker(TrackerConfig(**EXACT))
+    tracker = BallTracker(TrackerConfig(**EXACT, **FREE))
     for t, p in zip(times, pos, strict=True):
         est = tracker.step(t, BallDetection(*project(CameraModel(), p)))
     assert est.case == 'closest'
     assert est.ttc_s == pytest.approx(0.0, abs=1e-3)  # it only gets further: now
     assert (est.y_m, est.z_m) == pytest.approx((pos[-1, 1], pos[-1, 2]), abs=2e-3)
+
+
+def test_with_the_hand_model_a_first_free_flight_away_from_the_drone_is_not_taken():
+    # A thrown object comes at the drone: a track whose free flight, once the likelier,
+    # recedes was started wrong (on the hand's inflated radius, the depth too short, its
+    # next detections read as a ball moving away) or follows a ball that is no threat.
+    # It stays in_hand, with no collision point ("closest approach now", TTC 0, was
+    # published for it); without the hand model the same flight gets its closest approach.
+    p0, v0 = (1.5, 0.3, 0.2), (2.0, 0.0, 1.0)
+    times = np.arange(0.0, 0.3, WINDOW_S)
+    pos, _ = fly(p0, v0, DRAG_K, GRAVITY, times)
+    tracker = BallTracker(TrackerConfig(**EXACT))
+    estimates = [tracker.step(t, BallDetection(*project(CameraModel(), p)))
+                 for t, p in zip(times, pos, strict=True)]
+    assert tracker.hand_probability < TrackerConfig().hand_threshold  # free flight likelier
+    assert all(e.state == 'in_hand' and math.isnan(e.ttc_s) and e.case == ''
+               for e in estimates)
+    assert estimates[-1].n_updates == len(times)
 
 
 def test_a_receding_ball_gets_the_spread_of_its_closest_approach_time_not_zero():
