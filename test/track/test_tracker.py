@@ -278,21 +278,32 @@ def test_with_the_hand_model_a_first_free_flight_away_from_the_drone_is_not_take
     assert estimates[-1].n_updates == len(times)
 
 
+# the filter's own uncertainty, detections of 0.5 px and 0.2 px of noise, as they are
+CLOSEST = TrackerConfig(sigma_uv_px=0.5, sigma_r_px=0.2, output_sigma_scale=(1.0, 1.0, 1.0),
+                        **FREE)
+
+
+def _track_quiet_detections(p0, v0, config, rng):
+    """A tracker of ``config`` after 0.2 s of detections of the flight (p0, v0) with the
+    noise ``config`` assumes, and its last estimate."""
+    times = np.arange(0.0, 0.2, WINDOW_S)
+    pos, _ = fly(p0, v0, DRAG_K, GRAVITY, times)
+    tracker = BallTracker(config)
+    for t, p in zip(times, pos, strict=True):
+        u, v, r = project(CameraModel(), p)
+        est = tracker.step(t, BallDetection(u + rng.normal(0, config.sigma_uv_px),
+                                            v + rng.normal(0, config.sigma_uv_px),
+                                            r + rng.normal(0, config.sigma_r_px)))
+    return tracker, est
+
+
 def test_a_receding_ball_gets_the_spread_of_its_closest_approach_time_not_zero():
     # Every sigma point of a ball believed receding has its closest approach now: clipped
     # to the same 0, they once gave a TTC standard deviation of exactly 0 s. The spread
     # is that of the instant of the closest approach, past or future: here, to first
     # order, of -p.v / |v|^2 over the track's state distribution (Monte Carlo).
-    p0, v0 = (1.5, 0.3, 0.2), (2.0, 0.0, 1.0)
-    times = np.arange(0.0, 0.2, WINDOW_S)
-    pos, _ = fly(p0, v0, DRAG_K, GRAVITY, times)
     rng = np.random.default_rng(3)
-    tracker = BallTracker(TrackerConfig(sigma_uv_px=0.5, sigma_r_px=0.2,
-                                          output_sigma_scale=(1.0, 1.0, 1.0), **FREE))
-    for t, p in zip(times, pos, strict=True):
-        u, v, r = project(CameraModel(), p)
-        est = tracker.step(t, BallDetection(u + rng.normal(0, 0.5), v + rng.normal(0, 0.5),
-                                            r + rng.normal(0, 0.2)))
+    tracker, est = _track_quiet_detections((1.5, 0.3, 0.2), (2.0, 0.0, 1.0), CLOSEST, rng)
     assert est.state == 'tracking' and est.case == 'closest'
     assert est.ttc_s == pytest.approx(0.0, abs=1e-3)
     draws = rng.multivariate_normal(tracker.mean, tracker.covariance, 20000)
@@ -306,17 +317,10 @@ def test_a_lob_beyond_the_horizon_gets_the_spread_of_its_closest_approach_time_n
     # Slow and far: within horizon_s (1 s) its closest approach to the drone origin is at
     # the horizon for every sigma point, still approaching. The spread is that of the
     # closest approach beyond it (Monte Carlo, searched over 3 s).
-    p0, v0 = (3.0, 0.2, 0.1), (-1.5, 0.0, 6.5)  # its closest approach 1.14 s after the last
-    times = np.arange(0.0, 0.2, WINDOW_S)
-    pos, _ = fly(p0, v0, DRAG_K, GRAVITY, times)
     rng = np.random.default_rng(3)
-    config = TrackerConfig(sigma_uv_px=0.5, sigma_r_px=0.2, drag_k_std=0.0,
-                           output_sigma_scale=(1.0, 1.0, 1.0), **FREE)
-    tracker = BallTracker(config)
-    for t, p in zip(times, pos, strict=True):
-        u, v, r = project(CameraModel(), p)
-        est = tracker.step(t, BallDetection(u + rng.normal(0, 0.5), v + rng.normal(0, 0.5),
-                                            r + rng.normal(0, 0.2)))
+    config = dataclasses.replace(CLOSEST, drag_k_std=0.0)
+    # its closest approach 1.14 s after the last window
+    tracker, est = _track_quiet_detections((3.0, 0.2, 0.1), (-1.5, 0.0, 6.5), config, rng)
     assert est.state == 'tracking' and est.case == 'closest'
     assert est.ttc_s == pytest.approx(config.horizon_s, abs=1e-6)
     draws = rng.multivariate_normal(tracker.mean, tracker.covariance, 4000).T
