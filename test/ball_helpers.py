@@ -75,3 +75,27 @@ def ball_events(centre, velocity, radius, t_start_us, t_end_us, n, seed=0, blur_
     ev['p'] = np.where(back, 0, 1)
     ev['t'] = t
     return ev
+
+
+def ring_events(centre, radius, growth, t_start_us, t_end_us, n, seed=0, blur_px=0.0):
+    """The CD events (EVENT_DTYPE, sorted by t) of a disc brighter than the background
+    coming straight at the camera: centred on ``centre`` (u, v px), its radius ``radius``
+    px at the middle of [t_start_us, t_end_us), growing by ``growth`` px over it. The
+    edge moves outwards everywhere: ``n`` ON events uniform in angle on the ring at
+    each instant's radius. The cloud is round, its SD radius / sqrt(2) on any axis.
+    ``blur_px``: Gaussian jitter of the positions (px)."""
+    from eva_ros.events import EVENT_DTYPE
+
+    rng = np.random.default_rng(seed)
+    t = np.sort(rng.integers(t_start_us, t_end_us, n)).astype(np.int64)
+    frac = (t - t_start_us) / (t_end_us - t_start_us) - 0.5
+    rad = radius + frac * growth
+    angle = rng.uniform(0.0, 2.0 * math.pi, n)
+    cx = centre[0] + rad * np.cos(angle) + (rng.normal(0, blur_px, n) if blur_px else 0.0)
+    cy = centre[1] + rad * np.sin(angle) + (rng.normal(0, blur_px, n) if blur_px else 0.0)
+    ev = np.empty(n, dtype=EVENT_DTYPE)
+    ev['x'] = np.clip(np.rint(cx), 0, 2047)
+    ev['y'] = np.clip(np.rint(cy), 0, 2047)
+    ev['p'] = 1
+    ev['t'] = t
+    return ev

@@ -11,9 +11,15 @@ leaves. So, in a box around the detection:
   edge's cloud is shifted half a sweep from the centre, the two the opposite way; the
   median of each first, to place the box, the mean at the end); at the window's middle
   when the ball moves steadily;
-- **radius**: ``radius_per_sd`` times the standard deviation of the cloud across its
-  long axis (the smaller eigenvalue of its 2 x 2 covariance): across the path, the
-  cloud is the ball's width, whatever the sweep.
+- **radius**: the standard deviation of the cloud across its long axis (the smaller
+  eigenvalue of its 2 x 2 covariance) times a ratio that depends on the cloud's
+  roundness (SD across / SD along): across a sweep the cloud is the ball's width, near
+  uniform (radius / SD ~ sqrt(3), less with the optics' blur), while a ball coming
+  straight at the camera only grows, its events on a ring, the cloud round (radius / SD
+  = sqrt(2)). The ratio is ``radius_per_sd + radius_per_sd_slope * (1 - roundness)``,
+  fitted on the train split's windows clear of the border (1338: the ratio's median
+  falls from 1.71 at roundness 0.55 to 1.45-1.48 above 0.9; a constant 1.64 read the
+  round clouds 11 % too large on median, the depth as much too short).
 
 The box starts at ``roi_radii`` detector radii (plus a margin) around the detector's
 centre, then shrinks to ``box_sd`` standard deviations of the cloud around each new
@@ -26,8 +32,8 @@ radii of it (the cloud is cut by the border). Hence ``sigma_uv_px`` 1.5 px and
 ``sigma_r_rel`` 5 % of the radius, times ``border_sigma_factor`` within
 ``border_soft_radii`` of the border, and no detection at all within
 ``border_drop_radii`` of it (the cut cloud's centroid is pulled inwards). Those values
-were chosen on val by the tracker's errors (docs/tracker.md), ``radius_per_sd`` by the
-median ratio on the train split.
+were chosen on val by the tracker's errors (docs/tracker.md), the radius' ratio on the
+train split.
 """
 
 from __future__ import annotations
@@ -61,9 +67,17 @@ class RefineConfig:
     """More in the first box (a near ball: up to ~50,000 a window): every k-th of them,
     in stream order (so spread evenly over the window), 3000 in all: the medians and
     moments of 3000 events are as good for a centre and a width, at a tenth of the cost."""
-    radius_per_sd: float = 1.64
-    """Apparent radius per standard deviation of the cloud across its long axis: the
-    median ratio, 1.635, over the train split's 1309 windows clear of the border."""
+    radius_per_sd: float = 1.404
+    """Apparent radius per standard deviation of the cloud across its long axis, for a
+    round cloud (SD across = SD along: a ball coming straight at the camera; a sharp
+    ring gives sqrt(2))."""
+    radius_per_sd_slope: float = 0.733
+    """Added to ``radius_per_sd`` per unit of (1 - roundness), roundness = SD across /
+    SD along the cloud's long axis: 1.64 at the sweeps' typical 0.68. Both fitted
+    (least absolute deviations of radius / SD on roundness) on the train split's 1338
+    windows clear of the border, the true ball image as the start; 0 and 1.64: the
+    constant ratio of before (on val's refined detections the radius' median error
+    4.4 -> 2.9 %, p90 10 -> 8 %)."""
     sigma_uv_px: float = 1.5
     sigma_r_rel: float = 0.05
     min_sigma_r_px: float = 0.2
@@ -78,6 +92,12 @@ class RefineConfig:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise ConfigError(f'{name} {value!r} must be a positive number')
+        slope = self.radius_per_sd_slope
+        if not (isinstance(slope, int | float) and math.isfinite(slope)
+                and self.radius_per_sd + slope > 0):
+            raise ConfigError(f'radius_per_sd_slope {slope!r} must be a number with '
+                              f'radius_per_sd + radius_per_sd_slope > 0 (radius_per_sd '
+                              f'{self.radius_per_sd!r})')
         for name in ('roi_margin_px', 'border_drop_radii', 'border_soft_radii'):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
@@ -110,9 +130,10 @@ def _median_of_counts(counts: np.ndarray, n: int) -> float:
 @numba.njit(cache=True, nogil=True)
 def _cloud(ex: np.ndarray, ey: np.ndarray, ep: np.ndarray, cx: float, cy: float, half: float,
            iterations: int, box_sd: float, min_box: float, min_events: int,
-           max_events: int) -> tuple[float, float, float, int]:
+           max_events: int) -> tuple[float, float, float, float, int]:
     """The loop of :func:`refine` over one window's events: (centre u, centre v, variance
-    across the cloud's long axis, events in the last box); n < min_events: none found."""
+    across the cloud's long axis, variance along it, events in the last box); n <
+    min_events: none found."""
     n_all = ex.size
     sel = np.empty(n_all, np.int64)
     m = 0
@@ -127,7 +148,7 @@ def _cloud(ex: np.ndarray, ey: np.ndarray, ep: np.ndarray, cx: float, cy: float,
     counts = np.zeros((4, _SENSOR_MAX), np.int64)  # x ON, y ON, x OFF, y OFF
     for _ in range(iterations):
         if m < min_events:
-            return cx, cy, 0.0, m
+            return cx, cy, 0.0, 0.0, m
         counts[:] = 0
         n_on = 0
         sx = sy = sxx = syy = 0.0
@@ -161,7 +182,7 @@ def _cloud(ex: np.ndarray, ey: np.ndarray, ep: np.ndarray, cx: float, cy: float,
                 k += 1
         m = k
     if m < max(min_events, 2):
-        return cx, cy, 0.0, m
+        return cx, cy, 0.0, 0.0, m
     on_n = 0
     on_x = on_y = off_x = off_y = 0.0
     sx = sy = sxx = syy = sxy = 0.0
@@ -185,12 +206,12 @@ def _cloud(ex: np.ndarray, ey: np.ndarray, ep: np.ndarray, cx: float, cy: float,
         cy = 0.5 * (on_y / on_n + off_y / (m - on_n))
     else:
         cx, cy = sx / m, sy / m
-    # the sample covariance (ddof 1, as np.cov) and its smaller eigenvalue
+    # the sample covariance (ddof 1, as np.cov) and its two eigenvalues
     a = (sxx - sx * sx / m) / (m - 1)
     d = (syy - sy * sy / m) / (m - 1)
     b = (sxy - sx * sy / m) / (m - 1)
-    minor = 0.5 * (a + d) - np.sqrt(0.25 * (a - d) ** 2 + b * b)
-    return cx, cy, minor, m
+    root = np.sqrt(0.25 * (a - d) ** 2 + b * b)
+    return cx, cy, 0.5 * (a + d) - root, 0.5 * (a + d) + root, m
 
 
 def refine(events: np.ndarray, detection: BallDetection, width: int, height: int,
@@ -202,13 +223,15 @@ def refine(events: np.ndarray, detection: BallDetection, width: int, height: int
     cfg = config or RefineConfig()
     half = cfg.roi_radii * max(float(detection.r), cfg.min_radius_px) + cfg.roi_margin_px
     ev = events if events.flags.c_contiguous else np.ascontiguousarray(events)
-    cx, cy, minor_var, n = _cloud(ev['x'], ev['y'], ev['p'], float(detection.u),
+    cx, cy, minor_var, major_var, n = _cloud(ev['x'], ev['y'], ev['p'], float(detection.u),
                                   float(detection.v), half, cfg.iterations, cfg.box_sd,
                                   cfg.min_box_px, cfg.min_events, cfg.max_events)
     if n < max(cfg.min_events, 2):
         return None
     c = (cx, cy)
-    r = cfg.radius_per_sd * math.sqrt(max(minor_var, 0.0))
+    sd = math.sqrt(max(minor_var, 0.0))
+    roundness = sd / math.sqrt(major_var) if major_var > 0 else 1.0
+    r = (cfg.radius_per_sd + cfg.radius_per_sd_slope * (1.0 - roundness)) * sd
     if not r > 0:
         return None
     border = min(c[0] + 0.5, c[1] + 0.5, width - 0.5 - c[0], height - 0.5 - c[1]) / r

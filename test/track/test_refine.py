@@ -1,6 +1,7 @@
 """The refinement of a detection on the window's events (eva_ros.track.refine), on event
 clouds of a known disc (track_helpers.ball_events: across the motion the cloud's SD is
-radius / sqrt(3), so radius_per_sd = sqrt(3) gives the radius back)."""
+radius / sqrt(3), so radius_per_sd = sqrt(3) gives the radius back; a ball coming
+straight at the camera: track_helpers.ring_events, a round cloud, SD radius / sqrt(2))."""
 
 from __future__ import annotations
 
@@ -9,14 +10,15 @@ import math
 
 import numpy as np
 import pytest
-from ball_helpers import ball_events
+from ball_helpers import ball_events, ring_events
 
 from eva_ros.errors import ConfigError
 from eva_ros.events import EVENT_DTYPE
 from eva_ros.track.refine import RefineConfig, refine
 from eva_ros.track.tracker import BallDetection
 
-EXACT = RefineConfig(radius_per_sd=math.sqrt(3.0))
+EXACT = RefineConfig(radius_per_sd=math.sqrt(3.0), radius_per_sd_slope=0.0)
+CONSTANT = RefineConfig(radius_per_sd=1.64, radius_per_sd_slope=0.0)  # before the roundness
 
 
 def noise(n, seed=1, size=320):
@@ -60,6 +62,25 @@ def test_the_shipped_ratio_reads_a_blurred_cloud():
     assert RefineConfig().radius_per_sd < math.sqrt(3.0)
 
 
+@pytest.mark.parametrize('radius, growth', [(10.0, 0.4), (16.0, 1.0), (30.0, 2.5)])
+def test_a_ball_coming_straight_at_the_camera_is_not_read_larger(radius, growth):
+    # an expanding disc: its events on a ring, the cloud round (SD radius / sqrt(2) on
+    # every axis), where a sweep's is elongated; a ratio fit on sweeps alone read it 16 %
+    # too large, the depth 14 % too short
+    ev = ring_events((150.0, 140.0), radius, growth, 0, 20_000, 6000, blur_px=1.0)
+    coarse = BallDetection(153.0, 137.0, 0.8 * radius)
+    found = refine(ev, coarse, 320, 320)
+    assert found is not None and math.hypot(found.u - 150.0, found.v - 140.0) < 1.0
+    assert found.r == pytest.approx(radius, rel=0.04)
+    old = refine(ev, coarse, 320, 320, CONSTANT)
+    assert old is not None and old.r > 1.12 * radius
+    # a sweep at the same blur is read as before, within a few percent
+    sweep = ball_events((150.0, 140.0), (radius, 0.0), radius, 0, 20_000, 6000, blur_px=1.0)
+    new, before = (refine(sweep, coarse, 320, 320, c) for c in (RefineConfig(), CONSTANT))
+    assert new is not None and before is not None
+    assert new.r == pytest.approx(before.r, rel=0.03)
+
+
 def test_near_the_border_less_trusted_then_refused():
     # 2.5 radii from the left border: sigmas times border_sigma_factor
     ev = ball_events((25.0, 160.0), (0.0, 8.0), 10.0, 0, 20_000, 5000)
@@ -92,7 +113,9 @@ def test_one_polarity_only_takes_one_centroid():
 
 @pytest.mark.parametrize('field, value', [('roi_radii', 0.0), ('sigma_uv_px', math.nan),
                                           ('border_drop_radii', -1.0), ('iterations', 0),
-                                          ('min_events', 2.5), ('radius_per_sd', -1.0)])
+                                          ('min_events', 2.5), ('radius_per_sd', -1.0),
+                                          ('radius_per_sd_slope', -1.5),
+                                          ('radius_per_sd_slope', math.inf)])
 def test_config_errors_name_the_value(field, value):
     with pytest.raises(ConfigError, match=field):
         dataclasses.replace(RefineConfig(), **{field: value}).validate()
