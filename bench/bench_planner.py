@@ -116,6 +116,7 @@ class Throw:
     in_ttc: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     covered: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # has a covariance
     sd_m: np.ndarray = field(default_factory=lambda: np.zeros(0))  # its largest SD, m (or NaN)
+    closest: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # kind CLOSEST_APPROACH
     # before the release (the hold and wind-up): predicted windows of them, and errors
     held: int = 0
     held_pred: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
@@ -247,13 +248,14 @@ def throw_class(bag: Path) -> str:
 
 class Estimates:
     """``~/collision_estimate`` on the demo Listener's node, by stamp (ns): (state, y, z,
-    2x2 covariance, TTC s, TTC std s)."""
+    2x2 covariance, TTC s, TTC std s, whether the point is a closest approach)."""
 
     def __init__(self, listener: Listener):
         from eva_ros_msgs.msg import CollisionEstimate
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 
         self.listener = listener
+        self.closest_approach = CollisionEstimate.CLOSEST_APPROACH
         self.by_stamp: dict[int, tuple] = {}
         self.sub = listener.node.create_subscription(
             CollisionEstimate, resolved(COLLISION_ESTIMATE), self._on_estimate,
@@ -264,7 +266,8 @@ class Estimates:
         cov = np.asarray(msg.point_covariance, np.float64).reshape(2, 2)
         with self.listener.lock:
             self.by_stamp[s] = (int(msg.state), msg.point.y, msg.point.z, cov,
-                                msg.time_to_collision, msg.time_to_collision_std)
+                                msg.time_to_collision, msg.time_to_collision_std,
+                                msg.kind == self.closest_approach)
 
 
 def truths(bags: list[Path]) -> dict[Path, tuple[Truth, str]]:
@@ -356,14 +359,15 @@ def score(result: Throw, truth: Truth, points: dict, ttcs: dict, est: dict) -> N
             else:
                 held.append((0.0, math.nan, math.nan))
             continue
-        row = [dist, False, math.nan, math.nan, False, False, False, False, False, math.nan]
+        row = [dist, False, math.nan, math.nan, False, False, False, False, False, math.nan,
+               False]
         result.stamps = np.append(result.stamps, np.int64(s))
         if s in points and s in ttcs:
             y, z = points[s]
             row[1:4] = True, math.hypot(y - ty, z - tz) * 1e3, abs(ttcs[s] - tttc) * 1e3
             e = est.get(s)
             if e is not None and e[0] != 0 and np.all(np.isfinite(e[3])):  # not NO_BALL
-                _, ey, ez, cov, ettc, sd = e
+                _, ey, ez, cov, ettc, sd, closest = e
                 d = np.array([ey - ty, ez - tz])
                 try:
                     d2 = float(d @ np.linalg.solve(cov, d))
@@ -372,16 +376,18 @@ def score(result: Throw, truth: Truth, points: dict, ttcs: dict, est: dict) -> N
                 row[4:10] = (d2 <= CHI2_2DOF_1SIGMA, abs(d[0]) <= math.sqrt(cov[0, 0]),
                              abs(d[1]) <= math.sqrt(cov[1, 1]), abs(ettc - tttc) <= sd, True,
                              larger_axis_sd(cov))
+                row[10] = closest
         rows.append(row)
     h = np.array(held, dtype=np.float64).reshape(-1, 3)
     result.held, result.held_pred = len(h), h[:, 0] > 0
     result.held_pos_mm, result.held_ttc_ms = h[:, 1], h[:, 2]
-    a = np.array(rows, dtype=np.float64).reshape(-1, 10)
+    a = np.array(rows, dtype=np.float64).reshape(-1, 11)
     result.dist, result.pred = a[:, 0], a[:, 1] > 0
     result.pos_mm, result.ttc_ms = a[:, 2], a[:, 3]
     result.in_ellipse, result.in_y, result.in_z, result.in_ttc, result.covered = \
         (a[:, k] > 0 for k in range(4, 9))
     result.sd_m = a[:, 9]
+    result.closest = a[:, 10] > 0
 
 
 # -- printing --------------------------------------------------------------------------
@@ -454,6 +460,15 @@ def summary(model: str, runs: list[Throw]) -> None:
               + ', '.join(f'{name} {_pct(x & covered, covered)} %' for name, x in parts))
         sd = np.concatenate([r.sd_m for r in ok])
         print(trust_table(pred & covered, sd, pos, ttc))
+        closest = np.concatenate([r.closest for r in ok]) & covered
+        crossing = covered & ~closest
+        print(f'what the predicted points were (collision_estimate kind): '
+              f'{crossing.sum()} crossings of the drone\'s plane'
+              + (f' ({pos[crossing].mean():.0f} mm / {ttc[crossing].mean():.0f} ms)'
+                 if crossing.any() else '')
+              + f', {closest.sum()} closest approaches'
+              + (f' ({pos[closest].mean():.0f} mm / {ttc[closest].mean():.0f} ms)'
+                 if closest.any() else ''))
     held = sum(r.held for r in ok)
     if held:
         h_pred = np.concatenate([r.held_pred for r in ok])

@@ -11,7 +11,12 @@ uint8 COASTING=2                # no usable prediction in this window: the track
 uint8 IN_HAND=3                 # a track whose ball is still in the thrower's hand (the wind-up, not yet free flight): no collision yet, point, covariance, TTC and its std are NaN
 uint8 state                     # one of the four above
 
-geometry_msgs/Point point       # collision point estimate in frame_id, m, REP 103: x = 0 (plane of the drone), y left, z up
+uint8 NO_POINT=0                # no point (states NO_BALL and IN_HAND)
+uint8 CROSSING=1                # point is where the predicted flight crosses the drone's plane: x = 0
+uint8 CLOSEST_APPROACH=2        # the predicted flight does not cross the plane within the tracker's horizon (a ball receding, a slow lob, one flying past): point is its closest approach to the drone origin, x its distance in front (> 0)
+uint8 kind                      # one of the three above: what point is
+
+geometry_msgs/Point point       # collision point estimate in frame_id, m, REP 103: x = 0 for CROSSING (the plane of the drone), the closest approach's x for CLOSEST_APPROACH, y left, z up
 float64[4] point_covariance     # row-major 2x2 covariance of (y, z): [yy, yz, zy, zz], m^2
 float64 time_to_collision       # s from header.stamp to the collision (negative after it)
 float64 time_to_collision_std   # standard deviation of time_to_collision, s

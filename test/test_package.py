@@ -109,17 +109,18 @@ def test_collision_estimate_cdr_is_the_same_with_and_without_rclpy():
         header=types['std_msgs/msg/Header'](
             stamp=types['builtin_interfaces/msg/Time'](sec=12, nanosec=340_000_000),
             frame_id='base_link'),
-        state=cls.COASTING,
-        point=types['geometry_msgs/msg/Point'](x=0.0, y=-0.25, z=1.5),
+        state=cls.COASTING, kind=cls.CLOSEST_APPROACH,
+        point=types['geometry_msgs/msg/Point'](x=0.6, y=-0.25, z=1.5),
         point_covariance=np.array([0.04, 0.01, 0.01, 0.09]),
         time_to_collision=0.18, time_to_collision_std=0.03,
         updates=7, windows_since_update=2)
     raw = store.serialize_cdr(ours, bag.COLLISION_ESTIMATE)
     theirs = deserialize_message(bytes(raw), CollisionEstimate)
     assert theirs.state == CollisionEstimate.COASTING == 2
+    assert theirs.kind == CollisionEstimate.CLOSEST_APPROACH == 2
     assert (theirs.header.stamp.sec, theirs.header.stamp.nanosec) == (12, 340_000_000)
     assert theirs.header.frame_id == 'base_link'
-    assert (theirs.point.x, theirs.point.y, theirs.point.z) == (0.0, -0.25, 1.5)
+    assert (theirs.point.x, theirs.point.y, theirs.point.z) == (0.6, -0.25, 1.5)
     assert list(theirs.point_covariance) == [0.04, 0.01, 0.01, 0.09]
     assert (theirs.time_to_collision, theirs.time_to_collision_std) == (0.18, 0.03)
     assert (theirs.updates, theirs.windows_since_update) == (7, 2)
@@ -128,18 +129,20 @@ def test_collision_estimate_cdr_is_the_same_with_and_without_rclpy():
     back_raw = serialize_message(theirs)
     assert len(back_raw) == len(raw)
     back = store.deserialize_cdr(back_raw, bag.COLLISION_ESTIMATE)
-    assert (back.state, back.header.frame_id, back.updates, back.windows_since_update) == (
-        ours.state, ours.header.frame_id, ours.updates, ours.windows_since_update)
+    assert (back.state, back.kind, back.header.frame_id, back.updates,
+            back.windows_since_update) == (ours.state, ours.kind, ours.header.frame_id,
+                                           ours.updates, ours.windows_since_update)
     assert (back.point.y, back.point.z, back.time_to_collision) == (-0.25, 1.5, 0.18)
     assert list(back.point_covariance) == [0.04, 0.01, 0.01, 0.09]
 
 
 def test_collision_estimate_states_are_the_same_everywhere():
-    """RIHS01 hashes fields only: a renumbered state would go unnoticed by the hash."""
+    """RIHS01 hashes fields only: a renumbered state or kind would go unnoticed by the hash."""
     from eva_ros_msgs.msg import CollisionEstimate
 
     ours = bag.typestore().types[bag.COLLISION_ESTIMATE]
-    for name, value in (('NO_BALL', 0), ('TRACKING', 1), ('COASTING', 2)):
+    for name, value in (('NO_BALL', 0), ('TRACKING', 1), ('COASTING', 2), ('IN_HAND', 3),
+                        ('NO_POINT', 0), ('CROSSING', 1), ('CLOSEST_APPROACH', 2)):
         assert getattr(ours, name) == getattr(CollisionEstimate, name) == value, name
 
 

@@ -46,6 +46,10 @@ uint8 TRACKING=1
 uint8 COASTING=2
 uint8 IN_HAND=3
 uint8 state
+uint8 NO_POINT=0
+uint8 CROSSING=1
+uint8 CLOSEST_APPROACH=2
+uint8 kind
 geometry_msgs/Point point
 float64[4] point_covariance
 float64 time_to_collision
@@ -55,7 +59,7 @@ uint32 windows_since_update
 """
 
 COLLISION_ESTIMATE_RIHS01 = (
-    'RIHS01_e6af30304d4e053a3a18b96e9f2291d6a930ddee311659d1d25f5500bbff8bda')
+    'RIHS01_25a481e40a282d2e242a017d4ec074f75c553a094e6123d8b19a53d22750ac84')
 
 _LEGACY_EVENT = """\
 uint16 x

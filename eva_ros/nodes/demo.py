@@ -204,7 +204,7 @@ class Listener:
             c = msg.point_covariance
             self.estimates[s] = (math.sqrt(max(c[0], 0.0)), math.sqrt(max(c[3], 0.0)),
                                  float(msg.time_to_collision_std),
-                                 larger_axis_sd(np.reshape(c, (2, 2))))
+                                 larger_axis_sd(np.reshape(c, (2, 2))), int(msg.kind))
             self._pair(s)
 
     def _pair(self, s):
@@ -224,7 +224,8 @@ class Listener:
 
     def take(self) -> list[tuple]:
         """Newly paired predictions: (stamp ns, y, z, ttc), and with estimates their
-        standard deviations (sd y m, sd z m, sd TTC s, sd of the point's larger axis m)."""
+        standard deviations (sd y m, sd z m, sd TTC s, sd of the point's larger axis m) and
+        what the point is (CollisionEstimate's kind)."""
         with self.lock:
             out = [(s, *self.points[s], self.ttcs[s],
                     *(self.estimates[s] if self.with_estimates else ())) for s in self.ready]
@@ -419,7 +420,8 @@ def run(args) -> int:
             # a tracker's own uncertainty too (~/collision_estimate): the SDs of y, z, TTC
             print(f'\n{"t_end s":>8} {"y pred":>7} {"z pred":>7} {"y true":>7} {"z true":>7} '
                   f'{"err mm":>7} {"TTC pred":>8} {"TTC true":>8} {"err ms":>7} {"dist m":>6}'
-                  + (f' {"sd y mm":>7} {"sd z mm":>7} {"sd ms":>6}' if tracker else ''))
+                  + (f' {"sd y mm":>7} {"sd z mm":>7} {"sd ms":>6} {"point":>7}' if tracker
+                     else ''))
         end_wait = None
         while True:
             for stamp, y, z, ttc, *sds in listener.take():
@@ -464,11 +466,17 @@ def _print_row(row, truth, every: int, shown: int) -> int:
     if sds:
         sd_y, sd_z, sd_t = sds[:3]
         extra = f' {sd_y * 1e3:7.0f} {sd_z * 1e3:7.0f} {sd_t * 1e3:6.0f}'
+        if len(sds) > 4:
+            extra += f' {POINT_KINDS.get(int(sds[4]), "?"):>7}'
     print(f'{t_end:8.3f} {y:+7.3f} {z:+7.3f} {ty:+7.3f} {tz:+7.3f} {err:7.0f} '
           f'{ttc * 1e3:8.0f} {tttc * 1e3:8.0f} {abs(ttc - tttc) * 1e3:7.0f} {dist:6.2f}{extra}',
           flush=True)
     return 1
 
+
+POINT_KINDS = {1: 'plane', 2: 'closest'}
+"""The demo's column "point": CollisionEstimate's CROSSING (the drone's plane is crossed
+there) and CLOSEST_APPROACH (it is not, within the horizon: the ball passes nearest there)."""
 
 TRUST_SD_M = (0.05, 0.1, 0.2, 0.5, 1.0)
 """The thresholds of :func:`trust_table`: the largest SD (m) of the collision point."""
@@ -562,13 +570,18 @@ def _summary(rows, truth, listener, replay_line: str, model) -> None:
         p, t = pos[sel], ttc[sel]
         print(f'{label:>14} {int(sel.sum()):4d} {p.mean():11.0f} {np.median(p):7.0f} '
               f'{p.max():6.0f} {t.mean():11.0f} {np.median(t):7.0f} {t.max():6.0f}')
-    if a.shape[1] == 11 and flight.any():  # a tracker's SDs: how often the truth is within
+    if a.shape[1] >= 11 and flight.any():  # a tracker's SDs: how often the truth is within
         f = a[flight]
         inside = [np.abs(f[:, i] - f[:, i + 3]) <= f[:, 7 + i] for i in range(3)]
         print('the truth within one of its predicted SDs (68 % if calibrated), those '
               f'windows: y {inside[0].mean():.0%}, z {inside[1].mean():.0%}, '
               f'TTC {inside[2].mean():.0%}')
         print(trust_table(flight, a[:, 10], pos, ttc))
+        if a.shape[1] > 11:  # what its points were (CollisionEstimate's kind)
+            kinds = a[flight, 11]
+            print(f'points: {int((kinds == 1).sum())} crossings of the drone\'s plane, '
+                  f'{int((kinds == 2).sum())} closest approaches (the plane not crossed '
+                  f'within the horizon)')
 
 
 def main(argv: list[str] | None = None) -> int:

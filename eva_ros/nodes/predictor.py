@@ -100,7 +100,7 @@ from eva_ros.topics import (
     TIME_TO_COLLISION,
 )
 from eva_ros.track.frames import StaticTransform
-from eva_ros.track.tracker import COASTING, IN_HAND, NO_BALL, TRACKING
+from eva_ros.track.tracker import CLOSEST, COASTING, CROSSING, IN_HAND, NO_BALL, TRACKING
 
 PARAMS = declarations(PredictorConfig)
 DEBUG_IMAGE_PERIOD_S = 0.1
@@ -148,7 +148,7 @@ class EstimateWriter:
     ``publish(bytes)``, as :class:`eva_ros.stream.cdr.OutputWriter` writes the other two
     outputs (building and converting a Python message costs ~50 us a window, these
     bytes ~2 us). Layout (XCDR1, msg_docs/CollisionEstimate.msg): header (stamp int32
-    sec + uint32 nanosec, frame_id string), state uint8, padding to 8, point (3
+    sec + uint32 nanosec, frame_id string), state and kind uint8, padding to 8, point (3
     float64), point_covariance (4 float64, a fixed array: no length), time_to_collision,
     time_to_collision_std (float64), updates, windows_since_update (uint32); alignment
     counts from the end of the 4-byte encapsulation header.
@@ -157,20 +157,23 @@ class EstimateWriter:
     STATES = {NO_BALL: CollisionEstimate.NO_BALL, TRACKING: CollisionEstimate.TRACKING,
               COASTING: CollisionEstimate.COASTING, IN_HAND: CollisionEstimate.IN_HAND}
     """The tracker's states (eva_ros.track.tracker) as the message's constants."""
+    KINDS = {'': CollisionEstimate.NO_POINT, CROSSING: CollisionEstimate.CROSSING,
+             CLOSEST: CollisionEstimate.CLOSEST_APPROACH}
+    """The tracker's cases of the point (TrackEstimate.case) as the message's constants."""
 
     _BODY = struct.Struct('<3d4d2d2I')
 
     def __init__(self, frame_id: str):
         text = frame_id.encode() + b'\x00'
         self._frame = struct.pack('<I', len(text)) + text
-        end_of_state = 8 + len(self._frame) + 1  # stamp, frame_id, state
+        end_of_state = 8 + len(self._frame) + 2  # stamp, frame_id, state, kind
         self._pad = b'\x00' * (-end_of_state % 8)  # point.x (float64) aligned to 8
 
     def estimate(self, est: Estimate) -> bytes:
         sec, nanosec = divmod(int(est.stamp_ns), 1_000_000_000)
         return (b'\x00\x01\x00\x00' + struct.pack('<iI', sec, nanosec) + self._frame
-                + bytes((self.STATES[est.state],)) + self._pad
-                + self._BODY.pack(0.0, est.y, est.z, *est.cov_yz, est.ttc, est.ttc_std,
+                + bytes((self.STATES[est.state], self.KINDS[est.case])) + self._pad
+                + self._BODY.pack(est.x, est.y, est.z, *est.cov_yz, est.ttc, est.ttc_std,
                                   est.updates, est.windows_since_update))
 
 

@@ -423,7 +423,10 @@ class Estimate:
     carries it (msg_docs/README.md): published for every window, no ball included.
 
     ``state`` is one of :data:`eva_ros.track.tracker.TRACK_STATES` (``'no_ball'``,
-    ``'tracking'``, ``'coasting'``, ``'in_hand'``); ``y``, ``z`` (m, drone frame),
+    ``'tracking'``, ``'coasting'``, ``'in_hand'``); ``case`` what the point is,
+    ``'crossing'`` (of the drone's plane, ``x`` 0) or ``'closest'`` (the closest approach
+    to the drone origin, ``x`` its distance in front), ``''`` without a point; ``x``,
+    ``y``, ``z`` (m, drone frame),
     ``cov_yz`` (m^2, row-major (yy, yz, zy, zz)), ``ttc`` and ``ttc_std`` (s, from
     ``stamp_ns``, the window's end) are NaN when there is no ball or it is in the hand.
     ``updates``: detections taken in by the track (0 without one);
@@ -444,6 +447,8 @@ class Estimate:
     window_index: int
     t_end_us: int
     visible_p: float
+    case: str = ''
+    x: float = math.nan
 
 
 @dataclasses.dataclass
@@ -992,7 +997,8 @@ class Engine:
         est = Estimate(window.stamp_ns, track.state, track.y_m, track.z_m,
                        (float(cov[0, 0]), float(cov[0, 1]), float(cov[1, 0]), float(cov[1, 1])),
                        track.ttc_s, track.ttc_std_s, track.n_updates,
-                       track.windows_since_update, window.index, window.t_end_us, p_visible)
+                       track.windows_since_update, window.index, window.t_end_us, p_visible,
+                       track.case, track.x_m)
         pred = None
         if track.state in PREDICTING:  # not without a track, nor in the hand
             pred = Prediction(window.stamp_ns, track.y_m, track.z_m, track.ttc_s, window.index,

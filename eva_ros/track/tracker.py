@@ -262,7 +262,8 @@ class TrackEstimate:
     """The tracker's output for one window.
 
     ``y_m``, ``z_m``: collision point in base_link (m): on the plane x = 0 for ``case ==
-    'crossing'``, the y and z of the closest approach for ``'closest'`` (its x is not 0);
+    'crossing'``, the y and z of the closest approach for ``'closest'`` (its x is
+    ``x_m``);
     ``ttc_s``: time to collision (s, from the step's ``t_ref_s``; negative just after
     the ball has passed the plane); ``cov_yz`` (2, 2) m^2 and ``ttc_std_s`` their
     uncertainty. NaN (and ``case == ''``) in state ``'no_ball'``.
@@ -282,6 +283,9 @@ class TrackEstimate:
     """Detections taken in by the track (its first included)."""
     windows_since_update: int
     """Steps since the last taken detection (0: updated in this one)."""
+    x_m: float = 0.0
+    """x of the point (m, base_link): 0 for a crossing, the closest approach's (in front
+    of the drone: > 0), NaN without a prediction."""
 
 
 @dataclass
@@ -825,9 +829,9 @@ class BallTracker:
         np.minimum(approach[3], -cfg.min_approach_mps, out=approach[3])
         return flight.crossing(approach, k, cfg.gravity, steps)
 
-    def _collision(self) -> tuple[str, float, float, float, np.ndarray, float]:
-        """(case, y m, z m, t s from the state's time, cov_yz (2, 2) m^2, t std s) of the
-        active track by the label rule (module doc)."""
+    def _collision(self) -> tuple[str, float, float, float, float, np.ndarray, float]:
+        """(case, x m, y m, z m, t s from the state's time, cov_yz (2, 2) m^2, t std s) of
+        the active track by the label rule (module doc); x is 0 for a crossing."""
         cfg = self.config
         k, g = self._k_sigma, cfg.gravity
         pts = self._sigma_points()
@@ -839,9 +843,11 @@ class BallTracker:
             crosses = q[0, 0] <= cfg.horizon_s
             out = q[:3]
             vx_end = -q[3, 0]
+        x_point = 0.0
         if not crosses:
             t, pos = flight.closest(pts, k, g, cfg.horizon_s)
             out = np.vstack((t, pos[1:]))
+            x_point = float(pos[0, 0])
         dev = out[:, 1:] - out[:, :1]  # about the centre point: the reported prediction
         if not crosses:
             dev[0] = _closest_spread(pts, out[0], k, g, cfg.horizon_s)[1:]
@@ -855,7 +861,7 @@ class BallTracker:
         cov_yz = cov[1:, 1:]
         cov_yz[0, 0] += extra
         cov_yz[1, 1] += extra
-        return (CROSSING if crosses else CLOSEST), y0, z0, t0, cov_yz, math.sqrt(var_t)
+        return (CROSSING if crosses else CLOSEST), x_point, y0, z0, t0, cov_yz, math.sqrt(var_t)
 
     def _estimate(self, t_ref: float) -> TrackEstimate:
         state = self.state
@@ -864,11 +870,11 @@ class BallTracker:
             cov = np.full((2, 2), nan)
             cov.flags.writeable = False
             n, since = (0, 0) if state == NO_BALL else (self._n_updates, self._since_update)
-            return TrackEstimate(state, t_ref, nan, nan, nan, cov, nan, '', n, since)
-        case, y, z, t_c, cov, t_std = self._collision()
+            return TrackEstimate(state, t_ref, nan, nan, nan, cov, nan, '', n, since, nan)
+        case, x, y, z, t_c, cov, t_std = self._collision()
         scale = self.config.output_sigma_scale
         if scale != (1.0, 1.0, 1.0):
             cov, t_std = scaled_uncertainty(cov, t_std, scale)
         cov.flags.writeable = False
         return TrackEstimate(state, t_ref, y, z, t_c - (t_ref - self._t), cov, t_std,
-                             case, self._n_updates, self._since_update)
+                             case, self._n_updates, self._since_update, x)

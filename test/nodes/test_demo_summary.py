@@ -64,10 +64,13 @@ def test_a_trackers_rows_carry_its_sds_and_the_summary_its_coverage(capsys):
     # errors 0.1 m in y (SD 0.2: inside), 0.3 m in z (SD 0.2: outside), 50 ms in TTC
     # (SD 0.1 s on two rows, 0.01 s on the other two)
     rows = [(i * 20_000_000, 0.2, 0.1, 0.5 - 0.02 * i + 0.05, 0.1, -0.2, 0.5 - 0.02 * i, 1.0,
-             0.2, 0.2, 0.1 if i < 2 else 0.01, 0.25 * (i + 1)) for i in range(4)]
+             0.2, 0.2, 0.1 if i < 2 else 0.01, 0.25 * (i + 1), 1 if i < 3 else 2)
+            for i in range(4)]
     _print_row(rows[0], None, 1, 0)
     line = capsys.readouterr().out.split()
-    assert line[-3:] == ['200', '200', '100']  # sd y mm, sd z mm, sd ms
+    assert line[-4:] == ['200', '200', '100', 'plane']  # sd y mm, sd z mm, sd ms, point
+    _print_row(rows[3], None, 1, 0)
+    assert capsys.readouterr().out.split()[-1] == 'closest'  # a closest approach
     _summary(rows, FakeTruth(None), FakeListener({}), 'replayed', 'track-evs')
     out = capsys.readouterr().out
     assert ('the truth within one of its predicted SDs (68 % if calibrated), those windows: '
@@ -77,6 +80,8 @@ def test_a_trackers_rows_carry_its_sds_and_the_summary_its_coverage(capsys):
                 if x.strip().endswith(' ms') and 'mm:' in x}
     assert rows_out['500'] == '500 mm: 2 of 4 (50%), 316 mm / 50 ms'
     assert rows_out['1000'] == '1000 mm: 4 of 4 (100%), 316 mm / 50 ms'
+    assert ("points: 3 crossings of the drone's plane, 1 closest approaches (the plane not "
+            'crossed within the horizon)') in out
 
 
 def test_the_paper_models_rows_have_no_sd_columns(capsys):

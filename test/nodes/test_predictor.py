@@ -105,8 +105,10 @@ def test_node_predicts_50hz_over_a_replayed_bag(tmp_path, spawn, probe, models):
 
 # -- a tracker model: a ball detector and the tracker ------------------------------------
 @pytest.mark.parametrize('frame_id', ['', 'b', 'base_link', 'drone1/base_link', 'abcdefgh'])
-@pytest.mark.parametrize('state', ['no_ball', 'tracking', 'coasting', 'in_hand'])
-def test_collision_estimate_bytes_are_what_rosbags_and_rclpy_write(frame_id, state):
+@pytest.mark.parametrize('state, case', [('no_ball', ''), ('tracking', 'crossing'),
+                                         ('tracking', 'closest'), ('coasting', 'crossing'),
+                                         ('in_hand', '')])
+def test_collision_estimate_bytes_are_what_rosbags_and_rclpy_write(frame_id, state, case):
     """EstimateWriter against the two serialisers, over every padding after frame_id."""
     from eva_ros_msgs.msg import CollisionEstimate
     from rclpy.serialization import deserialize_message, serialize_message
@@ -120,27 +122,29 @@ def test_collision_estimate_bytes_are_what_rosbags_and_rclpy_write(frame_id, sta
               (nan, nan, (nan,) * 4, nan, nan, 3, 0) if state == 'in_hand' else
               (-0.25, 1.5, (0.04, 0.01, 0.01, 0.09), 0.18, 0.03, 7, 2))
     y, z, cov, ttc, ttc_std, updates, since = values
+    x = {'': nan, 'crossing': 0.0, 'closest': 0.75}[case]
     est = Estimate(12_340_000_000, state, y, z, cov, ttc, ttc_std, updates, since, 5, 100_000,
-                   0.9)
+                   0.9, case, x)
     ours = EstimateWriter(frame_id).estimate(est)
     store = typestore()
     types = store.types
     cls = types[COLLISION_ESTIMATE]
     code = {'no_ball': cls.NO_BALL, 'tracking': cls.TRACKING, 'coasting': cls.COASTING,
             'in_hand': cls.IN_HAND}[state]
+    kind = {'': cls.NO_POINT, 'crossing': cls.CROSSING, 'closest': cls.CLOSEST_APPROACH}[case]
     msg = cls(header=types['std_msgs/msg/Header'](
                   stamp=types['builtin_interfaces/msg/Time'](sec=12, nanosec=340_000_000),
                   frame_id=frame_id),
-              state=code, point=types['geometry_msgs/msg/Point'](x=0.0, y=y, z=z),
+              state=code, kind=kind, point=types['geometry_msgs/msg/Point'](x=x, y=y, z=z),
               point_covariance=np.array(cov), time_to_collision=ttc,
               time_to_collision_std=ttc_std, updates=updates, windows_since_update=since)
     assert ours == bytes(store.serialize_cdr(msg, COLLISION_ESTIMATE))
     theirs = deserialize_message(ours, CollisionEstimate)
-    assert theirs.state == code and theirs.header.frame_id == frame_id
+    assert theirs.state == code and theirs.kind == kind and theirs.header.frame_id == frame_id
     assert (theirs.header.stamp.sec, theirs.header.stamp.nanosec) == (12, 340_000_000)
     got = [theirs.point.x, theirs.point.y, theirs.point.z, *theirs.point_covariance,
            theirs.time_to_collision, theirs.time_to_collision_std]
-    np.testing.assert_array_equal(got, [0.0, y, z, *cov, ttc, ttc_std])  # NaN == NaN here
+    np.testing.assert_array_equal(got, [x, y, z, *cov, ttc, ttc_std])  # NaN == NaN here
     assert (theirs.updates, theirs.windows_since_update) == (updates, since)
     # rclpy writes the same bytes but for its padding (not zeroed, unlike rosbags and us)
     assert len(serialize_message(theirs)) == len(ours)
@@ -184,6 +188,13 @@ def test_tracker_model_publishes_collision_estimates(tmp_path, spawn, probe):
         assert e.state in (CollisionEstimate.TRACKING, CollisionEstimate.COASTING)
         assert (p.point.x, p.point.y, p.point.z) == (0.0, e.point.y, e.point.z)
         assert e.updates >= 1 and math.isfinite(e.time_to_collision_std)
+    for _, e in estimates:  # what the point is: on the plane, or the closest approach's
+        if e.state in (CollisionEstimate.TRACKING, CollisionEstimate.COASTING):
+            assert e.kind in (CollisionEstimate.CROSSING, CollisionEstimate.CLOSEST_APPROACH)
+            assert (e.point.x == 0.0) == (e.kind == CollisionEstimate.CROSSING)
+            assert math.isfinite(e.point.x)
+        else:
+            assert e.kind == CollisionEstimate.NO_POINT and math.isnan(e.point.x)
     for _, t in ttcs:
         assert t.source == 'evs-detect-50Hz+tracker'
         e = by_stamp[stamp_ns(t)]

@@ -258,6 +258,19 @@ def test_a_ball_moving_away_gets_its_closest_approach():
     assert est.case == 'closest'
     assert est.ttc_s == pytest.approx(0.0, abs=1e-3)  # it only gets further: now
     assert (est.y_m, est.z_m) == pytest.approx((pos[-1, 1], pos[-1, 2]), abs=2e-3)
+    # the point is the ball's, in front of the drone: not on its plane
+    assert est.x_m == pytest.approx(pos[-1, 0], abs=5e-3) and est.x_m > 1.5
+
+
+def test_a_crossing_is_on_the_drones_plane_and_no_point_has_no_x():
+    p0, v0 = (2.0, 0.2, 0.1), (-6.0, 0.0, 1.0)
+    times = np.arange(0.0, 0.1, WINDOW_S)
+    pos, _ = fly(p0, v0, DRAG_K, GRAVITY, times)
+    tracker = BallTracker(TrackerConfig(**EXACT, **FREE))
+    assert math.isnan(tracker.step(-WINDOW_S, None).x_m)  # no_ball
+    for t, p in zip(times, pos, strict=True):
+        est = tracker.step(t, BallDetection(*project(CameraModel(), p)))
+    assert est.case == 'crossing' and est.x_m == 0.0
 
 
 def test_with_the_hand_model_a_first_free_flight_away_from_the_drone_is_not_taken():
@@ -274,7 +287,7 @@ def test_with_the_hand_model_a_first_free_flight_away_from_the_drone_is_not_take
                  for t, p in zip(times, pos, strict=True)]
     assert tracker.hand_probability < TrackerConfig().hand_threshold  # free flight likelier
     assert all(e.state == 'in_hand' and math.isnan(e.ttc_s) and e.case == ''
-               for e in estimates)
+               and math.isnan(e.x_m) for e in estimates)
     assert estimates[-1].n_updates == len(times)
 
 
