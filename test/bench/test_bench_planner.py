@@ -51,10 +51,10 @@ def test_score_known_answers(bench):
     ttcs = {s0: 1.01, s1: 0.75, s3: 0.0}
     cov = np.diag([0.04**2, 0.02**2])  # std 40 mm in y, 20 mm in z
     nan2 = np.full((2, 2), math.nan)
-    est = {s0: (1, 0.11, -0.19, cov, 1.01, 0.005),  # tracking
-           s1: (2, 0.13, -0.16, cov, 0.75, 0.06),  # coasting
-           s2: (0, math.nan, math.nan, nan2, math.nan, math.nan),  # no ball
-           s3: (1, 0.0, 0.0, cov, 0.0, 0.1)}
+    est = {s0: (1, 0.11, -0.19, cov, 1.01, 0.005, False),  # tracking, a crossing
+           s1: (2, 0.13, -0.16, cov, 0.75, 0.06, True),  # coasting, a closest approach
+           s2: (0, math.nan, math.nan, nan2, math.nan, math.nan, False),  # no ball
+           s3: (1, 0.0, 0.0, cov, 0.0, 0.1, False)}
     r = bench.Throw('t', 'inside', 'm')
     bench.score(r, FakeTruth(), points, ttcs, est)
     assert r.all_windows == 4  # s3 arrived but lies after the collision: not scored
@@ -74,6 +74,7 @@ def test_score_known_answers(bench):
     assert list(r.in_ttc) == [False, True, False]
     np.testing.assert_allclose(r.sd_m[:2], [0.04, 0.04])  # the larger axis: y's 40 mm
     assert math.isnan(r.sd_m[2])
+    assert list(r.closest) == [False, True, False]
 
 
 def test_trust_table_keeps_the_confident_predictions(bench):
