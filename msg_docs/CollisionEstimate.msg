@@ -13,7 +13,7 @@ uint8 state                     # one of the four above
 
 uint8 NO_POINT=0                # no point (states NO_BALL and IN_HAND)
 uint8 CROSSING=1                # point is where the predicted flight crosses the drone's plane: x = 0
-uint8 CLOSEST_APPROACH=2        # the predicted flight does not cross the plane within the tracker's horizon (a ball receding, a slow lob, one flying past): point is its closest approach to the drone origin, x its distance in front (> 0)
+uint8 CLOSEST_APPROACH=2        # the predicted flight does not cross the plane within the tracker's horizon (a ball receding, a slow lob, one flying past): point is its closest approach to the drone origin, x > 0 in front of the drone
 uint8 kind                      # one of the three above: what point is
 
 geometry_msgs/Point point       # collision point estimate in frame_id, m, REP 103: x = 0 for CROSSING (the plane of the drone), the closest approach's x for CLOSEST_APPROACH, y left, z up

@@ -223,9 +223,9 @@ def refine(events: np.ndarray, detection: BallDetection, width: int, height: int
     cfg = config or RefineConfig()
     half = cfg.roi_radii * max(float(detection.r), cfg.min_radius_px) + cfg.roi_margin_px
     ev = events if events.flags.c_contiguous else np.ascontiguousarray(events)
-    cx, cy, minor_var, major_var, n = _cloud(ev['x'], ev['y'], ev['p'], float(detection.u),
-                                  float(detection.v), half, cfg.iterations, cfg.box_sd,
-                                  cfg.min_box_px, cfg.min_events, cfg.max_events)
+    cx, cy, minor_var, major_var, n = _cloud(
+        ev['x'], ev['y'], ev['p'], float(detection.u), float(detection.v), half,
+        cfg.iterations, cfg.box_sd, cfg.min_box_px, cfg.min_events, cfg.max_events)
     if n < max(cfg.min_events, 2):
         return None
     c = (cx, cy)
