@@ -75,8 +75,8 @@ class RefineConfig:
     """Added to ``radius_per_sd`` per unit of (1 - roundness), roundness = SD across /
     SD along the cloud's long axis: 1.64 at the sweeps' typical 0.68. Both fitted
     (least absolute deviations of radius / SD on roundness) on the train split's 1338
-    windows clear of the border, the true ball image as the start; 0 and 1.64: the
-    constant ratio of before (on val's refined detections the radius' median error
+    windows clear of the border, the true ball image as the start
+    (tools/fit_refine_radius.py); 0 and 1.64: the constant ratio of before (on val's refined detections the radius' median error
     4.4 -> 2.9 %, p90 10 -> 8 %)."""
     sigma_uv_px: float = 1.5
     sigma_r_rel: float = 0.05
