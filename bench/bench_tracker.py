@@ -4,7 +4,8 @@ collision prediction with its covariance through 15 sigma points), one thread.
 The windows: 200 seeded throws from 2-4 m aimed within 0.5 m of the drone centre
 (0.35-0.8 s of flight, drag of the simulator's ball), 20 ms windows from release to
 0.1 s past the plane, detections with 1 px / 0.5 px noise while the ball is whole in
-the image. The detections are made first; only the steps are timed. Prints the median,
+the image, each with its image velocity (5 px/s of noise: the refinement's motion fit).
+The detections are made first; only the steps are timed. Prints the median,
 p99 and mean per window, split by what the window needed. Target: <= 0.2 ms per window
 (median) on one core.
 
@@ -49,15 +50,21 @@ def _throws(n: int, cam: CameraModel, config: TrackerConfig):
         tc = float(crossing(s, config.drag_k, config.gravity, 8)[0, 0])
         seq = []
         for t in np.arange(0.0, tc + 0.1, WINDOW_S):
-            p = propagate(s, float(t), config.drag_k, config.gravity, max_step=0.005)[:3, 0]
+            state = propagate(s, float(t), config.drag_k, config.gravity, max_step=0.005)
+            p, vel = state[:3, 0], state[3:, 0]
             x, y, z = rot_t @ (p - origin)
+            dx, dy, dz = rot_t @ vel
             det = None
             if z > 0.05:
                 r = 0.5 * (cam.fx + cam.fy) * config.ball_radius_m / z
                 u, v = cam.fx * x / z + cam.cx, cam.fy * y / z + cam.cy
+                # the image velocity, as the refinement measures it (5 px/s of noise)
+                du, dv = cam.fx * (dx - x * dz / z) / z, cam.fy * (dy - y * dz / z) / z
                 if r < 40 and r < u < cam.width - r and r < v < cam.height - r:
                     det = BallDetection(u + rng.normal(), v + rng.normal(),
-                                        r + rng.normal(0.0, 0.5))
+                                        r + rng.normal(0.0, 0.5), 1.0, 1.0, 0.5,
+                                        du + rng.normal(0.0, 5.0), dv + rng.normal(0.0, 5.0),
+                                        5.0)
             seq.append((float(t), det))
         out.append(seq)
     return out

@@ -61,12 +61,15 @@ def recording_events(path: str) -> np.ndarray:
 
 
 def refined_outputs(cache, rows: np.ndarray, outputs: np.ndarray,
-                    threshold: float = DETECT_THRESHOLD, config=None) -> np.ndarray:
+                    threshold: float = DETECT_THRESHOLD, config=None,
+                    motion: bool = False) -> np.ndarray:
     """Detector ``outputs`` (N, 7) of cache ``rows`` with every detection (visible_p >=
     ``threshold``, finite) refined on its window's events at full resolution
     (:func:`eva_ros.track.refine.refine`; the events read back from each recording's bag,
     the manifest's ``path``): centre, radius and their SDs replaced, visible_p set to 0
-    where the refinement finds no ball. The node does the same on the live window.
+    where the refinement finds no ball. The node does the same on the live window. With
+    ``motion``: (N, 10), three more columns, the image velocity (du, dv px/s) and its SD
+    of every refined detection that has one (NaN elsewhere).
 
     Raises:
         BagError: a recording's bag cannot be read.
@@ -78,6 +81,8 @@ def refined_outputs(cache, rows: np.ndarray, outputs: np.ndarray,
     rows = np.asarray(rows, np.int64)
     out = np.array(outputs, np.float64, copy=True)
     det = (out[:, 0] >= threshold) & np.isfinite(out).all(axis=1)
+    if motion:
+        out = np.hstack((out, np.full((len(out), 3), np.nan)))
     rec = np.asarray(cache.recording)[rows]
     win = np.asarray(cache.window)[rows]
     w_us = int(cache.params.window_us)
@@ -97,8 +102,10 @@ def refined_outputs(cache, rows: np.ndarray, outputs: np.ndarray,
             if found is None:
                 out[i, 0] = 0.0
             else:
-                out[i, 1:] = (found.u, found.v, found.r, found.sigma_u, found.sigma_v,
-                              found.sigma_r)
+                out[i, 1:7] = (found.u, found.v, found.r, found.sigma_u, found.sigma_v,
+                               found.sigma_r)
+                if motion and found.du is not None:
+                    out[i, 7:] = found.du, found.dv, found.sigma_d
     return out
 
 
@@ -107,11 +114,12 @@ def detections(pred, cache, threshold: float = DETECT_THRESHOLD, refine: bool = 
     """The detections of a loaded ball detector ``pred`` as a function of cache rows (M,)
     to (M, 7) outputs, as the node makes them: :func:`detector_outputs` on ``inputs`` (the
     same windows through the detector's own RGB pairing; default ``cache``), then, with
-    ``refine``, :func:`refined_outputs` on ``cache``'s windows at ``threshold``."""
+    ``refine``, :func:`refined_outputs` on ``cache``'s windows at ``threshold``, with the
+    image velocities (M, 10)."""
     source = cache if inputs is None else inputs
 
     def detect(rows: np.ndarray) -> np.ndarray:
         out = detector_outputs(pred, source, rows)
-        return refined_outputs(cache, rows, out, threshold) if refine else out
+        return refined_outputs(cache, rows, out, threshold, motion=True) if refine else out
 
     return detect

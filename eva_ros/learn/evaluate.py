@@ -552,7 +552,8 @@ class TrackResult:
 
 
 DetectFn = Callable[[np.ndarray], np.ndarray]
-"""Detections of cache rows (M,) as (M, 7) decoded detector outputs (DETECT_OUTPUTS)."""
+"""Detections of cache rows (M,) as (M, 7) decoded detector outputs (DETECT_OUTPUTS),
+or (M, 10) with the refinement's image velocity (du, dv, its SD; NaN: none)."""
 
 
 def track_cache(cache, rows: np.ndarray, detect: DetectFn, prior: Sequence[float],
@@ -565,7 +566,8 @@ def track_cache(cache, rows: np.ndarray, detect: DetectFn, prior: Sequence[float
     :meth:`~eva_ros.track.camera.CameraModel.from_meta` of the recording's metadata):
     ``step(t_mid, detection or None, t_end)`` (s; the window's middle and end), the
     detection being ``detect``'s output for the window when its visible_p >= ``threshold``
-    and its values are finite. Windows without a track get ``prior`` (y m, z m, TTC s).
+    and its first 7 values are finite (its image velocity where the 3 more are). Windows
+    without a track get ``prior`` (y m, z m, TTC s).
     ``sensor`` (width, height) px: the detector's sensor, checked against each camera.
 
     Raises:
@@ -589,9 +591,9 @@ def track_cache(cache, rows: np.ndarray, detect: DetectFn, prior: Sequence[float
                               f'{cam.width}x{cam.height} event camera, the detector was trained '
                               f'on {sensor[0]}x{sensor[1]}')
     outputs = np.asarray(detect(all_rows), np.float64)
-    if outputs.shape != (len(all_rows), 7):
+    if outputs.shape not in ((len(all_rows), 7), (len(all_rows), 10)):
         raise ConfigError(f'detections of {len(all_rows)} windows must have shape '
-                          f'({len(all_rows)}, 7), got {outputs.shape}')
+                          f'({len(all_rows)}, 7) or ({len(all_rows)}, 10), got {outputs.shape}')
     m = len(all_rows)
     pred = np.tile(np.asarray(prior, np.float64), (m, 1))
     cov, std = np.full((m, 2, 2), np.nan), np.full(m, np.nan)
@@ -607,8 +609,9 @@ def track_cache(cache, rows: np.ndarray, detect: DetectFn, prior: Sequence[float
         for t in t_end:
             o = outputs[i]
             det = None
-            if o[0] >= threshold and np.isfinite(o).all():
-                det = BallDetection(*(float(v) for v in o[1:7]))
+            if o[0] >= threshold and np.isfinite(o[:7]).all():
+                rate = o[7:10] if len(o) > 7 and np.isfinite(o[7:10]).all() else ()
+                det = BallDetection(*(float(v) for v in o[1:7]), *(float(v) for v in rate))
                 detected[i] = True
             est = tracker.step(t - half_s, det, t)
             if est.state in PREDICTING and math.isfinite(est.y_m + est.z_m + est.ttc_s):

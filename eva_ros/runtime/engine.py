@@ -678,6 +678,7 @@ class Engine:
                 ring['x'] = np.round(cam.cx + 10.0 * np.cos(angle)).astype(ring['x'].dtype)
                 ring['y'] = np.round(cam.cy + 10.0 * np.sin(angle)).astype(ring['y'].dtype)
                 ring['p'] = np.arange(ring.size) % 2
+                ring['t'] = np.arange(ring.size) * 300  # over the window: the motion fit too
                 refine(ring, BallDetection(cam.cx, cam.cy, 10.0), cam.width, cam.height,
                        self.refine_config)
         return time.monotonic() - start

@@ -21,6 +21,16 @@ leaves. So, in a box around the detection:
   falls from 1.71 at roundness 0.55 to 1.45-1.48 above 0.9; a constant 1.64 read the
   round clouds 11 % too large on median, the depth as much too short).
 
+- **image velocity** (``motion``): the ball's events lie on its edge at every instant,
+  a circle whose centre moves and whose radius grows through the window. Fitted to the
+  events near the refined ball (robust Gauss-Newton, :func:`_motion`), its centre's
+  velocity is the ball's image velocity at the window's middle, ``(du, dv)`` px/s:
+  measured on val against the Vicon poses to ~5 px/s (median 2-D error; the image
+  speeds ~400 px/s), where the centres of two windows 20 ms apart differ by their
+  noise, ~1.5 px, ~100 px/s. Its standard deviation ``motion_sigma_pxps`` plus
+  ``motion_sigma_rel`` of the speed (chosen on val and the calibration set by the
+  tracker's errors, docs/tracker.md). The radius' own rate is fitted too, not used.
+
 The box starts at ``roi_radii`` detector radii (plus a margin) around the detector's
 centre, then shrinks to ``box_sd`` standard deviations of the cloud around each new
 centre (``iterations`` times): noise events and hot pixels far from the ball drop out.
@@ -76,11 +86,25 @@ class RefineConfig:
     SD along the cloud's long axis: 1.64 at the sweeps' typical 0.68. Both fitted
     (least absolute deviations of radius / SD on roundness) on the train split's 1338
     windows clear of the border, the true ball image as the start
-    (tools/fit_refine_radius.py); 0 and 1.64: the constant ratio of before (on val's refined detections the radius' median error
-    4.4 -> 2.9 %, p90 10 -> 8 %)."""
+    (tools/fit_refine_radius.py); 0 and 1.64: the constant ratio of before (on val's
+    refined detections the radius' median error 4.4 -> 2.9 %, p90 10 -> 8 %)."""
     sigma_uv_px: float = 1.5
     sigma_r_rel: float = 0.05
     min_sigma_r_px: float = 0.2
+    motion: bool = True
+    """Also measure the centre's image velocity in the window (:func:`refine`'s motion
+    fit); False: centre and radius only."""
+    motion_box_radii: float = 3.0
+    """The motion fit's box: half-size ``motion_box_radii`` radii (plus
+    ``roi_margin_px`` / 2) around the refined centre."""
+    motion_max_events: int = 2000
+    motion_iterations: int = 8
+    motion_min_events: int = 30
+    motion_sigma_pxps: float = 3.0
+    motion_sigma_rel: float = 0.005
+    """Standard deviation of the image velocity, each axis: ``motion_sigma_pxps`` px/s
+    plus ``motion_sigma_rel`` of the speed (times ``border_sigma_factor`` near the
+    border, as the centre's)."""
     border_drop_radii: float = 1.5
     border_soft_radii: float = 3.5
     border_sigma_factor: float = 3.0
@@ -102,7 +126,17 @@ class RefineConfig:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise ConfigError(f'{name} {value!r} must be a non-negative number')
-        for name in ('iterations', 'min_events', 'max_events'):
+        for name in ('motion_box_radii', 'motion_sigma_pxps'):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ConfigError(f'{name} {value!r} must be a positive number')
+        rel = self.motion_sigma_rel
+        if not (isinstance(rel, int | float) and math.isfinite(rel) and rel >= 0):
+            raise ConfigError(f'motion_sigma_rel {rel!r} must be a non-negative number')
+        if not isinstance(self.motion, bool):
+            raise ConfigError(f'motion {self.motion!r} must be True or False')
+        for name in ('iterations', 'min_events', 'max_events', 'motion_max_events',
+                     'motion_iterations', 'motion_min_events'):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ConfigError(f'{name} {value!r} must be an integer >= 1')
@@ -214,6 +248,104 @@ def _cloud(ex: np.ndarray, ey: np.ndarray, ep: np.ndarray, cx: float, cy: float,
     return cx, cy, 0.5 * (a + d) - root, 0.5 * (a + d) + root, m
 
 
+@numba.njit(cache=True, nogil=True)
+def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """x with a x = b (a small square system; Gaussian elimination, partial pivoting;
+    numba's np.linalg needs scipy)."""
+    n = b.size
+    m = a.copy()
+    v = b.copy()
+    for k in range(n):
+        p = k
+        for i in range(k + 1, n):
+            if abs(m[i, k]) > abs(m[p, k]):
+                p = i
+        if p != k:
+            for j in range(n):
+                m[k, j], m[p, j] = m[p, j], m[k, j]
+            v[k], v[p] = v[p], v[k]
+        for i in range(k + 1, n):
+            f = m[i, k] / m[k, k]
+            for j in range(k, n):
+                m[i, j] -= f * m[k, j]
+            v[i] -= f * v[k]
+    x = np.zeros(n)
+    for i in range(n - 1, -1, -1):
+        acc = v[i]
+        for j in range(i + 1, n):
+            acc -= m[i, j] * x[j]
+        x[i] = acc / m[i, i]
+    return x
+
+
+@numba.njit(cache=True, nogil=True)
+def _motion(ex: np.ndarray, ey: np.ndarray, et: np.ndarray, cx: float, cy: float,
+            r: float, half: float, max_events: int, iterations: int,
+            min_events: int) -> tuple[float, float, int]:
+    """The space-time circle of one window's events: a ball's events lie on its edge, at
+    every instant t of the window a circle of centre (cx + du t, cy + dv t) and radius
+    r + dr t (t in ms from the middle of the events' span). Fitted to the events in the
+    box (``half`` px around (cx, cy), every k-th to ``max_events``) by Gauss-Newton on
+    the distances to the circle, robust (Huber weights at 1.5 scales, none beyond 4;
+    the scale 1.4826 MAD + 0.3 px), from (cx, cy, r, still). (du, dv) px/ms and the
+    events used; NaN with fewer than ``min_events``."""
+    n_all = ex.size
+    sel = np.empty(n_all, np.int64)
+    m = 0
+    for i in range(n_all):
+        if abs(ex[i] - cx) < half and abs(ey[i] - cy) < half:
+            sel[m] = i
+            m += 1
+    step = max(1, -(-m // max_events))
+    sel = sel[:m:step].copy()
+    m = sel.size
+    if m < min_events:
+        return np.nan, np.nan, m
+    px = np.empty(m)
+    py = np.empty(m)
+    tt = np.empty(m)
+    t_lo, t_hi = np.inf, -np.inf
+    for j in range(m):
+        i = sel[j]
+        px[j], py[j], tt[j] = float(ex[i]), float(ey[i]), float(et[i])
+        t_lo, t_hi = min(t_lo, tt[j]), max(t_hi, tt[j])
+    mid = 0.5 * (t_lo + t_hi)
+    for j in range(m):
+        tt[j] = (tt[j] - mid) * 1e-3  # us -> ms
+    th = np.array([cx, cy, 0.0, 0.0, r, 0.0])
+    res = np.empty(m)
+    jac = np.empty(6)
+    for _ in range(iterations):
+        for j in range(m):
+            dx = px[j] - th[0] - th[2] * tt[j]
+            dy = py[j] - th[1] - th[3] * tt[j]
+            res[j] = math.sqrt(dx * dx + dy * dy) - th[4] - th[5] * tt[j]
+        scale = 1.4826 * np.median(np.abs(res)) + 0.3
+        a = np.zeros((6, 6))
+        b = np.zeros(6)
+        for j in range(m):
+            e = abs(res[j])
+            if e > 4.0 * scale:
+                continue
+            w = 1.0 if e <= 1.5 * scale else 1.5 * scale / e
+            dx = px[j] - th[0] - th[2] * tt[j]
+            dy = py[j] - th[1] - th[3] * tt[j]
+            d = math.sqrt(dx * dx + dy * dy) + 1e-9
+            jac[0], jac[1] = -dx / d, -dy / d
+            jac[2], jac[3] = jac[0] * tt[j], jac[1] * tt[j]
+            jac[4], jac[5] = -1.0, -tt[j]
+            for k in range(6):
+                b[k] -= w * jac[k] * res[j]
+                for q in range(6):
+                    a[k, q] += w * jac[k] * jac[q]
+        for k in range(6):
+            a[k, k] += 1e-6
+        th = th + _solve(a, b)
+    if not (math.isfinite(th[2]) and math.isfinite(th[3])):
+        return np.nan, np.nan, m
+    return th[2], th[3], m
+
+
 def refine(events: np.ndarray, detection: BallDetection, width: int, height: int,
            config: RefineConfig | None = None) -> BallDetection | None:
     """The ball of ``detection`` measured on the window's ``events`` (EVENT_DTYPE: x, y
@@ -239,5 +371,14 @@ def refine(events: np.ndarray, detection: BallDetection, width: int, height: int
         return None
     k = 1.0 if border >= cfg.border_soft_radii else cfg.border_sigma_factor
     s_uv = cfg.sigma_uv_px * k
-    return BallDetection(float(c[0]), float(c[1]), r, s_uv, s_uv,
-                         max(cfg.sigma_r_rel * r, cfg.min_sigma_r_px) * k)
+    s_r = max(cfg.sigma_r_rel * r, cfg.min_sigma_r_px) * k
+    if cfg.motion:
+        du, dv, m = _motion(ev['x'], ev['y'], ev['t'], float(c[0]), float(c[1]), r,
+                            cfg.motion_box_radii * r + 0.5 * cfg.roi_margin_px,
+                            cfg.motion_max_events, cfg.motion_iterations,
+                            cfg.motion_min_events)
+        if m >= cfg.motion_min_events and math.isfinite(du + dv):
+            du, dv = 1e3 * du, 1e3 * dv  # px/ms -> px/s
+            s_d = (cfg.motion_sigma_pxps + cfg.motion_sigma_rel * math.hypot(du, dv)) * k
+            return BallDetection(float(c[0]), float(c[1]), r, s_uv, s_uv, s_r, du, dv, s_d)
+    return BallDetection(float(c[0]), float(c[1]), r, s_uv, s_uv, s_r)

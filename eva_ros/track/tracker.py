@@ -23,7 +23,13 @@ counted from). Depth comes from size; the rate of expansion of r informs the vel
 along the line of sight, hence the TTC. Updates are gated (a detection whose squared
 Mahalanobis distance, 3 dof, exceeds ``gate_chi2`` under every model is rejected and
 counted) and iterated (relinearised at their own result while that matters: precise
-detections after a new track's vague prior).
+detections after a new track's vague prior). A detection may also carry the centre's
+image velocity ``(du, dv)`` px/s, measured on the window's own events
+(:func:`eva_ros.track.refine.refine`'s motion fit): once the centre and radius are taken
+in, each model is corrected again by it, the time derivative of the projection
+(``du = fx (dX Z - X dZ) / Z^2``, the same for v), an EKF update gated at
+``motion_gate_chi2`` (``use_motion``). From centres alone, the lateral velocity is a
+difference of pixel noise over 20 ms; from the window's events it is a few px/s.
 
 **The thrower's hand**: before the release the ball is carried and accelerated by the
 hand, which free flight cannot explain. Beside the free flight runs a second model, the
@@ -150,6 +156,12 @@ class TrackerConfig:
     """Prior spread (m/s) of a new track's velocity, each axis."""
     gate_chi2: float = 16.27
     """Gate on the squared Mahalanobis distance of a detection (3 dof; 16.27: p = 0.999)."""
+    use_motion: bool = True
+    """Take in a detection's image velocity (``BallDetection.du``, ``dv``) where it has
+    one: a second update after its centre and radius, of each model."""
+    motion_gate_chi2: float = 13.82
+    """Gate of that update (2 dof; 13.82: p = 0.999): an image velocity the track
+    cannot have is left out (the centre and radius stay taken in)."""
     max_rejects: int = 3
     """Gated-out detections in a row that end a track (the last one starts a new one)."""
     max_coast_s: float = 1.0
@@ -170,7 +182,7 @@ class TrackerConfig:
     """Flight time (s) per RK4 step of the crossing (1 to 8 steps: errors < 0.15 mm and
     0.03 ms on flights of up to 1 s, test/track/test_flight.py)."""
 
-    output_sigma_scale: tuple[float, float, float] = (0.38, 0.51, 0.52)
+    output_sigma_scale: tuple[float, float, float] = (0.73, 0.64, 0.63)
     """Factors on the reported standard deviations of y, z and TTC (the collision
     point's covariance scaled as diag(sy, sz) C diag(sy, sz)): a calibration, fitted on
     held-out throws (the val split and a calibration set of 60 more throws in the same
@@ -219,7 +231,8 @@ class TrackerConfig:
                 isinstance(v, int | float) and math.isfinite(v) and v > 0 for v in scale)):
             raise ConfigError(f'output_sigma_scale {scale!r} must be three positive numbers')
         positive = ('ball_radius_m', 'sigma_uv_px', 'sigma_r_px', 'init_speed_std_mps',
-                    'gate_chi2', 'max_coast_s', 'max_position_std_m', 'horizon_s',
+                    'gate_chi2', 'motion_gate_chi2', 'max_coast_s', 'max_position_std_m',
+                    'horizon_s',
                     'min_approach_mps', 'crossing_step_s', 'gravity', 'drag_noise_s')
         for name in positive:
             value = getattr(self, name)
@@ -247,7 +260,9 @@ class TrackerConfig:
 class BallDetection:
     """The ball in one window: centre (u, v) and apparent radius r, sensor px (full
     resolution, sub-pixel), each with a standard deviation (px; None: the tracker's
-    defaults ``sigma_uv_px``, ``sigma_r_px``)."""
+    defaults ``sigma_uv_px``, ``sigma_r_px``); optionally the centre's image velocity
+    (``du``, ``dv`` px/s at the detection's time, standard deviation ``sigma_d`` px/s on
+    each axis; None: not measured)."""
 
     u: float
     v: float
@@ -255,6 +270,9 @@ class BallDetection:
     sigma_u: float | None = None
     sigma_v: float | None = None
     sigma_r: float | None = None
+    du: float | None = None
+    dv: float | None = None
+    sigma_d: float | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -308,6 +326,8 @@ class TrackerStats:
     """Position covariance beyond ``max_position_std_m``."""
     ended_rejects: int = 0
     """``max_rejects`` gated-out detections in a row."""
+    motion_rejected: int = 0
+    """Image velocities of taken detections gated out (``motion_gate_chi2``), per model."""
     resets: int = 0
     """Tracks dropped by :meth:`BallTracker.reset`."""
     restarts: int = 0
@@ -498,6 +518,7 @@ class BallTracker:
         if not math.isfinite(t_ref):
             raise WindowError(f'reference time {t_ref_s!r} s is not finite')
         z, sig = self._measurement(detection)
+        motion = self._motion_measurement(detection) if z is not None else None
         st = self._stats
         st.windows += 1
         if self._last_t is not None and t_s < self._last_t:
@@ -514,7 +535,7 @@ class BallTracker:
             self._predict(t_s)
             self._since_update += 1
             if z is not None and sig is not None:
-                used = self._update(z, sig)
+                used = self._update(z, sig, motion)
                 if used:
                     self._since_update = 0
                     self._n_updates += 1
@@ -661,6 +682,61 @@ class BallTracker:
         self._x = np.array(_rk4(x, dt, k, g))
         self._p = phi @ self._p @ phi.T + q
 
+    def _motion_measurement(self, det: BallDetection | None
+                            ) -> tuple[np.ndarray, float] | None:
+        """(du, dv) px/s and its SD of ``det``; None without one (or ``use_motion`` off)."""
+        if det is None or det.du is None or det.dv is None or not self.config.use_motion:
+            return None
+        rate = np.array([float(det.du), float(det.dv)])
+        sd = self.config.sigma_uv_px if det.sigma_d is None else float(det.sigma_d)
+        if not (np.isfinite(rate).all() and math.isfinite(sd)):
+            raise WindowError(f'detection {det!r} has a non-finite image velocity')
+        if not sd > 0:
+            raise WindowError(f'detection image velocity SD {sd!r} px/s must be positive')
+        return rate, sd
+
+    def _observe_motion(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """h (2,) = (du, dv) px/s of the centre of a ball of state x (base_link: m, m/s)
+        and dh/dx (2, 6); None for a ball (nearly) on or behind the camera's plane."""
+        cam = self.camera
+        px, py, depth = (self._rot_t @ (x[:3] - self._origin)).tolist()
+        if depth < _MIN_DEPTH_M:
+            return None
+        vx, vy, vz = (self._rot_t @ x[3:]).tolist()
+        iz = 1.0 / depth
+        fx, fy = cam.fx, cam.fy
+        h = np.array([fx * (vx - px * vz * iz) * iz, fy * (vy - py * vz * iz) * iz])
+        # d/d(X, Y, Z) and d/d(vX, vY, vZ) in the optical frame
+        d_pos = np.array([[-fx * vz * iz * iz, 0.0, fx * iz * iz * (2.0 * px * vz * iz - vx)],
+                          [0.0, -fy * vz * iz * iz, fy * iz * iz * (2.0 * py * vz * iz - vy)]])
+        d_vel = np.array([[fx * iz, 0.0, -fx * px * iz * iz],
+                          [0.0, fy * iz, -fy * py * iz * iz]])
+        return h, np.hstack((d_pos @ self._rot_t, d_vel @ self._rot_t))
+
+    def _correct_motion(self, x: np.ndarray, p: np.ndarray, rate: np.ndarray, sd: float
+                        ) -> tuple[np.ndarray, np.ndarray]:
+        """EKF correction of (x, p) by an image velocity; (x, p) unchanged when the ball
+        cannot be projected or the innovation is beyond ``motion_gate_chi2``."""
+        obs = self._observe_motion(x)
+        if obs is None:
+            return x, p
+        h, jac = obs
+        pht = p @ jac.T  # (6, 2)
+        s_mat = jac @ pht
+        s_mat[0, 0] += sd * sd
+        s_mat[1, 1] += sd * sd
+        det = s_mat[0, 0] * s_mat[1, 1] - s_mat[0, 1] * s_mat[1, 0]
+        if not det > 0:
+            return x, p
+        s_inv = np.array([[s_mat[1, 1], -s_mat[0, 1]], [-s_mat[1, 0], s_mat[0, 0]]]) / det
+        nu = rate - h
+        if float(nu @ s_inv @ nu) > self.config.motion_gate_chi2:
+            self._stats.motion_rejected += 1
+            return x, p
+        gain = pht @ s_inv
+        p_new = p - gain @ pht.T
+        return x + gain @ nu, 0.5 * (p_new + p_new.T)
+
     def _observe(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray, float] | None:
         """h (3,) = (u, v, r) px of a ball at pos (base_link, m), dh/dpos (3, 3) and its
         depth Z (m); None for a ball (nearly) on or behind the camera's plane."""
@@ -677,11 +753,21 @@ class BallTracker:
                          [0.0, 0.0, -r * iz]])
         return both[0], both[1:] @ self._rot_t, depth
 
-    def _update(self, z: np.ndarray, sig: np.ndarray) -> bool:
+    def _update(self, z: np.ndarray, sig: np.ndarray,
+                motion: tuple[np.ndarray, float] | None = None) -> bool:
         """Gated update of the free flight (and of the hand, while it is modelled); True
         if the detection was taken in. With the hand: the detection is gated out only
         when both models gate it out; each model is corrected, and the hand's
-        probability follows the two innovations' likelihoods."""
+        probability follows the two innovations' likelihoods. Then ``motion`` (the
+        detection's image velocity and its SD), when given, corrects each model again."""
+        used = self._update_position(z, sig)
+        if used and motion is not None:
+            self._x, self._p = self._correct_motion(self._x, self._p, *motion)
+            if self._mu_h > 0.0:
+                self._xh, self._ph = self._correct_motion(self._xh, self._ph, *motion)
+        return used
+
+    def _update_position(self, z: np.ndarray, sig: np.ndarray) -> bool:
         gate = self.config.gate_chi2
         if self._mu_h <= 0.0:
             out = self._correct(self._x, self._p, z, sig, gate)

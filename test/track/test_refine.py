@@ -115,7 +115,42 @@ def test_one_polarity_only_takes_one_centroid():
                                           ('border_drop_radii', -1.0), ('iterations', 0),
                                           ('min_events', 2.5), ('radius_per_sd', -1.0),
                                           ('radius_per_sd_slope', -1.5),
-                                          ('radius_per_sd_slope', math.inf)])
+                                          ('radius_per_sd_slope', math.inf),
+                                          ('motion_sigma_pxps', 0.0),
+                                          ('motion_sigma_rel', -0.1),
+                                          ('motion_iterations', 0), ('motion', 1)])
 def test_config_errors_name_the_value(field, value):
     with pytest.raises(ConfigError, match=field):
         dataclasses.replace(RefineConfig(), **{field: value}).validate()
+
+
+@pytest.mark.parametrize('velocity', [(12.0, 0.0), (0.0, -9.0), (6.0, 6.0)])
+def test_the_image_velocity_from_the_windows_events(velocity):
+    # ball_events moves the centre by ``velocity`` px over the 20 ms window
+    ev = ball_events((150.3, 170.6), velocity, 12.0, 0, 20_000, 6000, blur_px=1.0)
+    found = refine(ev, BallDetection(153.0, 168.0, 10.0), 320, 320)
+    assert found is not None and found.du is not None and found.dv is not None
+    true = np.asarray(velocity) / 0.02  # px/s
+    assert math.hypot(found.du - true[0], found.dv - true[1]) < 0.03 * np.hypot(*true) + 5.0
+    cfg = RefineConfig()
+    assert found.sigma_d == pytest.approx(
+        cfg.motion_sigma_pxps + cfg.motion_sigma_rel * math.hypot(found.du, found.dv))
+    # without the motion fit: centre and radius only, the same
+    plain = refine(ev, BallDetection(153.0, 168.0, 10.0), 320, 320,
+                   dataclasses.replace(cfg, motion=False))
+    assert plain is not None and plain.du is None and plain.sigma_d is None
+    assert (plain.u, plain.v, plain.r) == (found.u, found.v, found.r)
+
+
+def test_a_ball_coming_straight_at_the_camera_has_no_image_velocity():
+    ev = ring_events((150.0, 140.0), 16.0, 1.0, 0, 20_000, 6000, blur_px=1.0)
+    found = refine(ev, BallDetection(152.0, 139.0, 14.0), 320, 320)
+    assert found is not None and found.du is not None
+    assert math.hypot(found.du, found.dv) < 10.0  # px/s: the edge only grows
+
+
+def test_too_few_events_for_the_motion_fit_keep_the_detection():
+    ev = ball_events((160.0, 160.0), (5.0, 0.0), 10.0, 0, 20_000, 20)
+    cfg = dataclasses.replace(RefineConfig(), motion_min_events=40)
+    found = refine(ev, BallDetection(160.0, 160.0, 10.0), 320, 320, cfg)
+    assert found is not None and found.du is None

@@ -605,3 +605,61 @@ def test_the_aim_narrows_a_lob_that_leaves_the_view(hand):
     assert base.aim_std_m == 0.75  # the default
     assert aimed[0] < 0.85 * without[0] and aimed[1] < 0.9 * without[1]
 
+
+
+def _image_velocity(cam, p0, v0, t, dt=1e-4):
+    """(du, dv) px/s of the ball's centre at t (central differences of the flight)."""
+    (pa, pb), _ = fly(p0, v0, DRAG_K, GRAVITY, np.array([t - dt, t + dt]))
+    (ua, va, _), (ub, vb, _) = project(cam, pa), project(cam, pb)
+    return (ub - ua) / (2 * dt), (vb - va) / (2 * dt)
+
+
+def test_an_image_velocity_measured_in_the_window_sharpens_the_velocity():
+    # Four noisy detections of a throw: from the centres alone the lateral velocity is
+    # a difference of 1 px noise over 20 ms; a detection's own image velocity (5 px/s
+    # here) gives it at once. Same draws with and without it.
+    cam = CameraModel()
+    p0, v0 = (2.5, 0.4, 0.1), (-6.0, -0.8, 1.2)
+    times = np.arange(0.0, 0.08, WINDOW_S)
+    pos, vel = fly(p0, v0, DRAG_K, GRAVITY, times)
+    errors = {}
+    for motion in (False, True):
+        rng = np.random.default_rng(7)
+        tracker = BallTracker(TrackerConfig(sigma_uv_px=1.0, sigma_r_px=0.2, **FREE))
+        for t, p in zip(times, pos, strict=True):
+            u, v, r = project(cam, p)
+            du, dv = _image_velocity(cam, p0, v0, t)
+            extra = (du + rng.normal(0, 5.0), dv + rng.normal(0, 5.0), 5.0)
+            tracker.step(t, BallDetection(u + rng.normal(0, 1.0), v + rng.normal(0, 1.0),
+                                          r + rng.normal(0, 0.2), 1.0, 1.0, 0.2,
+                                          *(extra if motion else ())))
+        errors[motion] = float(np.linalg.norm(tracker.mean[4:] - vel[-1, 1:]))
+    assert errors[True] < 0.5 * errors[False]  # y and z velocity, m/s
+    assert tracker.stats.motion_rejected == 0
+
+
+def test_an_image_velocity_the_track_cannot_have_is_gated_out_not_the_detection():
+    cam = CameraModel()
+    p0, v0 = (2.5, 0.0, 0.0), (-6.0, 0.0, 1.0)
+    times = np.arange(0.0, 0.1, WINDOW_S)
+    pos, _ = fly(p0, v0, DRAG_K, GRAVITY, times)
+    tracker = BallTracker(TrackerConfig(**EXACT, **FREE))
+    for k, (t, p) in enumerate(zip(times, pos, strict=True)):
+        du, dv = _image_velocity(cam, p0, v0, t)
+        if k == len(times) - 1:
+            du += 5000.0  # px/s: a hand's events in the box, say
+        est = tracker.step(t, BallDetection(*project(cam, p), 0.01, 0.01, 0.01, du, dv, 2.0))
+    assert est.state == 'tracking' and est.windows_since_update == 0
+    assert tracker.stats.motion_rejected == 1
+    # use_motion off: never looked at
+    off = BallTracker(TrackerConfig(**EXACT, **FREE, use_motion=False))
+    off.step(0.0, BallDetection(*project(cam, pos[0]), 0.01, 0.01, 0.01, math.nan, 0.0, 2.0))
+    assert off.stats.motion_rejected == 0
+
+
+@pytest.mark.parametrize('du, sd', [(math.nan, 2.0), (math.inf, 2.0), (10.0, 0.0),
+                                    (10.0, -1.0)])
+def test_a_bad_image_velocity_is_refused_naming_it(du, sd):
+    tracker = BallTracker(TrackerConfig())
+    with pytest.raises(WindowError, match='image velocity'):
+        tracker.step(0.0, BallDetection(160.0, 160.0, 10.0, 1.0, 1.0, 0.5, du, 0.0, sd))
