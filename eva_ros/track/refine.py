@@ -287,8 +287,9 @@ def _motion(ex: np.ndarray, ey: np.ndarray, et: np.ndarray, cx: float, cy: float
     r + dr t (t in ms from the middle of the events' span). Fitted to the events in the
     box (``half`` px around (cx, cy), every k-th to ``max_events``) by Gauss-Newton on
     the distances to the circle, robust (Huber weights at 1.5 scales, none beyond 4;
-    the scale 1.4826 MAD + 0.3 px), from (cx, cy, r, still). (du, dv) px/ms and the
-    events used; NaN with fewer than ``min_events``."""
+    the scale 1.4826 MAD + 0.3 px), from (cx, cy, r, still), ``iterations`` at most (it
+    stops once a step moves the velocity by under 0.01 px/s and the centre by 1e-3 px).
+    (du, dv) px/ms and the events used; NaN with fewer than ``min_events``."""
     n_all = ex.size
     sel = np.empty(n_all, np.int64)
     m = 0
@@ -340,7 +341,12 @@ def _motion(ex: np.ndarray, ey: np.ndarray, et: np.ndarray, cx: float, cy: float
                     a[k, q] += w * jac[k] * jac[q]
         for k in range(6):
             a[k, k] += 1e-6
-        th = th + _solve(a, b)
+        delta = _solve(a, b)
+        th = th + delta
+        # converged: the velocity to 0.01 px/s, the centre to 1e-3 px
+        if (abs(delta[2]) < 1e-5 and abs(delta[3]) < 1e-5 and abs(delta[0]) < 1e-3
+                and abs(delta[1]) < 1e-3):
+            break
     if not (math.isfinite(th[2]) and math.isfinite(th[3])):
         return np.nan, np.nan, m
     return th[2], th[3], m
