@@ -32,7 +32,13 @@ from eva_ros.errors import EvaError, user_error
 from eva_ros.learn.dataset import Cache
 from eva_ros.learn.detections import recording_events
 from eva_ros.track.camera import CameraModel
-from eva_ros.track.refine import RefineConfig, _cloud
+from eva_ros.track.refine import (
+    RefineConfig,
+    _cloud,
+    border_radii,
+    first_box_px,
+    radius_from_spread,
+)
 
 BINS = (0.0, 0.6, 0.7, 0.8, 0.85, 0.9, 1.0 + 1e-9)
 """Roundness bins of the table (the sweeps' clouds sit at 0.6-0.8)."""
@@ -60,12 +66,11 @@ def cloud_spreads(cache: Cache, split: str, min_border: float = 3.5,
         t = events['t']
         for i in np.flatnonzero(rec == r):
             (u, v), big_r = uv[i], radius[i]
-            border = min(u + 0.5, v + 0.5, cam.width - 0.5 - u, cam.height - 0.5 - v) / big_r
-            if border <= min_border:
+            if border_radii(u, v, big_r, cam.width, cam.height) <= min_border:
                 continue
             lo, hi = np.searchsorted(t, [int(win[i]) * w_us, (int(win[i]) + 1) * w_us])
             ev = np.ascontiguousarray(events[lo:hi])
-            half = cfg.roi_radii * max(big_r, cfg.min_radius_px) + cfg.roi_margin_px
+            half = first_box_px(cfg, big_r)
             _, _, minor, major, n = _cloud(ev['x'], ev['y'], ev['p'], float(u), float(v), half,
                                            cfg.iterations, cfg.box_sd, cfg.min_box_px,
                                            cfg.min_events, cfg.max_events)
@@ -94,7 +99,7 @@ def fit_lad(roundness: np.ndarray, ratio: np.ndarray, iterations: int = 100
 def radius_errors(spreads: np.ndarray, a: float, b: float) -> np.ndarray:
     """Relative errors (estimate / true - 1) of the radius ``(a + b (1 - q)) * SD across``."""
     true, across, along = spreads.T
-    return (a + b * (1.0 - across / along)) * across / true - 1.0
+    return radius_from_spread(across, along, a, b) / true - 1.0
 
 
 def describe(name: str, err: np.ndarray) -> str:

@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numba
 import numpy as np
@@ -142,6 +143,9 @@ class RefineConfig:
                 raise ConfigError(f'{name} {value!r} must be an integer >= 1')
 
 
+Spread = TypeVar('Spread', float, np.ndarray)
+"""A spread (px): a float, or an array of them (the fitting tool's windows)."""
+
 _SENSOR_MAX = 2048
 """Pixel coordinates are below this (EVT3 addresses are 11 bits): the medians count them."""
 
@@ -162,12 +166,11 @@ def _median_of_counts(counts: np.ndarray, n: int) -> float:
 
 
 @numba.njit(cache=True, nogil=True)
-def _cloud(ex: np.ndarray, ey: np.ndarray, ep: np.ndarray, cx: float, cy: float, half: float,
-           iterations: int, box_sd: float, min_box: float, min_events: int,
-           max_events: int) -> tuple[float, float, float, float, int]:
-    """The loop of :func:`refine` over one window's events: (centre u, centre v, variance
-    across the cloud's long axis, variance along it, events in the last box); n <
-    min_events: none found."""
+def _in_box(ex: np.ndarray, ey: np.ndarray, cx: float, cy: float, half: float,
+            max_events: int) -> np.ndarray:
+    """Indices of the events within ``half`` px of (cx, cy) on both axes (and on an
+    EVT3 sensor: x, y < _SENSOR_MAX), in stream order, every k-th of them so that at
+    most ``max_events`` are kept (spread evenly over the window)."""
     n_all = ex.size
     sel = np.empty(n_all, np.int64)
     m = 0
@@ -177,7 +180,17 @@ def _cloud(ex: np.ndarray, ey: np.ndarray, ep: np.ndarray, cx: float, cy: float,
             sel[m] = i
             m += 1
     step = max(1, -(-m // max_events))
-    sel = sel[:m:step].copy()
+    return sel[:m:step].copy()
+
+
+@numba.njit(cache=True, nogil=True)
+def _cloud(ex: np.ndarray, ey: np.ndarray, ep: np.ndarray, cx: float, cy: float, half: float,
+           iterations: int, box_sd: float, min_box: float, min_events: int,
+           max_events: int) -> tuple[float, float, float, float, int]:
+    """The loop of :func:`refine` over one window's events: (centre u, centre v, variance
+    across the cloud's long axis, variance along it, events in the last box); n <
+    min_events: none found."""
+    sel = _in_box(ex, ey, cx, cy, half, max_events)
     m = sel.size
     counts = np.zeros((4, _SENSOR_MAX), np.int64)  # x ON, y ON, x OFF, y OFF
     for _ in range(iterations):
@@ -290,15 +303,7 @@ def _motion(ex: np.ndarray, ey: np.ndarray, et: np.ndarray, cx: float, cy: float
     the scale 1.4826 MAD + 0.3 px), from (cx, cy, r, still), ``iterations`` at most (it
     stops once a step moves the velocity by under 0.01 px/s and the centre by 1e-3 px).
     (du, dv) px/ms and the events used; NaN with fewer than ``min_events``."""
-    n_all = ex.size
-    sel = np.empty(n_all, np.int64)
-    m = 0
-    for i in range(n_all):
-        if abs(ex[i] - cx) < half and abs(ey[i] - cy) < half:
-            sel[m] = i
-            m += 1
-    step = max(1, -(-m // max_events))
-    sel = sel[:m:step].copy()
+    sel = _in_box(ex, ey, cx, cy, half, max_events)
     m = sel.size
     if m < min_events:
         return np.nan, np.nan, m
@@ -352,6 +357,23 @@ def _motion(ex: np.ndarray, ey: np.ndarray, et: np.ndarray, cx: float, cy: float
     return th[2], th[3], m
 
 
+def first_box_px(config: RefineConfig, radius: float) -> float:
+    """Half-size (px) of the refinement's first box around a ball of ``radius`` px."""
+    return config.roi_radii * max(float(radius), config.min_radius_px) + config.roi_margin_px
+
+
+def border_radii(u: float, v: float, radius: float, width: int, height: int) -> float:
+    """Distance of the centre (u, v) from the nearest image border, in radii."""
+    return min(u + 0.5, v + 0.5, width - 0.5 - u, height - 0.5 - v) / radius
+
+
+def radius_from_spread(across: Spread, along: Spread, per_sd: float, slope: float) -> Spread:
+    """Apparent radius (px) from the cloud's SDs across and along its long axis (px; along
+    > 0): ``(per_sd + slope * (1 - across / along)) * across`` (RefineConfig's
+    radius_per_sd and radius_per_sd_slope). Scalars or numpy arrays."""
+    return (per_sd + slope * (1.0 - across / along)) * across
+
+
 def refine(events: np.ndarray, detection: BallDetection, width: int, height: int,
            config: RefineConfig | None = None) -> BallDetection | None:
     """The ball of ``detection`` measured on the window's ``events`` (EVENT_DTYPE: x, y
@@ -359,7 +381,7 @@ def refine(events: np.ndarray, detection: BallDetection, width: int, height: int
     deviations from ``config``'s rule, not the detector's. None: too few events in the
     box, or the ball too close to the border to measure."""
     cfg = config or RefineConfig()
-    half = cfg.roi_radii * max(float(detection.r), cfg.min_radius_px) + cfg.roi_margin_px
+    half = first_box_px(cfg, detection.r)
     ev = events if events.flags.c_contiguous else np.ascontiguousarray(events)
     cx, cy, minor_var, major_var, n = _cloud(
         ev['x'], ev['y'], ev['p'], float(detection.u), float(detection.v), half,
@@ -368,11 +390,12 @@ def refine(events: np.ndarray, detection: BallDetection, width: int, height: int
         return None
     c = (cx, cy)
     sd = math.sqrt(max(minor_var, 0.0))
-    roundness = sd / math.sqrt(major_var) if major_var > 0 else 1.0
-    r = (cfg.radius_per_sd + cfg.radius_per_sd_slope * (1.0 - roundness)) * sd
+    along = math.sqrt(max(major_var, 0.0))  # >= sd: 0 only when both are
+    r = radius_from_spread(sd, along, cfg.radius_per_sd, cfg.radius_per_sd_slope) \
+        if along > 0 else 0.0
     if not r > 0:
         return None
-    border = min(c[0] + 0.5, c[1] + 0.5, width - 0.5 - c[0], height - 0.5 - c[1]) / r
+    border = border_radii(c[0], c[1], r, width, height)
     if border < cfg.border_drop_radii:
         return None
     k = 1.0 if border >= cfg.border_soft_radii else cfg.border_sigma_factor
