@@ -28,7 +28,8 @@ image velocity ``(du, dv)`` px/s, measured on the window's own events
 (:func:`eva_ros.track.refine.refine`'s motion fit): once the centre and radius are taken
 in, each model is corrected again by it, the time derivative of the projection
 (``du = fx (dX Z - X dZ) / Z^2``, the same for v), an EKF update gated at
-``motion_gate_chi2`` (``use_motion``). From centres alone, the lateral velocity is a
+``motion_gate_chi2`` (``use_motion``), whose likelihood under each model also weighs the
+hand's probability (below; ``motion_mode_evidence``). From centres alone, the lateral velocity is a
 difference of pixel noise over 20 ms; from the window's events it is a few px/s.
 
 **The thrower's hand**: before the release the ball is carried and accelerated by the
@@ -37,8 +38,10 @@ hand (no gravity, white acceleration of spectral density ``hand_accel_noise``), 
 interacting multiple model: each step the hand lets go with probability ``1 - exp(-dt /
 hand_release_s)`` (a ball in flight never returns), the free flight's prior is mixed
 from both by those probabilities, each model takes the detection, and the hand's
-probability follows the two innovations' likelihoods. A new track is in the hand with
-probability ``hand_prior`` (0: no hand model). Once that probability is below
+probability follows the two innovations' likelihoods (the centre and radius', then the
+image velocity's: a ball just let go moves as free flight predicts, within a few px/s,
+where the hand's wide random acceleration spreads its prediction thin). A new track is
+in the hand with probability ``hand_prior`` (0: no hand model). Once that probability is below
 ``hand_drop_p`` the hand model is dropped for the rest of the track. Collision
 predictions always come from the free flight's state.
 
@@ -162,6 +165,16 @@ class TrackerConfig:
     motion_gate_chi2: float = 13.82
     """Gate of that update (2 dof; 13.82: p = 0.999): an image velocity the track
     cannot have is left out (the centre and radius stay taken in)."""
+    motion_mode_evidence: bool = True
+    """The image velocity's likelihood under each model (free flight, hand) weighs the
+    hand's probability as the centre's and radius' do (the interacting multiple model's
+    update, per measurement): a ball that has left the hand moves as free flight
+    predicts within a few px/s. False: it corrects the two models' states only. On the
+    held-out throws 211 / 93 -> 186 / 83 mm / ms (docs/tracker.md)."""
+    sigma_motion_pxps: float = 5.0
+    """Default standard deviation (px/s, each axis) of a detection's image velocity when
+    it brings none (``BallDetection.sigma_d`` None): the refined detections' rule at a
+    typical 400 px/s (3 px/s + 0.5 % of the speed)."""
     max_rejects: int = 3
     """Gated-out detections in a row that end a track (the last one starts a new one)."""
     max_coast_s: float = 1.0
@@ -182,7 +195,7 @@ class TrackerConfig:
     """Flight time (s) per RK4 step of the crossing (1 to 8 steps: errors < 0.15 mm and
     0.03 ms on flights of up to 1 s, test/track/test_flight.py)."""
 
-    output_sigma_scale: tuple[float, float, float] = (0.73, 0.64, 0.63)
+    output_sigma_scale: tuple[float, float, float] = (0.92, 0.92, 1.20)
     """Factors on the reported standard deviations of y, z and TTC (the collision
     point's covariance scaled as diag(sy, sz) C diag(sy, sz)): a calibration, fitted on
     held-out throws (the val split and a calibration set of 60 more throws in the same
@@ -231,9 +244,9 @@ class TrackerConfig:
                 isinstance(v, int | float) and math.isfinite(v) and v > 0 for v in scale)):
             raise ConfigError(f'output_sigma_scale {scale!r} must be three positive numbers')
         positive = ('ball_radius_m', 'sigma_uv_px', 'sigma_r_px', 'init_speed_std_mps',
-                    'gate_chi2', 'motion_gate_chi2', 'max_coast_s', 'max_position_std_m',
-                    'horizon_s',
-                    'min_approach_mps', 'crossing_step_s', 'gravity', 'drag_noise_s')
+                    'gate_chi2', 'motion_gate_chi2', 'sigma_motion_pxps', 'max_coast_s',
+                    'max_position_std_m', 'horizon_s', 'min_approach_mps', 'crossing_step_s',
+                    'gravity', 'drag_noise_s')
         for name in positive:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
@@ -243,6 +256,9 @@ class TrackerConfig:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise ConfigError(f'{name} {value!r} must be a non-negative number')
+        for name in ('use_motion', 'motion_mode_evidence'):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f'{name} {getattr(self, name)!r} must be True or False')
         if isinstance(self.max_rejects, bool) or not isinstance(self.max_rejects, int) \
                 or self.max_rejects < 1:
             raise ConfigError(f'max_rejects {self.max_rejects!r} must be an integer >= 1')
@@ -688,7 +704,7 @@ class BallTracker:
         if det is None or det.du is None or det.dv is None or not self.config.use_motion:
             return None
         rate = np.array([float(det.du), float(det.dv)])
-        sd = self.config.sigma_uv_px if det.sigma_d is None else float(det.sigma_d)
+        sd = self.config.sigma_motion_pxps if det.sigma_d is None else float(det.sigma_d)
         if not (np.isfinite(rate).all() and math.isfinite(sd)):
             raise WindowError(f'detection {det!r} has a non-finite image velocity')
         if not sd > 0:
@@ -714,12 +730,15 @@ class BallTracker:
         return h, np.hstack((d_pos @ self._rot_t, d_vel @ self._rot_t))
 
     def _correct_motion(self, x: np.ndarray, p: np.ndarray, rate: np.ndarray, sd: float
-                        ) -> tuple[np.ndarray, np.ndarray]:
-        """EKF correction of (x, p) by an image velocity; (x, p) unchanged when the ball
-        cannot be projected or the innovation is beyond ``motion_gate_chi2``."""
+                        ) -> tuple[np.ndarray, np.ndarray, float]:
+        """EKF correction of (x, p) by an image velocity, and the innovation's
+        log-likelihood -(nis + log det S) / 2 (NaN when the ball cannot be projected);
+        (x, p) unchanged then, or when the innovation is beyond ``motion_gate_chi2`` (its
+        likelihood still returned: an image velocity the model cannot have is evidence
+        against it)."""
         obs = self._observe_motion(x)
         if obs is None:
-            return x, p
+            return x, p, math.nan
         h, jac = obs
         pht = p @ jac.T  # (6, 2)
         s_mat = jac @ pht
@@ -727,15 +746,17 @@ class BallTracker:
         s_mat[1, 1] += sd * sd
         det = s_mat[0, 0] * s_mat[1, 1] - s_mat[0, 1] * s_mat[1, 0]
         if not det > 0:
-            return x, p
+            return x, p, math.nan
         s_inv = np.array([[s_mat[1, 1], -s_mat[0, 1]], [-s_mat[1, 0], s_mat[0, 0]]]) / det
         nu = rate - h
-        if float(nu @ s_inv @ nu) > self.config.motion_gate_chi2:
+        nis = float(nu @ s_inv @ nu)
+        like = -0.5 * (nis + math.log(det))
+        if nis > self.config.motion_gate_chi2:
             self._stats.motion_rejected += 1
-            return x, p
+            return x, p, like
         gain = pht @ s_inv
         p_new = p - gain @ pht.T
-        return x + gain @ nu, 0.5 * (p_new + p_new.T)
+        return x + gain @ nu, 0.5 * (p_new + p_new.T), like
 
     def _observe(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray, float] | None:
         """h (3,) = (u, v, r) px of a ball at pos (base_link, m), dh/dpos (3, 3) and its
@@ -759,12 +780,15 @@ class BallTracker:
         if the detection was taken in. With the hand: the detection is gated out only
         when both models gate it out; each model is corrected, and the hand's
         probability follows the two innovations' likelihoods. Then ``motion`` (the
-        detection's image velocity and its SD), when given, corrects each model again."""
+        detection's image velocity and its SD), when given, corrects each model again,
+        and (``motion_mode_evidence``) the hand's probability follows its likelihoods too."""
         used = self._update_position(z, sig)
         if used and motion is not None:
-            self._x, self._p = self._correct_motion(self._x, self._p, *motion)
+            self._x, self._p, lf = self._correct_motion(self._x, self._p, *motion)
             if self._mu_h > 0.0:
-                self._xh, self._ph = self._correct_motion(self._xh, self._ph, *motion)
+                self._xh, self._ph, lh = self._correct_motion(self._xh, self._ph, *motion)
+                if self.config.motion_mode_evidence and math.isfinite(lf + lh):
+                    self._weigh_models(lf, lh)
         return used
 
     def _update_position(self, z: np.ndarray, sig: np.ndarray) -> bool:
@@ -779,16 +803,21 @@ class BallTracker:
         hand = self._correct(self._xh, self._ph, z, sig, math.inf, with_likelihood=True)
         if free is None or hand is None or min(free[2], hand[2]) > gate:
             return False
-        # log-likelihoods -(nis + log det S) / 2, relative to the better one
-        lf, lh = -0.5 * (free[2] + free[3]), -0.5 * (hand[2] + hand[3])
-        top = max(lf, lh)
-        wf, wh = (1.0 - self._mu_h) * math.exp(lf - top), self._mu_h * math.exp(lh - top)
-        self._mu_h = wh / (wf + wh)
         self._x, self._p = free[0], free[1]
         self._xh, self._ph = hand[0], hand[1]
+        self._weigh_models(-0.5 * (free[2] + free[3]), -0.5 * (hand[2] + hand[3]))
+        return True
+
+    def _weigh_models(self, log_free: float, log_hand: float) -> None:
+        """The hand's probability after an innovation of log-likelihood ``log_free`` under
+        the free flight and ``log_hand`` under the hand (-(nis + log det S) / 2); the hand
+        model dropped below ``hand_drop_p``."""
+        top = max(log_free, log_hand)
+        wf = (1.0 - self._mu_h) * math.exp(log_free - top)
+        wh = self._mu_h * math.exp(log_hand - top)
+        self._mu_h = wh / (wf + wh)
         if self._mu_h < self.config.hand_drop_p:
             self._mu_h = 0.0
-        return True
 
     def _correct(self, x_pred: np.ndarray, p_pred: np.ndarray, z: np.ndarray,
                  sig: np.ndarray, gate: float, with_likelihood: bool = False

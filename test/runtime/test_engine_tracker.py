@@ -155,7 +155,8 @@ def test_estimates_converge_to_the_crossing_with_ttc_from_the_window_end():
             ttc_true = release_s + tc - e.t_end_us * 1e-6
             assert abs(e.y - yc) < 0.01 and abs(e.z - zc) < 0.01, e
             assert abs(e.ttc - ttc_true) < 0.003, (e.ttc, ttc_true)
-            assert 0 < e.ttc_std < 0.05 and e.cov_yz[0] > 0 and e.cov_yz[3] > 0
+            # (the reported SD: the filter's times output_sigma_scale, 1.2 for TTC)
+            assert 0 < e.ttc_std < 0.1 and e.cov_yz[0] > 0 and e.cov_yz[3] > 0
             assert e.cov_yz[1] == e.cov_yz[2]
             checked += 1
     assert checked >= 5

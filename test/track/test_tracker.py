@@ -399,6 +399,9 @@ def test_a_new_track_starts_at_the_detection_with_depth_from_size():
     ('hand_accel_noise', 0.0, 'hand_accel_noise 0.0 must be a positive number'),
     ('hand_release_s', math.inf, 'hand_release_s inf must be a positive number'),
     ('aim_std_m', -0.5, 'aim_std_m -0.5 must be a non-negative number'),
+    ('sigma_motion_pxps', 0.0, 'sigma_motion_pxps 0.0 must be a positive number'),
+    ('use_motion', 1, 'use_motion 1 must be True or False'),
+    ('motion_mode_evidence', 'yes', "motion_mode_evidence 'yes' must be True or False"),
 ])
 def test_bad_parameters_raise_config_error_naming_them(field, value, message):
     with pytest.raises(ConfigError, match=f'^{message}$'):
@@ -655,6 +658,65 @@ def test_an_image_velocity_the_track_cannot_have_is_gated_out_not_the_detection(
     off = BallTracker(TrackerConfig(**EXACT, **FREE, use_motion=False))
     off.step(0.0, BallDetection(*project(cam, pos[0]), 0.01, 0.01, 0.01, math.nan, 0.0, 2.0))
     assert off.stats.motion_rejected == 0
+
+
+def _wind_up_position(t):
+    """The ball of :func:`_wind_up_then_flight` at times t (s, array): (N, 3) m."""
+    t = np.asarray(t, float)
+    pos = np.empty((len(t), 3))
+    hand = t < T_WIND
+    start = np.array(P_RELEASE) - 0.5 * np.array(V_RELEASE) * T_WIND
+    pos[hand] = start + 0.5 * (np.array(V_RELEASE) / T_WIND) * t[hand, None] ** 2
+    if (~hand).any():
+        pos[~hand], _ = fly(P_RELEASE, V_RELEASE, DRAG_K, GRAVITY, t[~hand] - T_WIND)
+    return pos
+
+
+def _windows_to_predict_after_release(config, seed, sigma_d):
+    """Windows from the release to the first prediction, the detections of a wind-up and
+    its flight carrying image velocities (noise ``sigma_d`` px/s)."""
+    cam = CameraModel()
+    times = np.arange(0.0, 0.5, WINDOW_S)
+    rng = np.random.default_rng(seed)
+    tracker = BallTracker(config, cam)
+    for t in times:
+        (pa, p, pb) = _wind_up_position([t - 1e-4, t, t + 1e-4])
+        (ua, va, _), (u, v, r), (ub, vb, _) = (project(cam, q) for q in (pa, p, pb))
+        det = BallDetection(u + rng.normal(0, 1.0), v + rng.normal(0, 1.0),
+                            r + rng.normal(0, 0.3), 1.0, 1.0, 0.3,
+                            (ub - ua) / 2e-4 + rng.normal(0, sigma_d),
+                            (vb - va) / 2e-4 + rng.normal(0, sigma_d), sigma_d)
+        if tracker.step(t, det).state == 'tracking' and t >= T_WIND:
+            return round((t - T_WIND) / WINDOW_S)
+    raise AssertionError('never predicted')
+
+
+def test_the_image_velocity_weighs_the_hand_and_the_release_is_seen_sooner():
+    # a ball just let go moves as free flight predicts within a few px/s, where the
+    # hand's wide random acceleration spreads its prediction thin: the velocity's
+    # likelihoods weigh the two models, as the centre's and radius' do
+    on = [_windows_to_predict_after_release(TrackerConfig(), seed, 5.0) for seed in range(6)]
+    off = [_windows_to_predict_after_release(TrackerConfig(motion_mode_evidence=False),
+                                             seed, 5.0) for seed in range(6)]
+    assert TrackerConfig().motion_mode_evidence  # the default
+    assert np.mean(on) < np.mean(off) - 1.0
+
+
+def test_an_image_velocity_without_its_sd_gets_the_default_in_px_per_s():
+    cam = CameraModel()
+    p0, v0 = (2.5, 0.4, 0.1), (-6.0, -0.8, 1.2)
+    times = np.arange(0.0, 0.08, WINDOW_S)
+    pos, _ = fly(p0, v0, DRAG_K, GRAVITY, times)
+    means = []
+    for sd in (None, TrackerConfig().sigma_motion_pxps, 1.0):
+        tracker = BallTracker(TrackerConfig(**FREE), cam)
+        for t, p in zip(times, pos, strict=True):
+            du, dv = _image_velocity(cam, p0, v0, t)
+            tracker.step(t, BallDetection(*project(cam, p), 1.0, 1.0, 0.2, du + 20.0, dv, sd))
+        means.append(tracker.mean)
+    assert TrackerConfig().sigma_motion_pxps == 5.0
+    np.testing.assert_array_equal(means[0], means[1])
+    assert not np.allclose(means[0], means[2])
 
 
 @pytest.mark.parametrize('du, sd', [(math.nan, 2.0), (math.inf, 2.0), (10.0, 0.0),
