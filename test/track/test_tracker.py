@@ -530,6 +530,25 @@ def test_a_ball_first_seen_in_free_flight_leaves_the_hand_model_behind(seed):
     assert st.tracks == 1 and st.updates == len(times) - 1 and st.rejected == 0
 
 
+@pytest.mark.parametrize('seed', range(4))
+def test_with_its_image_velocity_a_ball_in_flight_leaves_the_hand_sooner(seed):
+    # the same throw, each detection with its image velocity (5 px/s of noise): free
+    # flight is the likelier from the third window (within 2-6 without it, above)
+    cam = CameraModel()
+    times = np.arange(0.0, 0.2, WINDOW_S)
+    pos, _ = fly(*THROW, DRAG_K, GRAVITY, times)
+    rng = np.random.default_rng(seed)
+    tracker = BallTracker(camera=cam)
+    states = []
+    for t, p in zip(times, pos, strict=True):
+        u, v, r = project(cam, p)
+        du, dv = _image_velocity(cam, *THROW, t)
+        states.append(tracker.step(t, BallDetection(
+            u + rng.normal(0, 1.0), v + rng.normal(0, 1.0), r + rng.normal(0, 0.3), 1.0, 1.0,
+            0.3, du + rng.normal(0, 5.0), dv + rng.normal(0, 5.0), 5.0)).state)
+    assert states[0] == 'in_hand' and all(s == 'tracking' for s in states[3:])
+
+
 def test_without_the_hand_model_a_track_is_free_flight_from_the_start():
     times, _, dets = _windows(*THROW, DRAG_K, GRAVITY, CameraModel(), t_end=0.1)
     tracker = BallTracker(TrackerConfig(**FREE))
