@@ -14,8 +14,11 @@ along): a sweep's cloud is elongated, a ball coming straight at the camera leave
 round. Printed: the ratio's median by roundness, the least-absolute-deviations fit of
 ``ratio = radius_per_sd + radius_per_sd_slope * (1 - roundness)``, and the relative
 radius error of the fit and of a constant ratio (the fit split's median) on the fit and
-the ``--check`` splits. ``--plot`` draws the ratios and both rules. A progress line per
-20 recordings goes to stderr; the tables to stdout.
+the ``--check`` splits. ``--plot`` draws the ratios and both rules. Then the circle's
+scale (``circle_radius_scale``): on every window of ``--fit`` with the ball in view, the
+motion fit's circle from the cloud found at the true ball image, true radius / its
+radius by distance from the border. A progress line per 20 recordings goes to stderr;
+the tables to stdout.
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ from eva_ros.track.camera import CameraModel
 from eva_ros.track.refine import (
     RefineConfig,
     _cloud,
+    _motion,
     border_radii,
     first_box_px,
     radius_from_spread,
@@ -79,6 +83,45 @@ def cloud_spreads(cache: Cache, split: str, min_border: float = 3.5,
         if (k + 1) % 20 == 0 or k + 1 == len(recordings):
             print(f'{split}: {k + 1} of {len(recordings)} recordings, {len(out)} windows',
                   file=sys.stderr, flush=True)
+    return np.array(out, np.float64).reshape(-1, 3)
+
+
+def circle_radii(cache: Cache, split: str, config: RefineConfig | None = None) -> np.ndarray:
+    """(N, 3): true radius px, the motion fit's circle radius px (refine's circle, started
+    at the cloud found from the true ball image) and the distance from the border (true
+    radii) of the windows of ``split`` whose ball is in view."""
+    cfg = config or RefineConfig()
+    rows = cache.samples(split, 1)[:, -1]
+    rows = rows[np.asarray(cache.ball_visible)[rows]]
+    rec = np.asarray(cache.recording)[rows]
+    win = np.asarray(cache.window)[rows]
+    uv = np.asarray(cache.ball_uv, np.float64)[rows]
+    radius = np.asarray(cache.ball_radius, np.float64)[rows]
+    w_us = int(cache.params.window_us)
+    out = []
+    for r in sorted({int(r) for r in rec}):
+        meta = cache.recordings[r]
+        cam = CameraModel.from_meta(meta.get('meta', {}))
+        events = recording_events(meta['path'])
+        t = events['t']
+        for i in np.flatnonzero(rec == r):
+            (u, v), big_r = uv[i], radius[i]
+            lo, hi = np.searchsorted(t, [int(win[i]) * w_us, (int(win[i]) + 1) * w_us])
+            ev = np.ascontiguousarray(events[lo:hi])
+            cx, cy, minor, major, n = _cloud(ev['x'], ev['y'], ev['p'], float(u), float(v),
+                                             first_box_px(cfg, big_r), cfg.iterations,
+                                             cfg.box_sd, cfg.min_box_px, cfg.min_events,
+                                             cfg.max_events)
+            if n < max(cfg.min_events, 2) or not minor > 0.0:
+                continue
+            rr = radius_from_spread(np.sqrt(minor), np.sqrt(major), cfg.radius_per_sd,
+                                    cfg.radius_per_sd_slope)
+            *_, fr, m = _motion(ev['x'], ev['y'], ev['t'], cx, cy, rr,
+                                cfg.motion_box_radii * rr + 0.5 * cfg.roi_margin_px,
+                                cfg.motion_max_events, cfg.motion_iterations,
+                                cfg.motion_min_events)
+            if m >= cfg.motion_min_events and np.isfinite(fr) and fr > 0:
+                out.append((big_r, fr, border_radii(u, v, big_r, cam.width, cam.height)))
     return np.array(out, np.float64).reshape(-1, 3)
 
 
@@ -144,6 +187,19 @@ def main(argv: list[str] | None = None) -> int:
             print(f'{name} ({len(s)} windows): '
                   + describe('fit', radius_errors(s, a, b)) + '; '
                   + describe('constant', radius_errors(s, const, 0.0)))
+    try:
+        circles = circle_radii(cache, args.fit)
+    except EvaError as exc:
+        return user_error('fit_refine_radius: error', exc)
+    print(f'{args.fit}: the circle (RefineConfig.circle_radius_scale), true radius / '
+          'the circle\'s, median, by distance from the border (radii):')
+    for lo, hi in ((args.min_border, np.inf), (1.5, args.min_border), (0.0, 1.5)):
+        m = (circles[:, 2] >= lo) & (circles[:, 2] < hi)
+        if m.any():
+            scale = float(np.median(circles[m, 0] / circles[m, 1]))
+            err = np.abs(scale * circles[m, 1] / circles[m, 0] - 1.0)
+            print(f'  {lo:g}-{hi:g}: {m.sum()} windows, {scale:.3f}; with it median |error| '
+                  f'{100 * np.median(err):.1f} %, p90 {100 * np.percentile(err, 90):.1f} %')
     if args.plot:
         import matplotlib
 

@@ -31,6 +31,17 @@ leaves. So, in a box around the detection:
   ``motion_sigma_rel`` of the speed (chosen on val and the calibration set by the
   tracker's errors, docs/tracker.md). The radius' own rate is fitted too, not used.
 
+- **centre and radius on the circle** (``circle``, on by default): the same fit's centre
+  and radius at the window's middle are sharper than the cloud's moments, and need only
+  an arc. On the train split's windows in flight (the fit started at the true ball
+  image): clear of the border, centre 0.55 px median error (the cloud's 1.03), radius
+  1.6 % with the scale ``circle_radius_scale`` 0.954 (the cloud's 2.4 %); within 1.5
+  radii of the border, where the cloud's centroid is pulled inwards (8 px median, so
+  those windows were dropped), 2.4 px and 4.1 %. So the circle measures the ball where
+  it converges near the cloud (centre within 2 radii, radius 0.5-2x), down to
+  ``circle_drop_radii`` 0.75 radii from the border, its radius' SD
+  ``circle_sigma_r_rel`` 3.5 %; the cloud's rule where it does not.
+
 The box starts at ``roi_radii`` detector radii (plus a margin) around the detector's
 centre, then shrinks to ``box_sd`` standard deviations of the cloud around each new
 centre (``iterations`` times): noise events and hot pixels far from the ball drop out.
@@ -41,9 +52,10 @@ where the ball is clear of the image border, both several times worse within 1.5
 radii of it (the cloud is cut by the border). Hence ``sigma_uv_px`` 1.5 px and
 ``sigma_r_rel`` 5 % of the radius, times ``border_sigma_factor`` within
 ``border_soft_radii`` of the border, and no detection at all within
-``border_drop_radii`` of it (the cut cloud's centroid is pulled inwards). Those values
-were chosen on val by the tracker's errors (docs/tracker.md), the radius' ratio on the
-train split.
+``border_drop_radii`` of it (the cut cloud's centroid is pulled inwards; a circle
+measures it down to ``circle_drop_radii``). Those values were chosen on val (and the
+calibration set) by the tracker's errors (docs/tracker.md), the radius' ratio and the
+circle's scale on the train split.
 """
 
 from __future__ import annotations
@@ -106,6 +118,23 @@ class RefineConfig:
     """Standard deviation of the image velocity, each axis: ``motion_sigma_pxps`` px/s
     plus ``motion_sigma_rel`` of the speed (times ``border_sigma_factor`` near the
     border, as the centre's)."""
+    circle: bool = True
+    """Measure the centre and radius on the motion fit's circle (its centre and radius at
+    the window's middle, the radius times ``circle_radius_scale``) where it converges near
+    the cloud's (within 2 of its radii, its radius 0.5-2x the cloud's), rather than on
+    the cloud's moments; and keep a ball cut by the border down to ``circle_drop_radii``.
+    Needs ``motion``. False: the cloud's centre and radius, as before."""
+    circle_radius_scale: float = 0.954
+    """True radius / the circle's: the median on the train split's 1338 windows in flight
+    clear of the border, started at the true ball image (the events fire a little outside
+    the ball's edge; 1.6 % median error with it, the cloud's rule 2.4 %). Within 3.5 radii
+    of the border the ratio is lower (0.92), a bias left to those windows' wider SD: with
+    0.92 there the held-out throws scored worse (docs/tracker.md)."""
+    circle_drop_radii: float = 0.75
+    """No circle-measured detection with its centre nearer the border than this (radii)."""
+    circle_sigma_r_rel: float = 0.035
+    """Standard deviation of a circle-measured radius, relative (``sigma_r_rel`` for the
+    cloud's), times ``border_sigma_factor`` within ``border_soft_radii``."""
     border_drop_radii: float = 1.5
     border_soft_radii: float = 3.5
     border_sigma_factor: float = 3.0
@@ -123,19 +152,22 @@ class RefineConfig:
             raise ConfigError(f'radius_per_sd_slope {slope!r} must be a number with '
                               f'radius_per_sd + radius_per_sd_slope > 0 (radius_per_sd '
                               f'{self.radius_per_sd!r})')
-        for name in ('roi_margin_px', 'border_drop_radii', 'border_soft_radii'):
+        for name in ('roi_margin_px', 'border_drop_radii', 'border_soft_radii',
+                     'circle_drop_radii'):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise ConfigError(f'{name} {value!r} must be a non-negative number')
-        for name in ('motion_box_radii', 'motion_sigma_pxps'):
+        for name in ('motion_box_radii', 'motion_sigma_pxps', 'circle_radius_scale',
+                     'circle_sigma_r_rel'):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise ConfigError(f'{name} {value!r} must be a positive number')
         rel = self.motion_sigma_rel
         if not (isinstance(rel, int | float) and math.isfinite(rel) and rel >= 0):
             raise ConfigError(f'motion_sigma_rel {rel!r} must be a non-negative number')
-        if not isinstance(self.motion, bool):
-            raise ConfigError(f'motion {self.motion!r} must be True or False')
+        for name in ('motion', 'circle'):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f'{name} {getattr(self, name)!r} must be True or False')
         for name in ('iterations', 'min_events', 'max_events', 'motion_max_events',
                      'motion_iterations', 'motion_min_events'):
             value = getattr(self, name)
@@ -294,7 +326,7 @@ def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 @numba.njit(cache=True, nogil=True)
 def _motion(ex: np.ndarray, ey: np.ndarray, et: np.ndarray, cx: float, cy: float,
             r: float, half: float, max_events: int, iterations: int,
-            min_events: int) -> tuple[float, float, int]:
+            min_events: int) -> tuple[float, float, float, float, float, int]:
     """The space-time circle of one window's events: a ball's events lie on its edge, at
     every instant t of the window a circle of centre (cx + du t, cy + dv t) and radius
     r + dr t (t in ms from the middle of the events' span). Fitted to the events in the
@@ -302,11 +334,12 @@ def _motion(ex: np.ndarray, ey: np.ndarray, et: np.ndarray, cx: float, cy: float
     the distances to the circle, robust (Huber weights at 1.5 scales, none beyond 4;
     the scale 1.4826 MAD + 0.3 px), from (cx, cy, r, still), ``iterations`` at most (it
     stops once a step moves the velocity by under 0.01 px/s and the centre by 1e-3 px).
-    (du, dv) px/ms and the events used; NaN with fewer than ``min_events``."""
+    (centre u, v px, du, dv px/ms, radius px, all at the middle of the events' span) and
+    the events used; NaN with fewer than ``min_events``."""
     sel = _in_box(ex, ey, cx, cy, half, max_events)
     m = sel.size
     if m < min_events:
-        return np.nan, np.nan, m
+        return np.nan, np.nan, np.nan, np.nan, np.nan, m
     px = np.empty(m)
     py = np.empty(m)
     tt = np.empty(m)
@@ -352,9 +385,10 @@ def _motion(ex: np.ndarray, ey: np.ndarray, et: np.ndarray, cx: float, cy: float
         if (abs(delta[2]) < 1e-5 and abs(delta[3]) < 1e-5 and abs(delta[0]) < 1e-3
                 and abs(delta[1]) < 1e-3):
             break
-    if not (math.isfinite(th[2]) and math.isfinite(th[3])):
-        return np.nan, np.nan, m
-    return th[2], th[3], m
+    if not (math.isfinite(th[0]) and math.isfinite(th[1]) and math.isfinite(th[2])
+            and math.isfinite(th[3]) and math.isfinite(th[4])):
+        return np.nan, np.nan, np.nan, np.nan, np.nan, m
+    return th[0], th[1], th[2], th[3], th[4], m
 
 
 def first_box_px(config: RefineConfig, radius: float) -> float:
@@ -388,26 +422,34 @@ def refine(events: np.ndarray, detection: BallDetection, width: int, height: int
         cfg.iterations, cfg.box_sd, cfg.min_box_px, cfg.min_events, cfg.max_events)
     if n < max(cfg.min_events, 2):
         return None
-    c = (cx, cy)
     sd = math.sqrt(max(minor_var, 0.0))
     along = math.sqrt(max(major_var, 0.0))  # >= sd: 0 only when both are
     r = radius_from_spread(sd, along, cfg.radius_per_sd, cfg.radius_per_sd_slope) \
         if along > 0 else 0.0
     if not r > 0:
         return None
-    border = border_radii(c[0], c[1], r, width, height)
-    if border < cfg.border_drop_radii:
+    circle = None
+    if cfg.motion:
+        fu, fv, du, dv, fr, m = _motion(ev['x'], ev['y'], ev['t'], float(cx), float(cy), r,
+                                        cfg.motion_box_radii * r + 0.5 * cfg.roi_margin_px,
+                                        cfg.motion_max_events, cfg.motion_iterations,
+                                        cfg.motion_min_events)
+        if m >= cfg.motion_min_events and math.isfinite(du + dv + fu + fv + fr):
+            circle = (fu, fv, 1e3 * du, 1e3 * dv, fr)  # px/ms -> px/s
+    use_circle = (circle is not None and cfg.circle and 0.5 * r < circle[4] < 2.0 * r
+                  and math.hypot(circle[0] - cx, circle[1] - cy) < 2.0 * r)
+    if use_circle:
+        assert circle is not None
+        cx, cy, r = circle[0], circle[1], cfg.circle_radius_scale * circle[4]
+    border = border_radii(cx, cy, r, width, height)
+    if border < (cfg.circle_drop_radii if use_circle else cfg.border_drop_radii):
         return None
     k = 1.0 if border >= cfg.border_soft_radii else cfg.border_sigma_factor
     s_uv = cfg.sigma_uv_px * k
-    s_r = max(cfg.sigma_r_rel * r, cfg.min_sigma_r_px) * k
-    if cfg.motion:
-        du, dv, m = _motion(ev['x'], ev['y'], ev['t'], float(c[0]), float(c[1]), r,
-                            cfg.motion_box_radii * r + 0.5 * cfg.roi_margin_px,
-                            cfg.motion_max_events, cfg.motion_iterations,
-                            cfg.motion_min_events)
-        if m >= cfg.motion_min_events and math.isfinite(du + dv):
-            du, dv = 1e3 * du, 1e3 * dv  # px/ms -> px/s
-            s_d = (cfg.motion_sigma_pxps + cfg.motion_sigma_rel * math.hypot(du, dv)) * k
-            return BallDetection(float(c[0]), float(c[1]), r, s_uv, s_uv, s_r, du, dv, s_d)
-    return BallDetection(float(c[0]), float(c[1]), r, s_uv, s_uv, s_r)
+    s_r = max((cfg.circle_sigma_r_rel if use_circle else cfg.sigma_r_rel) * r,
+              cfg.min_sigma_r_px) * k
+    if circle is not None:
+        du, dv = circle[2], circle[3]
+        s_d = (cfg.motion_sigma_pxps + cfg.motion_sigma_rel * math.hypot(du, dv)) * k
+        return BallDetection(float(cx), float(cy), r, s_uv, s_uv, s_r, du, dv, s_d)
+    return BallDetection(float(cx), float(cy), r, s_uv, s_uv, s_r)

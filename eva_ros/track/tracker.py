@@ -195,13 +195,13 @@ class TrackerConfig:
     """Flight time (s) per RK4 step of the crossing (1 to 8 steps: errors < 0.15 mm and
     0.03 ms on flights of up to 1 s, test/track/test_flight.py)."""
 
-    output_sigma_scale: tuple[float, float, float] = (0.92, 0.92, 1.20)
+    output_sigma_scale: tuple[float, float, float] = (0.81, 0.95, 1.01)
     """Factors on the reported standard deviations of y, z and TTC (the collision
     point's covariance scaled as diag(sy, sz) C diag(sy, sz)): a calibration, fitted on
     held-out throws (the val split and a calibration set of 60 more throws in the same
-    rooms, 66 recordings with a track, wind-ups included; the shipped events-only
+    rooms, 71 recordings with a track, wind-ups included; the shipped events-only
     detector, refined detections; windows in flight beyond 0.5 m with a prediction),
-    where the unscaled 1-sigma intervals held 94 %, 89 % and 87 % of the true values:
+    where the unscaled 1-sigma intervals held 78 %, 69 % and 67 % of the true values:
     each factor is the 68.3 % quantile of |error| / SD there (tools/calibrate_tracker.py).
     (1, 1, 1): the filter's own uncertainty. docs/tracker.md."""
 

@@ -17,8 +17,14 @@ from eva_ros.events import EVENT_DTYPE
 from eva_ros.track.refine import RefineConfig, refine
 from eva_ros.track.tracker import BallDetection
 
-EXACT = RefineConfig(radius_per_sd=math.sqrt(3.0), radius_per_sd_slope=0.0)
-CONSTANT = RefineConfig(radius_per_sd=1.64, radius_per_sd_slope=0.0)  # before the roundness
+# the cloud's rule, the radius from its width (the sharp disc's ratio)
+EXACT = RefineConfig(radius_per_sd=math.sqrt(3.0), radius_per_sd_slope=0.0, circle=False)
+# the circle's centre and radius, unscaled: the synthetic events lie on the edge itself
+# (the simulator's fire a little outside it: the shipped scale 0.954)
+CIRCLE = RefineConfig(circle_radius_scale=1.0)
+CLOUD = RefineConfig(circle=False)  # the cloud's rule as shipped
+# the cloud's rule before the roundness
+CONSTANT = RefineConfig(radius_per_sd=1.64, radius_per_sd_slope=0.0, circle=False)
 
 
 def noise(n, seed=1, size=320):
@@ -30,16 +36,30 @@ def noise(n, seed=1, size=320):
 
 
 @pytest.mark.parametrize('velocity', [(12.0, 0.0), (0.0, -9.0), (6.0, 6.0), (0.5, 0.0)])
-def test_centre_at_the_windows_middle_and_radius_from_the_width(velocity):
+@pytest.mark.parametrize('config, centre_px, radius_rel, sigma_r_rel', [
+    (EXACT, 0.35, 0.03, 0.05), (CIRCLE, 0.15, 0.01, 0.035)], ids=['cloud', 'circle'])
+def test_centre_at_the_windows_middle_and_radius_from_the_width(velocity, config, centre_px,
+                                                               radius_rel, sigma_r_rel):
     ev = ball_events((150.3, 170.6), velocity, 12.0, 0, 20_000, 6000)
     coarse = BallDetection(155.0, 166.0, 8.0, 5.0, 5.0, 3.0)  # 6 px and a third off
-    found = refine(ev, coarse, 320, 320, EXACT)
+    found = refine(ev, coarse, 320, 320, config)
     assert found is not None
-    assert math.hypot(found.u - 150.3, found.v - 170.6) < 0.35
-    assert found.r == pytest.approx(12.0, rel=0.03)
+    assert math.hypot(found.u - 150.3, found.v - 170.6) < centre_px
+    assert found.r == pytest.approx(12.0, rel=radius_rel)
     # its own standard deviations, not the detector's: clear of the border
     assert (found.sigma_u, found.sigma_v) == (1.5, 1.5)
-    assert found.sigma_r == pytest.approx(0.05 * found.r)
+    assert found.sigma_r == pytest.approx(sigma_r_rel * found.r)
+
+
+def test_the_circle_is_scaled_by_circle_radius_scale():
+    ev = ball_events((150.3, 170.6), (12.0, 0.0), 12.0, 0, 20_000, 6000)
+    coarse = BallDetection(155.0, 166.0, 8.0)
+    unscaled = refine(ev, coarse, 320, 320, CIRCLE)
+    shipped = refine(ev, coarse, 320, 320)
+    assert unscaled is not None and shipped is not None
+    assert RefineConfig().circle_radius_scale == 0.954
+    assert shipped.r == pytest.approx(0.954 * unscaled.r)
+    assert (shipped.u, shipped.v) == (unscaled.u, unscaled.v)
 
 
 def test_noise_far_from_the_ball_drops_out():
@@ -57,7 +77,7 @@ def test_the_shipped_ratio_reads_a_blurred_cloud():
     # the simulator's optics blur the edge 1-2 px: the cloud is wider than the sharp
     # disc's, and the shipped ratio (fit on the simulator's train windows) is below sqrt(3)
     ev = ball_events((160.0, 160.0), (10.0, 0.0), 10.0, 0, 20_000, 8000, blur_px=1.5)
-    found = refine(ev, BallDetection(162.0, 158.0, 9.0), 320, 320)
+    found = refine(ev, BallDetection(162.0, 158.0, 9.0), 320, 320, CLOUD)
     assert found is not None and found.r == pytest.approx(10.0, rel=0.06)
     assert RefineConfig().radius_per_sd < math.sqrt(3.0)
 
@@ -69,14 +89,14 @@ def test_a_ball_coming_straight_at_the_camera_is_not_read_larger(radius, growth)
     # too large, the depth 14 % too short
     ev = ring_events((150.0, 140.0), radius, growth, 0, 20_000, 6000, blur_px=1.0)
     coarse = BallDetection(153.0, 137.0, 0.8 * radius)
-    found = refine(ev, coarse, 320, 320)
+    found = refine(ev, coarse, 320, 320, CLOUD)
     assert found is not None and math.hypot(found.u - 150.0, found.v - 140.0) < 1.0
     assert found.r == pytest.approx(radius, rel=0.04)
     old = refine(ev, coarse, 320, 320, CONSTANT)
     assert old is not None and old.r > 1.12 * radius
     # a sweep at the same blur is read as before, within a few percent
     sweep = ball_events((150.0, 140.0), (radius, 0.0), radius, 0, 20_000, 6000, blur_px=1.0)
-    new, before = (refine(sweep, coarse, 320, 320, c) for c in (RefineConfig(), CONSTANT))
+    new, before = (refine(sweep, coarse, 320, 320, c) for c in (CLOUD, CONSTANT))
     assert new is not None and before is not None
     assert new.r == pytest.approx(before.r, rel=0.03)
 
@@ -88,10 +108,30 @@ def test_near_the_border_less_trusted_then_refused():
     assert found is not None
     assert found.sigma_u == pytest.approx(1.5 * 3) and found.sigma_r == \
         pytest.approx(0.05 * found.r * 3)
-    # 1 radius from the bottom border, cut: no detection
+    # 1 radius from the bottom border, cut: the cloud's centroid is pulled inwards, no
+    # detection
     ev = ball_events((160.0, 309.0), (8.0, 0.0), 10.0, 0, 20_000, 5000)
     ev = ev[ev['y'] <= 319]
     assert refine(ev, BallDetection(160.0, 305.0, 10.0), 320, 320, EXACT) is None
+
+
+def test_the_circle_measures_a_ball_cut_by_the_border_down_to_circle_drop_radii():
+    # 1 radius from the bottom border, its lower part cut off: the circle's arc still
+    # gives its centre and radius, less trusted (border_sigma_factor)
+    ev = ball_events((160.0, 309.0), (8.0, 0.0), 10.0, 0, 20_000, 5000)
+    ev = ev[ev['y'] <= 319]
+    found = refine(ev, BallDetection(160.0, 305.0, 10.0), 320, 320, CIRCLE)
+    assert found is not None
+    assert math.hypot(found.u - 160.0, found.v - 309.0) < 0.5
+    assert found.r == pytest.approx(10.0, rel=0.02)
+    assert found.sigma_u == pytest.approx(1.5 * 3) and found.sigma_r == \
+        pytest.approx(0.035 * found.r * 3)
+    assert found.du == pytest.approx(400.0, abs=15.0)  # 8 px over 20 ms
+    # 0.5 radii from it (below circle_drop_radii, 0.75): no detection
+    ev = ball_events((160.0, 314.5), (8.0, 0.0), 10.0, 0, 20_000, 5000)
+    ev = ev[ev['y'] <= 319]
+    assert CIRCLE.circle_drop_radii == 0.75
+    assert refine(ev, BallDetection(160.0, 309.0, 10.0), 320, 320, CIRCLE) is None
 
 
 def test_too_few_events_no_detection():
@@ -118,7 +158,10 @@ def test_one_polarity_only_takes_one_centroid():
                                           ('radius_per_sd_slope', math.inf),
                                           ('motion_sigma_pxps', 0.0),
                                           ('motion_sigma_rel', -0.1),
-                                          ('motion_iterations', 0), ('motion', 1)])
+                                          ('motion_iterations', 0), ('motion', 1),
+                                          ('circle', 'yes'), ('circle_radius_scale', 0.0),
+                                          ('circle_drop_radii', -0.5),
+                                          ('circle_sigma_r_rel', math.nan)])
 def test_config_errors_name_the_value(field, value):
     with pytest.raises(ConfigError, match=field):
         dataclasses.replace(RefineConfig(), **{field: value}).validate()
@@ -135,11 +178,15 @@ def test_the_image_velocity_from_the_windows_events(velocity):
     cfg = RefineConfig()
     assert found.sigma_d == pytest.approx(
         cfg.motion_sigma_pxps + cfg.motion_sigma_rel * math.hypot(found.du, found.dv))
-    # without the motion fit: centre and radius only, the same
+    # without the motion fit: the cloud's centre and radius, no image velocity; the same
+    # as with it and circle off
     plain = refine(ev, BallDetection(153.0, 168.0, 10.0), 320, 320,
                    dataclasses.replace(cfg, motion=False))
     assert plain is not None and plain.du is None and plain.sigma_d is None
-    assert (plain.u, plain.v, plain.r) == (found.u, found.v, found.r)
+    cloud = refine(ev, BallDetection(153.0, 168.0, 10.0), 320, 320, CLOUD)
+    assert cloud is not None and cloud.du == found.du
+    assert (plain.u, plain.v, plain.r) == (cloud.u, cloud.v, cloud.r)
+    assert math.hypot(found.u - 150.3, found.v - 170.6) < 0.3
 
 
 def test_a_ball_coming_straight_at_the_camera_has_no_image_velocity():
