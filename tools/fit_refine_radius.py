@@ -116,7 +116,7 @@ def circle_radii(cache: Cache, split: str, config: RefineConfig | None = None) -
                 continue
             rr = radius_from_spread(np.sqrt(minor), np.sqrt(major), cfg.radius_per_sd,
                                     cfg.radius_per_sd_slope)
-            *_, fr, m = _motion(ev['x'], ev['y'], ev['t'], cx, cy, rr,
+            *_, fr, _, m = _motion(ev['x'], ev['y'], ev['t'], cx, cy, rr,
                                 cfg.motion_box_radii * rr + 0.5 * cfg.roi_margin_px,
                                 cfg.motion_max_events, cfg.motion_iterations,
                                 cfg.motion_min_events)

@@ -40,7 +40,9 @@ leaves. So, in a box around the detection:
   those windows were dropped), 2.4 px and 4.1 %. So the circle measures the ball where
   it converges near the cloud (centre within 2 radii, radius 0.5-2x), down to
   ``circle_drop_radii`` 0.75 radii from the border, its radius' SD
-  ``circle_sigma_r_rel`` 3.5 %; the cloud's rule where it does not.
+  ``circle_sigma_r_rel`` 3.5 %; the cloud's rule where it does not. Events that are no
+  ball's edge (their spread about the circle above ``motion_max_spread_rel`` of its
+  radius: noise, a hand) give no circle at all, neither centre nor velocity.
 
 The box starts at ``roi_radii`` detector radii (plus a margin) around the detector's
 centre, then shrinks to ``box_sd`` standard deviations of the cloud around each new
@@ -113,6 +115,11 @@ class RefineConfig:
     motion_max_events: int = 2000
     motion_iterations: int = 8
     motion_min_events: int = 30
+    motion_max_spread_rel: float = 0.15
+    """No circle (neither its velocity nor its centre and radius) when the events' spread
+    about it exceeds this share of its radius: not a ball's edge. On val and the
+    calibration set a ball's events spread 5 % of its radius (median; 8 % at the 95th
+    percentile); the 19 fits beyond 15 % were 4 radii off."""
     motion_sigma_pxps: float = 3.0
     motion_sigma_rel: float = 0.005
     """Standard deviation of the image velocity, each axis: ``motion_sigma_pxps`` px/s
@@ -157,7 +164,8 @@ class RefineConfig:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise ConfigError(f'{name} {value!r} must be a non-negative number')
-        for name in ('motion_box_radii', 'motion_sigma_pxps', 'circle_radius_scale',
+        for name in ('motion_box_radii', 'motion_sigma_pxps', 'motion_max_spread_rel',
+                     'circle_radius_scale',
                      'circle_sigma_r_rel'):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
@@ -326,7 +334,7 @@ def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 @numba.njit(cache=True, nogil=True)
 def _motion(ex: np.ndarray, ey: np.ndarray, et: np.ndarray, cx: float, cy: float,
             r: float, half: float, max_events: int, iterations: int,
-            min_events: int) -> tuple[float, float, float, float, float, int]:
+            min_events: int) -> tuple[float, float, float, float, float, float, int]:
     """The space-time circle of one window's events: a ball's events lie on its edge, at
     every instant t of the window a circle of centre (cx + du t, cy + dv t) and radius
     r + dr t (t in ms from the middle of the events' span). Fitted to the events in the
@@ -334,12 +342,13 @@ def _motion(ex: np.ndarray, ey: np.ndarray, et: np.ndarray, cx: float, cy: float
     the distances to the circle, robust (Huber weights at 1.5 scales, none beyond 4;
     the scale 1.4826 MAD + 0.3 px), from (cx, cy, r, still), ``iterations`` at most (it
     stops once a step moves the velocity by under 0.01 px/s and the centre by 1e-3 px).
-    (centre u, v px, du, dv px/ms, radius px, all at the middle of the events' span) and
-    the events used; NaN with fewer than ``min_events``."""
+    (centre u, v px, du, dv px/ms, radius px, all at the middle of the events' span), the
+    events' spread about the fitted circle (px, 1.4826 MAD of their distances from it)
+    and the events used; NaN with fewer than ``min_events``."""
     sel = _in_box(ex, ey, cx, cy, half, max_events)
     m = sel.size
     if m < min_events:
-        return np.nan, np.nan, np.nan, np.nan, np.nan, m
+        return np.nan, np.nan, np.nan, np.nan, np.nan, np.nan, m
     px = np.empty(m)
     py = np.empty(m)
     tt = np.empty(m)
@@ -387,8 +396,12 @@ def _motion(ex: np.ndarray, ey: np.ndarray, et: np.ndarray, cx: float, cy: float
             break
     if not (math.isfinite(th[0]) and math.isfinite(th[1]) and math.isfinite(th[2])
             and math.isfinite(th[3]) and math.isfinite(th[4])):
-        return np.nan, np.nan, np.nan, np.nan, np.nan, m
-    return th[0], th[1], th[2], th[3], th[4], m
+        return np.nan, np.nan, np.nan, np.nan, np.nan, np.nan, m
+    for j in range(m):
+        dx = px[j] - th[0] - th[2] * tt[j]
+        dy = py[j] - th[1] - th[3] * tt[j]
+        res[j] = abs(math.sqrt(dx * dx + dy * dy) - th[4] - th[5] * tt[j])
+    return th[0], th[1], th[2], th[3], th[4], 1.4826 * np.median(res), m
 
 
 def first_box_px(config: RefineConfig, radius: float) -> float:
@@ -430,11 +443,12 @@ def refine(events: np.ndarray, detection: BallDetection, width: int, height: int
         return None
     circle = None
     if cfg.motion:
-        fu, fv, du, dv, fr, m = _motion(ev['x'], ev['y'], ev['t'], float(cx), float(cy), r,
+        fu, fv, du, dv, fr, spread, m = _motion(ev['x'], ev['y'], ev['t'], float(cx), float(cy), r,
                                         cfg.motion_box_radii * r + 0.5 * cfg.roi_margin_px,
                                         cfg.motion_max_events, cfg.motion_iterations,
                                         cfg.motion_min_events)
-        if m >= cfg.motion_min_events and math.isfinite(du + dv + fu + fv + fr):
+        if (m >= cfg.motion_min_events and math.isfinite(du + dv + fu + fv + fr)
+                and spread <= cfg.motion_max_spread_rel * abs(fr)):
             circle = (fu, fv, 1e3 * du, 1e3 * dv, fr)  # px/ms -> px/s
     use_circle = (circle is not None and cfg.circle and 0.5 * r < circle[4] < 2.0 * r
                   and math.hypot(circle[0] - cx, circle[1] - cy) < 2.0 * r)

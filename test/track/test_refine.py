@@ -161,7 +161,8 @@ def test_one_polarity_only_takes_one_centroid():
                                           ('motion_iterations', 0), ('motion', 1),
                                           ('circle', 'yes'), ('circle_radius_scale', 0.0),
                                           ('circle_drop_radii', -0.5),
-                                          ('circle_sigma_r_rel', math.nan)])
+                                          ('circle_sigma_r_rel', math.nan),
+                                          ('motion_max_spread_rel', 0.0)])
 def test_config_errors_name_the_value(field, value):
     with pytest.raises(ConfigError, match=field):
         dataclasses.replace(RefineConfig(), **{field: value}).validate()
@@ -194,6 +195,23 @@ def test_a_ball_coming_straight_at_the_camera_has_no_image_velocity():
     found = refine(ev, BallDetection(152.0, 139.0, 14.0), 320, 320)
     assert found is not None and found.du is not None
     assert math.hypot(found.du, found.dv) < 10.0  # px/s: the edge only grows
+
+
+def test_events_that_are_no_edge_get_no_circle():
+    # noise around the detection, no ball: the cloud's rule still reads a centre (the
+    # detector said there is a ball), but the events' spread about any circle is a large
+    # share of its radius: neither the circle's centre nor a velocity
+    rng = np.random.default_rng(3)
+    ev = np.empty(4000, dtype=EVENT_DTYPE)
+    ev['x'], ev['y'] = rng.integers(140, 181, 4000), rng.integers(140, 181, 4000)
+    ev['p'], ev['t'] = rng.integers(0, 2, 4000), np.sort(rng.integers(0, 20_000, 4000))
+    found = refine(ev, BallDetection(160.0, 160.0, 10.0), 320, 320)
+    cloud = refine(ev, BallDetection(160.0, 160.0, 10.0), 320, 320, CLOUD)
+    assert found is not None and found.du is None and found.sigma_d is None
+    assert cloud is not None and (found.u, found.v, found.r) == (cloud.u, cloud.v, cloud.r)
+    # a ball's edge: a spread of a few percent of its radius, kept
+    ball = ball_events((160.0, 160.0), (8.0, 0.0), 10.0, 0, 20_000, 4000, blur_px=0.5)
+    assert refine(ball, BallDetection(160.0, 160.0, 10.0), 320, 320).du is not None
 
 
 def test_too_few_events_for_the_motion_fit_keep_the_detection():
