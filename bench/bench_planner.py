@@ -458,6 +458,10 @@ def summary(model: str, runs: list[Throw]) -> None:
         print(f'1-sigma coverage of collision_estimate on {covered.sum()} predicted windows '
               '(68 % if the uncertainty is right): '
               + ', '.join(f'{name} {_pct(x & covered, covered)} %' for name, x in parts))
+        far = covered & (dist >= FAR_M)
+        print(f'  beyond {FAR_M:.1f} m ({far.sum()} windows; the windows the calibration, '
+              'TrackerConfig.output_sigma_scale, was fitted on): '
+              + ', '.join(f'{name} {_pct(x & far, far)} %' for name, x in parts))
         sd = np.concatenate([r.sd_m for r in ok])
         print(trust_table(pred & covered, sd, pos, ttc))
         closest = np.concatenate([r.closest for r in ok]) & covered

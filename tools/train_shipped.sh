@@ -154,8 +154,18 @@ calibrate() {
     open(d + "/splits_calib.json", "w"))' "$DATA"
   $EVA dataset "$DATA/sim_calib" --splits "$DATA/splits_calib.json" --out "$DATA/cache_calib" \
     --jobs "$JOBS" --no-progress
+  # a check in rooms no model saw: 60 throws of another master seed (its own ten rooms,
+  # neither the training set's nor the planner benchmark's, seed 7001)
+  $EVA simulate --out "$DATA/sim_rooms" --seed 8001 --first 0 -n 60 --total 60 --rooms 10 \
+    --jobs "$JOBS" --max-duration 1.3 --rgb-encoding bayer_rggb8 --no-progress
+  "$PY" -c 'import json, os, sys; d = sys.argv[1]; json.dump({"val": sorted(
+    n for n in os.listdir(d + "/sim_rooms") if n.startswith("throw_"))},
+    open(d + "/splits_rooms.json", "w"))' "$DATA"
+  $EVA dataset "$DATA/sim_rooms" --splits "$DATA/splits_rooms.json" --out "$DATA/cache_rooms" \
+    --jobs "$JOBS" --no-progress
   "$PY" tools/calibrate_tracker.py --detector "$OUT/evs_det.pt" --fit "$DATA/cache:val" \
-    --fit "$DATA/cache_calib:val" --check "$DATA/cache:test1" --check "$DATA/cache:test2"
+    --fit "$DATA/cache_calib:val" --check "$DATA/cache:test1" --check "$DATA/cache:test2" \
+    --check "$DATA/cache_rooms:val"
 }
 
 compress_report() {
