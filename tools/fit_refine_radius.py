@@ -3,6 +3,7 @@
 
     .venv/bin/python tools/fit_refine_radius.py [--data data/cache] [--fit train]
         [--check val] [--plot docs/img/refine_radius.png]
+        [--plot-circle docs/img/refine_circle.png]
 
 For every window of the ``--fit`` split whose ball is in the event camera's view and
 clear of the border (more than ``--min-border`` radii), the refinement's loop
@@ -17,7 +18,8 @@ radius error of the fit and of a constant ratio (the fit split's median) on the 
 the ``--check`` splits. ``--plot`` draws the ratios and both rules. Then the circle's
 scale (``circle_radius_scale``): on every window of ``--fit`` with the ball in view, the
 motion fit's circle from the cloud found at the true ball image, true radius / its
-radius by distance from the border. A progress line per 20 recordings goes to stderr;
+radius by distance from the border (``--plot-circle``: the cloud's and the circle's
+centre and radius errors by that distance). A progress line per 20 recordings goes to stderr;
 the tables to stdout.
 """
 
@@ -87,9 +89,10 @@ def cloud_spreads(cache: Cache, split: str, min_border: float = 3.5,
 
 
 def circle_radii(cache: Cache, split: str, config: RefineConfig | None = None) -> np.ndarray:
-    """(N, 3): true radius px, the motion fit's circle radius px (refine's circle, started
-    at the cloud found from the true ball image) and the distance from the border (true
-    radii) of the windows of ``split`` whose ball is in view."""
+    """(N, 6): true radius px, the motion fit's circle radius px (refine's circle, started
+    at the cloud found from the true ball image), the distance from the border (true
+    radii), the cloud's and the circle's centre errors (px) and the cloud's radius (px) of
+    the windows of ``split`` whose ball is in view."""
     cfg = config or RefineConfig()
     rows = cache.samples(split, 1)[:, -1]
     rows = rows[np.asarray(cache.ball_visible)[rows]]
@@ -116,13 +119,56 @@ def circle_radii(cache: Cache, split: str, config: RefineConfig | None = None) -
                 continue
             rr = radius_from_spread(np.sqrt(minor), np.sqrt(major), cfg.radius_per_sd,
                                     cfg.radius_per_sd_slope)
-            *_, fr, _, m = _motion(ev['x'], ev['y'], ev['t'], cx, cy, rr,
-                                cfg.motion_box_radii * rr + 0.5 * cfg.roi_margin_px,
-                                cfg.motion_max_events, cfg.motion_iterations,
-                                cfg.motion_min_events)
+            fu, fv, _, _, fr, _, m = _motion(ev['x'], ev['y'], ev['t'], cx, cy, rr,
+                                             cfg.motion_box_radii * rr + 0.5 * cfg.roi_margin_px,
+                                             cfg.motion_max_events, cfg.motion_iterations,
+                                             cfg.motion_min_events)
             if m >= cfg.motion_min_events and np.isfinite(fr) and fr > 0:
-                out.append((big_r, fr, border_radii(u, v, big_r, cam.width, cam.height)))
-    return np.array(out, np.float64).reshape(-1, 3)
+                out.append((big_r, fr, border_radii(u, v, big_r, cam.width, cam.height),
+                            np.hypot(cx - u, cy - v), np.hypot(fu - u, fv - v), rr))
+    return np.array(out, np.float64).reshape(-1, 6)
+
+
+BORDER_BINS = (0.0, 0.75, 1.5, 2.5, 3.5, 5.0, np.inf)
+"""Distance from the border (radii) of the circle plot's bins."""
+
+
+def plot_circle(circles: np.ndarray, split: str, path: str) -> None:
+    """Median centre error (px) and radius |error| of the cloud's rule and of the circle
+    (scaled by the clear windows' median ratio) by distance from the border."""
+    import matplotlib
+
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    big_r, circ_r, border, cloud_c, circ_c, cloud_r = circles.T
+    scale = float(np.median((big_r / circ_r)[border >= 3.5]))
+    mids, rows = [], []
+    for lo, hi in zip(BORDER_BINS[:-1], BORDER_BINS[1:], strict=True):
+        m = (border >= lo) & (border < hi)
+        if m.sum() < 5:
+            continue
+        mids.append(f'{lo:g}-{hi:g}' if np.isfinite(hi) else f'{lo:g}+')
+        rows.append((np.median(cloud_c[m]), np.median(circ_c[m]),
+                     100 * np.median(np.abs(cloud_r[m] / big_r[m] - 1)),
+                     100 * np.median(np.abs(scale * circ_r[m] / big_r[m] - 1)), m.sum()))
+    a = np.array(rows)
+    x = np.arange(len(mids))
+    fig, axes = plt.subplots(1, 2, figsize=(8.0, 3.4), dpi=120)
+    for ax, (i, j), unit in ((axes[0], (0, 1), 'centre error, median (px)'),
+                             (axes[1], (2, 3), 'radius |error|, median (%)')):
+        ax.bar(x - 0.2, a[:, i], 0.4, label="the cloud's moments")
+        ax.bar(x + 0.2, a[:, j], 0.4, label=f'the circle (radius x {scale:.3f})')
+        ax.set_xticks(x, mids, fontsize=7)
+        ax.set_xlabel('distance of the ball from the image border (radii)', fontsize=8)
+        ax.set_ylabel(unit, fontsize=8)
+        ax.axvline(1.5, color='0.5', ls=':', lw=1)
+    axes[0].legend(fontsize=7)
+    axes[0].set_title(f'{split}: {int(a[:, 4].sum())} windows, the fit started at the true '
+                      'ball image', fontsize=8)
+    axes[1].set_title("below 1.5 radii the cloud's rule drops the window", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
 
 
 def fit_lad(roundness: np.ndarray, ratio: np.ndarray, iterations: int = 100
@@ -158,6 +204,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--check', default='val', help='split only reported (default val)')
     p.add_argument('--min-border', type=float, default=3.5, help='radii (default 3.5)')
     p.add_argument('--plot', help='write the ratios and both rules to this PNG')
+    p.add_argument('--plot-circle', help="write the cloud's and the circle's errors by "
+                   'distance from the border to this PNG')
     args = p.parse_args(argv)
     try:
         cache = Cache(args.data)
@@ -200,6 +248,9 @@ def main(argv: list[str] | None = None) -> int:
             err = np.abs(scale * circles[m, 1] / circles[m, 0] - 1.0)
             print(f'  {lo:g}-{hi:g}: {m.sum()} windows, {scale:.3f}; with it median |error| '
                   f'{100 * np.median(err):.1f} %, p90 {100 * np.percentile(err, 90):.1f} %')
+    if args.plot_circle:
+        plot_circle(circles, args.fit, args.plot_circle)
+        print(f'wrote {args.plot_circle}')
     if args.plot:
         import matplotlib
 
