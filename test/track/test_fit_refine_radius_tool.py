@@ -29,3 +29,16 @@ def test_radius_errors_of_the_rule(tool):
     np.testing.assert_allclose(exact, [0.0, 0.0], atol=1e-12)
     constant = tool.radius_errors(spreads, 1.6, 0.0)
     np.testing.assert_allclose(constant, [0.0, 1.6 / np.sqrt(2.0) - 1.0])
+
+
+def test_the_circle_plot_bins_by_distance_from_the_border(tool, rng, tmp_path):
+    # made-up windows: true radius 10, the circle 5 % large, the cloud's centre worse
+    # near the border; every bin with >= 5 windows drawn
+    n = 300
+    border = rng.uniform(0.0, 8.0, n)
+    circles = np.stack([np.full(n, 10.0), np.full(n, 10.5), border,
+                        np.where(border < 1.5, 8.0, 1.0), np.full(n, 0.5),
+                        np.full(n, 10.2)], axis=1)
+    path = tmp_path / 'circle.png'
+    tool.plot_circle(circles, 'made-up', str(path))
+    assert path.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
