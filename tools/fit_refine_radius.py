@@ -39,8 +39,8 @@ from eva_ros.learn.detections import recording_events
 from eva_ros.track.camera import CameraModel
 from eva_ros.track.refine import (
     RefineConfig,
+    _circle,
     _cloud,
-    _motion,
     border_radii,
     first_box_px,
     radius_from_spread,
@@ -119,7 +119,7 @@ def circle_radii(cache: Cache, split: str, config: RefineConfig | None = None) -
                 continue
             rr = radius_from_spread(np.sqrt(minor), np.sqrt(major), cfg.radius_per_sd,
                                     cfg.radius_per_sd_slope)
-            fu, fv, _, _, fr, _, m = _motion(ev['x'], ev['y'], ev['t'], cx, cy, rr,
+            fu, fv, _, _, fr, _, m = _circle(ev['x'], ev['y'], ev['t'], cx, cy, rr,
                                              cfg.motion_box_radii * rr + 0.5 * cfg.roi_margin_px,
                                              cfg.motion_max_events, cfg.motion_iterations,
                                              cfg.motion_min_events)

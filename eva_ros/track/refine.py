@@ -23,7 +23,7 @@ leaves. So, in a box around the detection:
 
 - **image velocity** (``motion``): the ball's events lie on its edge at every instant,
   a circle whose centre moves and whose radius grows through the window. Fitted to the
-  events near the refined ball (robust Gauss-Newton, :func:`_motion`), its centre's
+  events near the refined ball (robust Gauss-Newton, :func:`_circle`), its centre's
   velocity is the ball's image velocity at the window's middle, ``(du, dv)`` px/s:
   measured on val against the Vicon poses to ~5 px/s (median 2-D error; the image
   speeds ~400 px/s), where the centres of two windows 20 ms apart differ by their
@@ -332,7 +332,7 @@ def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True)
-def _motion(ex: np.ndarray, ey: np.ndarray, et: np.ndarray, cx: float, cy: float,
+def _circle(ex: np.ndarray, ey: np.ndarray, et: np.ndarray, cx: float, cy: float,
             r: float, half: float, max_events: int, iterations: int,
             min_events: int) -> tuple[float, float, float, float, float, float, int]:
     """The space-time circle of one window's events: a ball's events lie on its edge, at
@@ -443,7 +443,7 @@ def refine(events: np.ndarray, detection: BallDetection, width: int, height: int
         return None
     circle = None
     if cfg.motion:
-        fu, fv, du, dv, fr, spread, m = _motion(ev['x'], ev['y'], ev['t'], float(cx), float(cy), r,
+        fu, fv, du, dv, fr, spread, m = _circle(ev['x'], ev['y'], ev['t'], float(cx), float(cy), r,
                                         cfg.motion_box_radii * r + 0.5 * cfg.roi_margin_px,
                                         cfg.motion_max_events, cfg.motion_iterations,
                                         cfg.motion_min_events)
