@@ -50,12 +50,10 @@ BINS = (0.0, 0.6, 0.7, 0.8, 0.85, 0.9, 1.0 + 1e-9)
 """Roundness bins of the table (the sweeps' clouds sit at 0.6-0.8)."""
 
 
-def cloud_spreads(cache: Cache, split: str, min_border: float = 3.5,
-                  config: RefineConfig | None = None) -> np.ndarray:
-    """(N, 3): true radius px, SD across and SD along the cloud's long axis (px) of the
-    windows of ``split`` whose ball is in view and clear of the border by more than
-    ``min_border`` radii, the refinement's loop started at the true ball image."""
-    cfg = config or RefineConfig()
+def windows_in_view(cache: Cache, split: str):
+    """Each window of ``split`` whose ball is in the event camera's view: (its camera, its
+    events (EVENT_DTYPE, contiguous), the true centre u, v and radius px), recording by
+    recording (its bag read back); a progress line per 20 recordings to stderr."""
     rows = cache.samples(split, 1)[:, -1]
     rows = rows[np.asarray(cache.ball_visible)[rows]]
     rec = np.asarray(cache.recording)[rows]
@@ -63,7 +61,6 @@ def cloud_spreads(cache: Cache, split: str, min_border: float = 3.5,
     uv = np.asarray(cache.ball_uv, np.float64)[rows]
     radius = np.asarray(cache.ball_radius, np.float64)[rows]
     w_us = int(cache.params.window_us)
-    out = []
     recordings = sorted({int(r) for r in rec})
     for k, r in enumerate(recordings):
         meta = cache.recordings[r]
@@ -71,20 +68,36 @@ def cloud_spreads(cache: Cache, split: str, min_border: float = 3.5,
         events = recording_events(meta['path'])
         t = events['t']
         for i in np.flatnonzero(rec == r):
-            (u, v), big_r = uv[i], radius[i]
-            if border_radii(u, v, big_r, cam.width, cam.height) <= min_border:
-                continue
             lo, hi = np.searchsorted(t, [int(win[i]) * w_us, (int(win[i]) + 1) * w_us])
-            ev = np.ascontiguousarray(events[lo:hi])
-            half = first_box_px(cfg, big_r)
-            _, _, minor, major, n = _cloud(ev['x'], ev['y'], ev['p'], float(u), float(v), half,
-                                           cfg.iterations, cfg.box_sd, cfg.min_box_px,
-                                           cfg.min_events, cfg.max_events)
-            if n >= max(cfg.min_events, 2) and minor > 0.0:
-                out.append((big_r, np.sqrt(minor), np.sqrt(major)))
+            yield cam, np.ascontiguousarray(events[lo:hi]), uv[i, 0], uv[i, 1], radius[i]
         if (k + 1) % 20 == 0 or k + 1 == len(recordings):
-            print(f'{split}: {k + 1} of {len(recordings)} recordings, {len(out)} windows',
-                  file=sys.stderr, flush=True)
+            print(f'{split}: {k + 1} of {len(recordings)} recordings', file=sys.stderr,
+                  flush=True)
+
+
+def _cloud_at(cfg: RefineConfig, ev: np.ndarray, u: float, v: float, big_r: float
+              ) -> tuple[float, float, float, float] | None:
+    """refine's loop from the true ball image: (centre u, v, variance across and along the
+    cloud's long axis), None without a cloud."""
+    cx, cy, minor, major, n = _cloud(ev['x'], ev['y'], ev['p'], float(u), float(v),
+                                     first_box_px(cfg, big_r), cfg.iterations, cfg.box_sd,
+                                     cfg.min_box_px, cfg.min_events, cfg.max_events)
+    return (cx, cy, minor, major) if n >= max(cfg.min_events, 2) and minor > 0.0 else None
+
+
+def cloud_spreads(cache: Cache, split: str, min_border: float = 3.5,
+                  config: RefineConfig | None = None) -> np.ndarray:
+    """(N, 3): true radius px, SD across and SD along the cloud's long axis (px) of the
+    windows of ``split`` whose ball is in view and clear of the border by more than
+    ``min_border`` radii, the refinement's loop started at the true ball image."""
+    cfg = config or RefineConfig()
+    out = []
+    for cam, ev, u, v, big_r in windows_in_view(cache, split):
+        if border_radii(u, v, big_r, cam.width, cam.height) <= min_border:
+            continue
+        cloud = _cloud_at(cfg, ev, u, v, big_r)
+        if cloud is not None:
+            out.append((big_r, np.sqrt(cloud[2]), np.sqrt(cloud[3])))
     return np.array(out, np.float64).reshape(-1, 3)
 
 
@@ -94,38 +107,21 @@ def circle_radii(cache: Cache, split: str, config: RefineConfig | None = None) -
     radii), the cloud's and the circle's centre errors (px) and the cloud's radius (px) of
     the windows of ``split`` whose ball is in view."""
     cfg = config or RefineConfig()
-    rows = cache.samples(split, 1)[:, -1]
-    rows = rows[np.asarray(cache.ball_visible)[rows]]
-    rec = np.asarray(cache.recording)[rows]
-    win = np.asarray(cache.window)[rows]
-    uv = np.asarray(cache.ball_uv, np.float64)[rows]
-    radius = np.asarray(cache.ball_radius, np.float64)[rows]
-    w_us = int(cache.params.window_us)
     out = []
-    for r in sorted({int(r) for r in rec}):
-        meta = cache.recordings[r]
-        cam = CameraModel.from_meta(meta.get('meta', {}))
-        events = recording_events(meta['path'])
-        t = events['t']
-        for i in np.flatnonzero(rec == r):
-            (u, v), big_r = uv[i], radius[i]
-            lo, hi = np.searchsorted(t, [int(win[i]) * w_us, (int(win[i]) + 1) * w_us])
-            ev = np.ascontiguousarray(events[lo:hi])
-            cx, cy, minor, major, n = _cloud(ev['x'], ev['y'], ev['p'], float(u), float(v),
-                                             first_box_px(cfg, big_r), cfg.iterations,
-                                             cfg.box_sd, cfg.min_box_px, cfg.min_events,
-                                             cfg.max_events)
-            if n < max(cfg.min_events, 2) or not minor > 0.0:
-                continue
-            rr = radius_from_spread(np.sqrt(minor), np.sqrt(major), cfg.radius_per_sd,
-                                    cfg.radius_per_sd_slope)
-            fu, fv, _, _, fr, _, m = _circle(ev['x'], ev['y'], ev['t'], cx, cy, rr,
-                                             cfg.motion_box_radii * rr + 0.5 * cfg.roi_margin_px,
-                                             cfg.motion_max_events, cfg.motion_iterations,
-                                             cfg.motion_min_events)
-            if m >= cfg.motion_min_events and np.isfinite(fr) and fr > 0:
-                out.append((big_r, fr, border_radii(u, v, big_r, cam.width, cam.height),
-                            np.hypot(cx - u, cy - v), np.hypot(fu - u, fv - v), rr))
+    for cam, ev, u, v, big_r in windows_in_view(cache, split):
+        cloud = _cloud_at(cfg, ev, u, v, big_r)
+        if cloud is None:
+            continue
+        cx, cy, minor, major = cloud
+        rr = radius_from_spread(np.sqrt(minor), np.sqrt(major), cfg.radius_per_sd,
+                                cfg.radius_per_sd_slope)
+        fu, fv, _, _, fr, _, m = _circle(ev['x'], ev['y'], ev['t'], cx, cy, rr,
+                                         cfg.motion_box_radii * rr + 0.5 * cfg.roi_margin_px,
+                                         cfg.motion_max_events, cfg.motion_iterations,
+                                         cfg.motion_min_events)
+        if m >= cfg.motion_min_events and np.isfinite(fr) and fr > 0:
+            out.append((big_r, fr, border_radii(u, v, big_r, cam.width, cam.height),
+                        np.hypot(cx - u, cy - v), np.hypot(fu - u, fv - v), rr))
     return np.array(out, np.float64).reshape(-1, 6)
 
 
