@@ -141,6 +141,15 @@ compress() {
   compress_report
 }
 
+val_cache() {
+  # $DATA/sim_$1 as one split 'val' (every throw in it): $DATA/cache_$1
+  "$PY" -c 'import json, os, sys; d, name = sys.argv[1:]; json.dump({"val": sorted(
+    n for n in os.listdir(f"{d}/sim_{name}") if n.startswith("throw_"))},
+    open(f"{d}/splits_{name}.json", "w"))' "$DATA" "$1"
+  $EVA dataset "$DATA/sim_$1" --splits "$DATA/splits_$1.json" --out "$DATA/cache_$1" \
+    --jobs "$JOBS" --no-progress
+}
+
 calibrate() {
   # The tracker's output_sigma_scale (TrackerConfig; docs/tracker.md): fitted on held-out
   # throws, val and a calibration set of 60 more in the same ten rooms (recordings 300-359
@@ -149,20 +158,12 @@ calibrate() {
     --jobs "$JOBS" --max-duration 1.3 --rgb-encoding bayer_rggb8 --no-progress
   $EVA simulate --out "$DATA/sim_calib" --seed 0 --first 330 -n 30 --total 360 --rooms 10 \
     --jobs "$JOBS" --max-duration 1.3 --rgb-encoding rgb8 --no-progress
-  "$PY" -c 'import json, os, sys; d = sys.argv[1]; json.dump({"val": sorted(
-    n for n in os.listdir(d + "/sim_calib") if n.startswith("throw_"))},
-    open(d + "/splits_calib.json", "w"))' "$DATA"
-  $EVA dataset "$DATA/sim_calib" --splits "$DATA/splits_calib.json" --out "$DATA/cache_calib" \
-    --jobs "$JOBS" --no-progress
+  val_cache calib
   # a check in rooms no model saw: 60 throws of another master seed (its own ten rooms,
   # neither the training set's nor the planner benchmark's, seed 7001)
   $EVA simulate --out "$DATA/sim_rooms" --seed 8001 --first 0 -n 60 --total 60 --rooms 10 \
     --jobs "$JOBS" --max-duration 1.3 --rgb-encoding bayer_rggb8 --no-progress
-  "$PY" -c 'import json, os, sys; d = sys.argv[1]; json.dump({"val": sorted(
-    n for n in os.listdir(d + "/sim_rooms") if n.startswith("throw_"))},
-    open(d + "/splits_rooms.json", "w"))' "$DATA"
-  $EVA dataset "$DATA/sim_rooms" --splits "$DATA/splits_rooms.json" --out "$DATA/cache_rooms" \
-    --jobs "$JOBS" --no-progress
+  val_cache rooms
   "$PY" tools/calibrate_tracker.py --detector "$OUT/evs_det.pt" --fit "$DATA/cache:val" \
     --fit "$DATA/cache_calib:val" --check "$DATA/cache:test1" --check "$DATA/cache:test2" \
     --check "$DATA/cache_rooms:val"

@@ -510,42 +510,45 @@ def test_a_wind_up_is_held_in_hand_and_the_flight_after_it_predicted(seed):
     assert with_hand[-1].ttc_s == pytest.approx(tc + T_WIND - times[-1], abs=0.02)
 
 
-@pytest.mark.parametrize('seed', range(4))
-def test_a_ball_first_seen_in_free_flight_leaves_the_hand_model_behind(seed):
+def _first_seen_in_flight(seed, t_end, motion):
+    """The states and hand probabilities of a default tracker over THROW, first seen in
+    free flight: noisy detections (1 px, 0.3 px of radius), with ``motion`` also the
+    centre's image velocity (5 px/s of noise); and the tracker."""
     cam = CameraModel()
-    times = np.arange(0.0, 0.4, WINDOW_S)
+    times = np.arange(0.0, t_end, WINDOW_S)
     pos, _ = fly(*THROW, DRAG_K, GRAVITY, times)
     rng = np.random.default_rng(seed)
     tracker = BallTracker(camera=cam)
     states, hand_p = [], []
     for t, p in zip(times, pos, strict=True):
         u, v, r = project(cam, p)
-        det = BallDetection(u + rng.normal(0, 1.0), v + rng.normal(0, 1.0), r + rng.normal(0, 0.3))
+        centre = (u + rng.normal(0, 1.0), v + rng.normal(0, 1.0), r + rng.normal(0, 0.3))
+        if motion:
+            du, dv = _image_velocity(cam, *THROW, t)
+            det = BallDetection(*centre, 1.0, 1.0, 0.3, du + rng.normal(0, 5.0),
+                                dv + rng.normal(0, 5.0), 5.0)
+        else:
+            det = BallDetection(*centre)
         states.append(tracker.step(t, det).state)
         hand_p.append(tracker.hand_probability)
+    return states, hand_p, tracker
+
+
+@pytest.mark.parametrize('seed', range(4))
+def test_a_ball_first_seen_in_free_flight_leaves_the_hand_model_behind(seed):
+    states, hand_p, tracker = _first_seen_in_flight(seed, 0.4, motion=False)
     assert hand_p[0] == TrackerConfig().hand_prior and states[0] == 'in_hand'
     assert all(s == 'tracking' for s in states[8:])  # within 8 windows: 0.16 s
     assert all(p == 0.0 for p in hand_p[13:])  # below hand_drop_p: the model dropped
     st = tracker.stats
-    assert st.tracks == 1 and st.updates == len(times) - 1 and st.rejected == 0
+    assert st.tracks == 1 and st.updates == len(states) - 1 and st.rejected == 0
 
 
 @pytest.mark.parametrize('seed', range(4))
 def test_with_its_image_velocity_a_ball_in_flight_leaves_the_hand_sooner(seed):
-    # the same throw, each detection with its image velocity (5 px/s of noise): free
-    # flight is the likelier from the third window (within 2-6 without it, above)
-    cam = CameraModel()
-    times = np.arange(0.0, 0.2, WINDOW_S)
-    pos, _ = fly(*THROW, DRAG_K, GRAVITY, times)
-    rng = np.random.default_rng(seed)
-    tracker = BallTracker(camera=cam)
-    states = []
-    for t, p in zip(times, pos, strict=True):
-        u, v, r = project(cam, p)
-        du, dv = _image_velocity(cam, *THROW, t)
-        states.append(tracker.step(t, BallDetection(
-            u + rng.normal(0, 1.0), v + rng.normal(0, 1.0), r + rng.normal(0, 0.3), 1.0, 1.0,
-            0.3, du + rng.normal(0, 5.0), dv + rng.normal(0, 5.0), 5.0)).state)
+    # the same throw, each detection with its image velocity: free flight is the
+    # likelier from the third window (within 2-6 without it, above)
+    states, _, _ = _first_seen_in_flight(seed, 0.2, motion=True)
     assert states[0] == 'in_hand' and all(s == 'tracking' for s in states[3:])
 
 
