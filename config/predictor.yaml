@@ -53,7 +53,7 @@
     detect_threshold: 0.5
     # factor on the detector's standard deviations of the ball centre and radius (tracker models; > 1 trusts it less; with refine_events, on those of the refinement); in [0.01, 100]
     detect_sigma_scale: 1.0
-    # measure each detection again on the window's events at full sensor resolution (eva_ros.track.refine; tracker models): the detector's 80 x 80 view gives a radius 15-19 % off, the refinement 4 %
+    # measure each detection again on the window's events at full sensor resolution (eva_ros.track.refine; tracker models): the detector's 80 x 80 view gives a radius 15-19 % off, the refinement's circle through the ball's edge 2 % (median)
     refine_events: true
     # longest time a track goes on without a detection (tracker models); in [0.02, 10] s
     max_coast_s: 1.0

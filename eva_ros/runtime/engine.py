@@ -182,7 +182,8 @@ class PredictorConfig:
     refine_events: bool = param(True, "measure each detection again on the window's events "
                                 'at full sensor resolution (eva_ros.track.refine; tracker '
                                 "models): the detector's 80 x 80 view gives a radius 15-19 % "
-                                'off, the refinement 4 %')
+                                "off, the refinement's circle through the ball's edge 2 % "
+                                '(median)')
     # The tracker's own default (0.2 s) would end most tracks before the collision: with
     # no barrier, the ball leaves the camera's view a median 346 ms before it crosses the
     # drone's plane, so a track must coast for up to ~0.8 s.
