@@ -42,6 +42,7 @@ from eva_ros.track.refine import (
     _circle,
     _cloud,
     border_radii,
+    circle_box_px,
     first_box_px,
     radius_from_spread,
 )
@@ -116,9 +117,8 @@ def circle_radii(cache: Cache, split: str, config: RefineConfig | None = None) -
         rr = radius_from_spread(np.sqrt(minor), np.sqrt(major), cfg.radius_per_sd,
                                 cfg.radius_per_sd_slope)
         fu, fv, _, _, fr, _, m = _circle(ev['x'], ev['y'], ev['t'], cx, cy, rr,
-                                         cfg.motion_box_radii * rr + 0.5 * cfg.roi_margin_px,
-                                         cfg.motion_max_events, cfg.motion_iterations,
-                                         cfg.motion_min_events)
+                                         circle_box_px(cfg, rr), cfg.motion_max_events,
+                                         cfg.motion_iterations, cfg.motion_min_events)
         if m >= cfg.motion_min_events and np.isfinite(fr) and fr > 0:
             out.append((big_r, fr, border_radii(u, v, big_r, cam.width, cam.height),
                         np.hypot(cx - u, cy - v), np.hypot(fu - u, fv - v), rr))

@@ -332,6 +332,20 @@ def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True)
+def _circle_residuals(px: np.ndarray, py: np.ndarray, tt: np.ndarray, th: np.ndarray,
+                      dx: np.ndarray, dy: np.ndarray, dist: np.ndarray,
+                      res: np.ndarray) -> None:
+    """Each event's offset (dx, dy) from the moving centre of the circle ``th`` (u, v, du,
+    dv, r, dr at times ``tt``), its distance from that centre and its signed distance
+    from the circle (``res``), written into the arrays given."""
+    for j in range(px.size):
+        dx[j] = px[j] - th[0] - th[2] * tt[j]
+        dy[j] = py[j] - th[1] - th[3] * tt[j]
+        dist[j] = math.sqrt(dx[j] * dx[j] + dy[j] * dy[j])
+        res[j] = dist[j] - th[4] - th[5] * tt[j]
+
+
+@numba.njit(cache=True, nogil=True)
 def _circle(ex: np.ndarray, ey: np.ndarray, et: np.ndarray, cx: float, cy: float,
             r: float, half: float, max_events: int, iterations: int,
             min_events: int) -> tuple[float, float, float, float, float, float, int]:
@@ -361,13 +375,10 @@ def _circle(ex: np.ndarray, ey: np.ndarray, et: np.ndarray, cx: float, cy: float
     for j in range(m):
         tt[j] = (tt[j] - mid) * 1e-3  # us -> ms
     th = np.array([cx, cy, 0.0, 0.0, r, 0.0])
-    res = np.empty(m)
+    dx, dy, dist, res = np.empty(m), np.empty(m), np.empty(m), np.empty(m)
     jac = np.empty(6)
     for _ in range(iterations):
-        for j in range(m):
-            dx = px[j] - th[0] - th[2] * tt[j]
-            dy = py[j] - th[1] - th[3] * tt[j]
-            res[j] = math.sqrt(dx * dx + dy * dy) - th[4] - th[5] * tt[j]
+        _circle_residuals(px, py, tt, th, dx, dy, dist, res)
         scale = 1.4826 * np.median(np.abs(res)) + 0.3
         a = np.zeros((6, 6))
         b = np.zeros(6)
@@ -376,10 +387,8 @@ def _circle(ex: np.ndarray, ey: np.ndarray, et: np.ndarray, cx: float, cy: float
             if e > 4.0 * scale:
                 continue
             w = 1.0 if e <= 1.5 * scale else 1.5 * scale / e
-            dx = px[j] - th[0] - th[2] * tt[j]
-            dy = py[j] - th[1] - th[3] * tt[j]
-            d = math.sqrt(dx * dx + dy * dy) + 1e-9
-            jac[0], jac[1] = -dx / d, -dy / d
+            d = dist[j] + 1e-9
+            jac[0], jac[1] = -dx[j] / d, -dy[j] / d
             jac[2], jac[3] = jac[0] * tt[j], jac[1] * tt[j]
             jac[4], jac[5] = -1.0, -tt[j]
             for k in range(6):
@@ -397,16 +406,18 @@ def _circle(ex: np.ndarray, ey: np.ndarray, et: np.ndarray, cx: float, cy: float
     if not (math.isfinite(th[0]) and math.isfinite(th[1]) and math.isfinite(th[2])
             and math.isfinite(th[3]) and math.isfinite(th[4])):
         return np.nan, np.nan, np.nan, np.nan, np.nan, np.nan, m
-    for j in range(m):
-        dx = px[j] - th[0] - th[2] * tt[j]
-        dy = py[j] - th[1] - th[3] * tt[j]
-        res[j] = abs(math.sqrt(dx * dx + dy * dy) - th[4] - th[5] * tt[j])
-    return th[0], th[1], th[2], th[3], th[4], 1.4826 * np.median(res), m
+    _circle_residuals(px, py, tt, th, dx, dy, dist, res)
+    return th[0], th[1], th[2], th[3], th[4], 1.4826 * np.median(np.abs(res)), m
 
 
 def first_box_px(config: RefineConfig, radius: float) -> float:
     """Half-size (px) of the refinement's first box around a ball of ``radius`` px."""
     return config.roi_radii * max(float(radius), config.min_radius_px) + config.roi_margin_px
+
+
+def circle_box_px(config: RefineConfig, radius: float) -> float:
+    """Half-size (px) of the motion fit's box around a refined ball of ``radius`` px."""
+    return config.motion_box_radii * radius + 0.5 * config.roi_margin_px
 
 
 def border_radii(u: float, v: float, radius: float, width: int, height: int) -> float:
@@ -443,18 +454,19 @@ def refine(events: np.ndarray, detection: BallDetection, width: int, height: int
         return None
     circle = None
     if cfg.motion:
-        fu, fv, du, dv, fr, spread, m = _circle(ev['x'], ev['y'], ev['t'], float(cx), float(cy), r,
-                                        cfg.motion_box_radii * r + 0.5 * cfg.roi_margin_px,
-                                        cfg.motion_max_events, cfg.motion_iterations,
-                                        cfg.motion_min_events)
+        fu, fv, du, dv, fr, spread, m = _circle(ev['x'], ev['y'], ev['t'], float(cx),
+                                                float(cy), r, circle_box_px(cfg, r),
+                                                cfg.motion_max_events, cfg.motion_iterations,
+                                                cfg.motion_min_events)
         if (m >= cfg.motion_min_events and math.isfinite(du + dv + fu + fv + fr)
                 and spread <= cfg.motion_max_spread_rel * abs(fr)):
             circle = (fu, fv, 1e3 * du, 1e3 * dv, fr)  # px/ms -> px/s
-    use_circle = (circle is not None and cfg.circle and 0.5 * r < circle[4] < 2.0 * r
-                  and math.hypot(circle[0] - cx, circle[1] - cy) < 2.0 * r)
-    if use_circle:
-        assert circle is not None
-        cx, cy, r = circle[0], circle[1], cfg.circle_radius_scale * circle[4]
+    use_circle = False
+    if circle is not None and cfg.circle:
+        fu, fv, _, _, fr = circle
+        use_circle = 0.5 * r < fr < 2.0 * r and math.hypot(fu - cx, fv - cy) < 2.0 * r
+        if use_circle:
+            cx, cy, r = fu, fv, cfg.circle_radius_scale * fr
     border = border_radii(cx, cy, r, width, height)
     if border < (cfg.circle_drop_radii if use_circle else cfg.border_drop_radii):
         return None
@@ -463,7 +475,7 @@ def refine(events: np.ndarray, detection: BallDetection, width: int, height: int
     s_r = max((cfg.circle_sigma_r_rel if use_circle else cfg.sigma_r_rel) * r,
               cfg.min_sigma_r_px) * k
     if circle is not None:
-        du, dv = circle[2], circle[3]
+        _, _, du, dv, _ = circle
         s_d = (cfg.motion_sigma_pxps + cfg.motion_sigma_rel * math.hypot(du, dv)) * k
         return BallDetection(float(cx), float(cy), r, s_uv, s_uv, s_r, du, dv, s_d)
     return BallDetection(float(cx), float(cy), r, s_uv, s_uv, s_r)
