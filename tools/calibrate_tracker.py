@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Fit the tracker's ``output_sigma_scale`` on held-out throws, and show what it gives.
+"""Fit the tracker's ``output_sigma_scale`` and ``output_correlation_scale`` on held-out
+throws, and show what they give.
 
     .venv/bin/python tools/calibrate_tracker.py \\
         --fit data/cache:val --fit data/cache_calib:calib \\
@@ -11,8 +12,11 @@ detections refined on the windows' events, :func:`eva_ros.learn.evaluate.track_c
 with the filter's own uncertainty (scale 1, 1, 1). On the ``--fit`` splits, pooled, each
 factor is the 68.3 % quantile of |error| / SD of y, z and TTC over the windows beyond
 ``--min-distance`` m with a track: the factor that puts 68.3 % of them inside 1 sigma.
+Then, with those factors, the correlation's factor c (0 to 1 in steps of 0.05, the
+off-diagonal of the collision point's covariance times c) whose 68 % ellipse holds the
+share of the true points nearest 68.3 % (the largest c of equal shares).
 The ``--check`` splits are only reported, never fitted on: their 1- and 2-sigma shares
-with the fitted factors and with the shipped ones (TrackerConfig's default), and how
+with the fitted factors and with the shipped ones (TrackerConfig's defaults), and how
 much a share moves with the throws drawn (the SD of the share over bootstrap draws of
 whole recordings, since the windows of one throw are not independent).
 """
@@ -66,12 +70,21 @@ def fit_scale(err, cov, std) -> tuple[float, float, float]:
     return tuple(float(v) for v in np.quantile(z_scores(err, cov, std), Q68, axis=0))
 
 
-def shares(err, cov, std, scale) -> dict:
-    c, s = scaled_uncertainty(cov, std, scale)
+def fit_correlation(err, cov, std, scale) -> float:
+    """The correlation factor whose 68 % ellipse holds the share nearest 68.3 % (module
+    doc), given the SDs' factors ``scale``."""
+    grid = np.round(np.linspace(0.0, 1.0, 21), 2)[::-1]  # the largest first: kept on ties
+    gaps = [abs(shares(err, cov, std, scale, float(c))['yz_68'] - Q68) for c in grid]
+    return float(grid[int(np.argmin(gaps))])
+
+
+def shares(err, cov, std, scale, corr: float = 1.0) -> dict:
+    c, s = scaled_uncertainty(cov, std, scale, corr)
     return coverage(-err, c, s, np.zeros_like(err))  # coverage takes pred and true
 
 
-def bootstrap_sd(err, cov, std, rec, scale, draws: int = 400, seed: int = 0) -> dict:
+def bootstrap_sd(err, cov, std, rec, scale, corr: float = 1.0, draws: int = 400,
+                 seed: int = 0) -> dict:
     """SD of each 1-sigma share over resamples of whole recordings."""
     rng = np.random.default_rng(seed)
     recs = np.unique(rec)
@@ -79,7 +92,7 @@ def bootstrap_sd(err, cov, std, rec, scale, draws: int = 400, seed: int = 0) -> 
     out = {k: [] for k in ('y_1sd', 'z_1sd', 'ttc_1sd', 'yz_68')}
     for _ in range(draws):
         idx = np.concatenate([by[r] for r in rng.choice(recs, len(recs))])
-        s = shares(err[idx], cov[idx], std[idx], scale)
+        s = shares(err[idx], cov[idx], std[idx], scale, corr)
         for k in out:
             out[k].append(s[k])
     return {k: float(np.std(v)) for k, v in out.items()}
@@ -109,6 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--min-distance', type=float, default=0.5, help='m (default 0.5)')
     args = p.parse_args(argv)
     shipped = TrackerConfig().output_sigma_scale
+    shipped_corr = TrackerConfig().output_correlation_scale
     with load_backend(args.detector, 'auto', threads=1) as detector:
         runs = {}
         for cache, split in [*args.fit, *args.check]:
@@ -120,16 +134,20 @@ def main(argv: list[str] | None = None) -> int:
     fit = [runs[k] for k in args.fit]
     err, cov, std, rec = (np.concatenate([f[i] for f in fit]) for i in range(4))
     scale = fit_scale(err, cov, std)
+    corr = fit_correlation(err, cov, std, scale)
     print(f'\nfilter\'s own uncertainty on the fit splits: {fmt(shares(err, cov, std, (1, 1, 1)))}')
     print(f'fitted output_sigma_scale (68.3 % quantiles of |error| / SD, {len(err)} windows): '
           f'({scale[0]:.2f}, {scale[1]:.2f}, {scale[2]:.2f}); shipped ({shipped[0]:.2f}, '
           f'{shipped[1]:.2f}, {shipped[2]:.2f})')
+    print(f'fitted output_correlation_scale (the ellipse\'s share nearest 68.3 %): {corr:.2f} '
+          f'(with it {100 * shares(err, cov, std, scale, corr)["yz_68"]:.0f} %, without '
+          f'{100 * shares(err, cov, std, scale)["yz_68"]:.0f} %); shipped {shipped_corr:.2f}')
     for key, (e, c, s, r) in runs.items():
         role = 'fit' if key in args.fit else 'check'
         print(f'\n{key[0]}:{key[1]} ({role}, {len(np.unique(r))} recordings)')
-        for label, sc in (('fitted', scale), ('shipped', shipped)):
-            sd = bootstrap_sd(e, c, s, r, sc)
-            print(f'  {label:<8} {fmt(shares(e, c, s, sc))}; 1-sigma shares vary by '
+        for label, sc, cc in (('fitted', scale, corr), ('shipped', shipped, shipped_corr)):
+            sd = bootstrap_sd(e, c, s, r, sc, cc)
+            print(f'  {label:<8} {fmt(shares(e, c, s, sc, cc))}; 1-sigma shares vary by '
                   f'y {100 * sd["y_1sd"]:.0f}, z {100 * sd["z_1sd"]:.0f}, '
                   f'TTC {100 * sd["ttc_1sd"]:.0f}, ellipse {100 * sd["yz_68"]:.0f} points (SD '
                   'over resampled recordings)')

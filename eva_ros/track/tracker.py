@@ -204,6 +204,12 @@ class TrackerConfig:
     where the unscaled 1-sigma intervals held 78 %, 69 % and 67 % of the true values:
     each factor is the 68.3 % quantile of |error| / SD there (tools/calibrate_tracker.py).
     (1, 1, 1): the filter's own uncertainty. docs/tracker.md."""
+    output_correlation_scale: float = 1.0
+    """Factor (0 to 1) on the reported collision point's y-z correlation: the covariance's
+    off-diagonal times this, after ``output_sigma_scale`` (1: the filter's correlation; 0:
+    none, an ellipse with its axes along y and z). A calibration of the 68 % ellipse's
+    shape, fitted on the same held-out windows after the three factors: the share of the
+    true points inside it nearest 68.3 % (tools/calibrate_tracker.py). docs/tracker.md."""
 
     hand_prior: float = 0.8
     """Probability that a new track's ball is still in the thrower's hand (the wind-up:
@@ -243,6 +249,10 @@ class TrackerConfig:
         if not (isinstance(scale, tuple) and len(scale) == 3 and all(
                 isinstance(v, int | float) and math.isfinite(v) and v > 0 for v in scale)):
             raise ConfigError(f'output_sigma_scale {scale!r} must be three positive numbers')
+        corr = self.output_correlation_scale
+        if not (isinstance(corr, int | float) and not isinstance(corr, bool)
+                and 0.0 <= corr <= 1.0):
+            raise ConfigError(f'output_correlation_scale {corr!r} must be a number from 0 to 1')
         positive = ('ball_radius_m', 'sigma_uv_px', 'sigma_r_px', 'init_speed_std_mps',
                     'gate_chi2', 'motion_gate_chi2', 'sigma_motion_pxps', 'max_coast_s',
                     'max_position_std_m', 'horizon_s', 'min_approach_mps', 'crossing_step_s',
@@ -350,13 +360,15 @@ class TrackerStats:
     """Stamps that went backwards (a restarted stream): the track was dropped."""
 
 
-def scaled_uncertainty(cov_yz: np.ndarray, ttc_std: Any, scale: tuple[float, float, float]
-                       ) -> tuple[np.ndarray, Any]:
+def scaled_uncertainty(cov_yz: np.ndarray, ttc_std: Any, scale: tuple[float, float, float],
+                       correlation: float = 1.0) -> tuple[np.ndarray, Any]:
     """``cov_yz`` (..., 2, 2) and ``ttc_std`` (...) with the standard deviations of y, z and
-    TTC multiplied by ``scale`` (:attr:`TrackerConfig.output_sigma_scale`): the covariance
-    as diag(sy, sz) C diag(sy, sz)."""
+    TTC multiplied by ``scale`` (:attr:`TrackerConfig.output_sigma_scale`) and the y-z
+    correlation by ``correlation`` (:attr:`TrackerConfig.output_correlation_scale`): the
+    covariance as diag(sy, sz) C diag(sy, sz), its off-diagonal times ``correlation``."""
     sy, sz, st = scale
-    return cov_yz * np.array([[sy * sy, sy * sz], [sy * sz, sz * sz]]), ttc_std * st
+    off = sy * sz * correlation
+    return cov_yz * np.array([[sy * sy, off], [off, sz * sz]]), ttc_std * st
 
 
 def _inv3(s: np.ndarray) -> np.ndarray:
@@ -987,9 +999,9 @@ class BallTracker:
             n, since = (0, 0) if state == NO_BALL else (self._n_updates, self._since_update)
             return TrackEstimate(state, t_ref, nan, nan, nan, cov, nan, '', n, since, nan)
         case, x, y, z, t_c, cov, t_std = self._collision()
-        scale = self.config.output_sigma_scale
-        if scale != (1.0, 1.0, 1.0):
-            cov, t_std = scaled_uncertainty(cov, t_std, scale)
+        scale, corr = self.config.output_sigma_scale, self.config.output_correlation_scale
+        if scale != (1.0, 1.0, 1.0) or corr != 1.0:
+            cov, t_std = scaled_uncertainty(cov, t_std, scale, corr)
         cov.flags.writeable = False
         return TrackEstimate(state, t_ref, y, z, t_c - (t_ref - self._t), cov, t_std,
                              case, self._n_updates, self._since_update, x)

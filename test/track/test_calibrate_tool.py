@@ -41,3 +41,26 @@ def test_bootstrap_over_recordings_shrinks_with_more_of_them(tool, rng):
     sd_many = tool.bootstrap_sd(*many, (1, 1, 1), draws=200)
     # a share of 300 windows (p = 0.68) has an SD of ~2.7 points; 3000: ~0.85
     assert 0.015 < sd_few['y_1sd'] < 0.045 and 0.004 < sd_many['y_1sd'] < 0.014
+
+
+def correlated(rng, n, stated_rho, true_rho):
+    """n windows stating unit SDs of y and z with correlation ``stated_rho``, whose errors
+    have unit SDs and correlation ``true_rho``."""
+    c_true = np.array([[1.0, true_rho], [true_rho, 1.0]])
+    err = np.zeros((n, 3))
+    err[:, :2] = rng.multivariate_normal([0.0, 0.0], c_true, n)
+    err[:, 2] = rng.normal(0.0, 1.0, n)
+    cov = np.tile(np.array([[1.0, stated_rho], [stated_rho, 1.0]]), (n, 1, 1))
+    return err, cov, np.ones(n)
+
+
+def test_the_correlation_factor_undoes_a_correlation_the_errors_do_not_have(tool, rng):
+    err, cov, std = correlated(rng, 20_000, 0.9, 0.0)
+    # the stated thin ellipse holds too few of the round errors; with c = 0, 68 %
+    assert tool.shares(err, cov, std, (1, 1, 1))['yz_68'] < 0.55
+    c = tool.fit_correlation(err, cov, std, (1.0, 1.0, 1.0))
+    assert c <= 0.1
+    assert tool.shares(err, cov, std, (1, 1, 1), c)['yz_68'] == pytest.approx(0.683, abs=0.02)
+    # errors correlated as stated: keep the filter's correlation (about, in steps of 0.05)
+    err, cov, std = correlated(rng, 20_000, 0.6, 0.6)
+    assert tool.fit_correlation(err, cov, std, (1.0, 1.0, 1.0)) >= 0.85

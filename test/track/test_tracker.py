@@ -456,6 +456,30 @@ def test_output_sigma_scale_scales_the_reported_uncertainty_only():
             TrackerConfig(output_sigma_scale=bad).validate()
 
 
+def test_output_correlation_scale_shrinks_the_reported_correlation_only():
+    cam = CameraModel()
+    p0, v0 = (3.0, 0.4, 0.1), (-6.0, -0.5, 2.5)
+    times = np.arange(0.0, 0.16, WINDOW_S)
+    pos, _ = fly(p0, v0, TrackerConfig().drag_k, TrackerConfig().gravity, times)
+    out = {}
+    for corr in (1.0, 0.25, 0.0):
+        tracker = BallTracker(TrackerConfig(output_sigma_scale=(0.5, 2.0, 3.0),
+                                            output_correlation_scale=corr), cam)
+        for t, p in zip(times, pos, strict=True):
+            est = tracker.step(t, BallDetection(*project(cam, p)))
+        out[corr] = est
+    a = out[1.0]
+    assert abs(a.cov_yz[0, 1]) > 1e-3 * math.sqrt(a.cov_yz[0, 0] * a.cov_yz[1, 1])
+    for corr in (0.25, 0.0):
+        b = out[corr]
+        assert (a.y_m, a.z_m, a.ttc_s, a.ttc_std_s) == (b.y_m, b.z_m, b.ttc_s, b.ttc_std_s)
+        np.testing.assert_allclose(np.diag(b.cov_yz), np.diag(a.cov_yz))
+        np.testing.assert_allclose(b.cov_yz[[0, 1], [1, 0]], corr * a.cov_yz[[0, 1], [1, 0]])
+    for bad in (-0.1, 1.5, math.nan, True, '0.5'):
+        with pytest.raises(ConfigError, match='output_correlation_scale'):
+            TrackerConfig(output_correlation_scale=bad).validate()
+
+
 # ----------------------------------------------------------------------------- the hand
 
 P_RELEASE, V_RELEASE, T_WIND = (2.5, 0.2, 0.0), (-5.0, -0.3, 1.5), 0.2
