@@ -204,12 +204,15 @@ class TrackerConfig:
     where the unscaled 1-sigma intervals held 78 %, 69 % and 67 % of the true values:
     each factor is the 68.3 % quantile of |error| / SD there (tools/calibrate_tracker.py).
     (1, 1, 1): the filter's own uncertainty. docs/tracker.md."""
-    output_correlation_scale: float = 1.0
+    output_correlation_scale: float = 0.0
     """Factor (0 to 1) on the reported collision point's y-z correlation: the covariance's
     off-diagonal times this, after ``output_sigma_scale`` (1: the filter's correlation; 0:
     none, an ellipse with its axes along y and z). A calibration of the 68 % ellipse's
-    shape, fitted on the same held-out windows after the three factors: the share of the
-    true points inside it nearest 68.3 % (tools/calibrate_tracker.py). docs/tracker.md."""
+    shape, fitted on the same held-out windows after the three factors: the largest factor
+    (in steps of 0.05) whose ellipse holds the share of the true points nearest 68.3 %
+    (tools/calibrate_tracker.py). 0: there, the filter's correlation (|rho| > 0.5 in 45 %
+    of the windows, a thin ellipse) held 64 %, none 68 %; the errors correlate far less
+    than the filter believes. docs/tracker.md."""
 
     hand_prior: float = 0.8
     """Probability that a new track's ball is still in the thrower's hand (the wind-up:
