@@ -37,7 +37,10 @@ def test_the_demo_of_the_default_model_on_a_bundled_bag():
 
 
 def test_the_demo_of_an_rgb_model_reads_the_bags_compressed_frames():
-    out = run_demo('bags/throw_001', '--model', 'fusion-int8')
+    # at half rate: on a CPU without fast int8 (fusion-int8 ~10 ms a window) the predictor
+    # falls behind a real-time replay, drops windows and its image queue's frames; this
+    # test is about reading and pairing the compressed frames, not the machine's speed
+    out = run_demo('bags/throw_001', '--model', 'fusion-int8', '--rate', '0.5')
     assert out.returncode == 0, out.stdout + out.stderr
     text = out.stdout
     assert 'one per 20 ms window' in text and 'sd y mm' not in text

@@ -9,8 +9,8 @@ The bad input, each at its own moment of the 4 s:
 - 5 old packets sent again (late duplicates: seq and stamp of 50 ms before);
 - 10 frames in a row stamped an hour ahead, then 5 an hour behind (a camera clock far off);
 - oversized frames, 2900 x 2900 mono8, just over the 2^23 px limit: three with their
-  8.4 MB of pixels (best effort, DDS itself may drop one on a busy machine), one header
-  only;
+  8.4 MB of pixels (best effort: DDS itself may drop them on a busy machine, and the
+  image queue those behind them), three header only, 80 ms apart;
 - a burst: 0.3 s of packets at 30 M events/s, 150 times the stream's rate.
 """
 
@@ -90,10 +90,10 @@ def plan():
         if i == 1200:  # packets 1150-1154 again (within reorder_window: late, not a restart)
             msgs += [('packet', cdr(event_packet(*packets[k]), packet_type))
                      for k in range(1150, 1155)]
-        if i in (2000, 2030, 2060, 2100):
+        if i in (2000, 2080, 2160, 2240, 2320, 2400):  # 80 ms apart: the worker catches up
             big = image_msg(T0 + i * 1_000_000, 16, 12)
             big.width, big.height, big.encoding, big.step = 2900, 2900, 'mono8', 2900
-            big.data = np.zeros(2900 * 2900 if i < 2100 else 16, np.uint8)
+            big.data = np.zeros(2900 * 2900 if i < 2240 else 16, np.uint8)
             msgs.append(('image', cdr(big, image_type)))
         out.append(msgs)
     return out
@@ -141,13 +141,14 @@ def test_bad_input_live_keeps_50_hz_bounded_memory_and_says_each_case(spawn, pro
           f'process at most {late / 1e6:.1f} ms behind its schedule')
     assert len(k) >= 0.9 * SECONDS / 0.02
     assert rss['after'] - rss['before'] < 150, rss  # the 8.4 MB frame is never converted
-    probe.wait(lambda: int(diag_values(probe).get('oversized images', 0)) >= 2, 5,
+    # at least two of the six (on a slow machine DDS and the image queue drop some)
+    probe.wait(lambda: int(diag_values(probe).get('oversized images', 0)) >= 2, 10,
                'the oversized frames counted')
     values = diag_values(probe)
     assert int(values['unreadable messages']) == 20
     assert int(values['bad packets']) >= 5  # the late duplicates (unreadable ones too)
     assert int(values['images off the event clock']) == 15
-    assert 2 <= int(values['oversized images']) <= 4
+    assert 2 <= int(values['oversized images']) <= 6
     assert int(values['dropped windows']) <= 0.1 * SECONDS / 0.02
     # each case named where it happened: the event input WARNs, the model never fails
     messages = ' '.join(m.status[i].message for _, m in probe.messages('/diagnostics')
