@@ -2,7 +2,7 @@
 against a known image encoded here by hand, the size limit, and bad input."""
 
 import struct
-import time
+import tracemalloc
 
 import numpy as np
 import pytest
@@ -325,16 +325,17 @@ def test_bad_compressed_data_raises_decode_error_naming_it():
 
 # -- the size limit ---------------------------------------------------------------------
 def test_oversized_frames_are_refused_from_the_header_before_any_conversion():
-    """A 4000x3000 frame (12 M pixels, over the default 2^23) is refused in well under a
-    millisecond (converting it took 366 ms), raw or compressed; so is a header that
-    states a size its data cannot hold."""
+    """A 4000x3000 frame (12 M pixels, over the default 2^23) is refused before anything
+    is converted (converting it allocates ~190 MB, decoding it as PNG ~180 MB; measured
+    by tracemalloc, not by the clock: the machines are shared), raw or compressed; so is
+    a header that states a size its data cannot hold."""
     assert MAX_PIXELS == 2**23 > 3280 * 2464  # above the IMX219, below 4000x3000
     big = bytes(4000 * 3000)
-    start = time.perf_counter()
+    tracemalloc.start()
     with pytest.raises(ImageTooLargeError, match='image size 4000x3000 \\(12000000 pixels\\) '
                                                  'is over the limit of 8388608 pixels'):
         image_to_tensor('mono8', 4000, 3000, 4000, False, big)
-    assert time.perf_counter() - start < 0.05
+    assert tracemalloc.get_traced_memory()[1] < 1_000_000  # peak bytes
     with pytest.raises(ImageTooLargeError, match='4294967295x4294967295'):
         image_array('rgb8', 2**32 - 1, 2**32 - 1, 0, False, b'')
     # data more than any frame of the limit holds (a huge step): refused before reshaping
@@ -343,13 +344,14 @@ def test_oversized_frames_are_refused_from_the_header_before_any_conversion():
         image_array('mono8', 10, 10, 100, False, bytes(1000), max_pixels=100)
     image_array('mono8', 10, 10, 10, False, bytes(100), max_pixels=100)  # at the limit: fine
     # compressed: by the size in its header, decoding nothing
-    start = time.perf_counter()
+    png = _encode('.png', np.zeros((3000, 4000), np.uint8))  # a real one, 16 kB
+    tracemalloc.reset_peak()
     with pytest.raises(ImageTooLargeError, match='jpeg image size 4000x3000'):
         compressed_array('jpeg', _jpeg_header(4000, 3000))
-    png = _encode('.png', np.zeros((3000, 4000), np.uint8))  # a real one, 16 kB
     with pytest.raises(ImageTooLargeError, match='png image size 4000x3000'):
         compressed_to_tensor('png', png)
-    assert time.perf_counter() - start < 0.05
+    assert tracemalloc.get_traced_memory()[1] - len(png) < 1_000_000
+    tracemalloc.stop()
     with pytest.raises(ImageTooLargeError, match='compressed image data of 801 bytes'):
         compressed_array('png', bytes(801), max_pixels=100)
     assert issubclass(ImageTooLargeError, DecodeError)
