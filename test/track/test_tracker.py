@@ -436,18 +436,16 @@ def test_a_track_too_uncertain_ends():
     assert tracker.stats.ended_uncertain == 1
 
 
+def _last_estimate(config, p0, v0, t_end):
+    """The estimate after the exact detections of a throw's windows up to ``t_end`` s."""
+    times, _, dets = _windows(p0, v0, config.drag_k, config.gravity, CameraModel(), t_end)
+    return _run(BallTracker(config), times, dets)[-1]
+
+
 def test_output_sigma_scale_scales_the_reported_uncertainty_only():
-    cam = CameraModel()
     p0, v0 = (3.0, 0.2, 0.1), (-6.0, -0.3, 2.0)
-    times = np.arange(0.0, 0.3, WINDOW_S)
-    pos, _ = fly(p0, v0, TrackerConfig().drag_k, TrackerConfig().gravity, times)
-    out = {}
-    for scale in ((1.0, 1.0, 1.0), (0.5, 2.0, 3.0)):
-        tracker = BallTracker(TrackerConfig(output_sigma_scale=scale), cam)
-        for t, p in zip(times, pos, strict=True):
-            est = tracker.step(t, BallDetection(*project(cam, p)))
-        out[scale] = est
-    a, b = out[(1.0, 1.0, 1.0)], out[(0.5, 2.0, 3.0)]
+    a, b = (_last_estimate(TrackerConfig(output_sigma_scale=scale), p0, v0, 0.3)
+            for scale in ((1.0, 1.0, 1.0), (0.5, 2.0, 3.0)))
     assert (a.y_m, a.z_m, a.ttc_s) == (b.y_m, b.z_m, b.ttc_s)
     np.testing.assert_allclose(b.cov_yz, a.cov_yz * np.array([[0.25, 1.0], [1.0, 4.0]]))
     assert b.ttc_std_s == pytest.approx(3.0 * a.ttc_std_s)
@@ -457,17 +455,10 @@ def test_output_sigma_scale_scales_the_reported_uncertainty_only():
 
 
 def test_output_correlation_scale_shrinks_the_reported_correlation_only():
-    cam = CameraModel()
     p0, v0 = (3.0, 0.4, 0.1), (-6.0, -0.5, 2.5)
-    times = np.arange(0.0, 0.16, WINDOW_S)
-    pos, _ = fly(p0, v0, TrackerConfig().drag_k, TrackerConfig().gravity, times)
-    out = {}
-    for corr in (1.0, 0.25, 0.0):
-        tracker = BallTracker(TrackerConfig(output_sigma_scale=(0.5, 2.0, 3.0),
-                                            output_correlation_scale=corr), cam)
-        for t, p in zip(times, pos, strict=True):
-            est = tracker.step(t, BallDetection(*project(cam, p)))
-        out[corr] = est
+    out = {corr: _last_estimate(TrackerConfig(output_sigma_scale=(0.5, 2.0, 3.0),
+                                              output_correlation_scale=corr), p0, v0, 0.16)
+           for corr in (1.0, 0.25, 0.0)}
     a = out[1.0]
     assert abs(a.cov_yz[0, 1]) > 1e-3 * math.sqrt(a.cov_yz[0, 0] * a.cov_yz[1, 1])
     for corr in (0.25, 0.0):
